@@ -1,0 +1,3 @@
+//! `egonav`: the command line of the EgoNav navigation stack and its test bench.
+
+fn main() {}

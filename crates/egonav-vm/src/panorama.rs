@@ -1,0 +1,363 @@
+//! The panorama itself: 180 rows × 360 columns, 1 pixel per degree, equirectangular, in the
+//! egocentric frame at the present (DESIGN.md §4).
+//!
+//! With (x, y, z) in the egocentric frame:
+//! - column = ⌊deg(atan2(x, y)) + 90⌋ mod 360: forward (+x) is column 180, left (+y) column 90,
+//!   right column 270, and the seam (columns 359 | 0) lies straight behind;
+//! - row = ⌊−deg(atan2(z, hypot(x, y)))⌋ + 90: up is toward row 0, the horizon between rows 89
+//!   and 90; straight down is clamped into row 179;
+//! - the nearest point wins each pixel, ties going to the older keyframe.
+//!
+//! The hot loop evaluates atan2 with a polynomial (Abramowitz & Stegun 4.4.49, error below 1e-7 rad,
+//! i.e. at most 3e-5° after rounding to f32), so it vectorises; [`column_of`] and
+//! [`row_of`] are the reference in f64, and a point's bin can differ from theirs only within
+//! ~3e-5° of a bin boundary.
+
+use egonav_core::EgocentricFrame;
+use egonav_core::math::{Isometry3, Point3};
+use rayon::prelude::*;
+
+use crate::{FrameBuffer, PreparedFrame, Result, VmError};
+
+/// Panorama height, rows (1° each, from straight up to straight down).
+pub const ROWS: usize = 180;
+/// Panorama width, columns (1° each).
+pub const COLS: usize = 360;
+/// Channels: R, G, B, range, semantic class.
+pub const CHANNELS: usize = 5;
+/// Index of the red channel (green and blue follow).
+pub const CHANNEL_RGB: usize = 0;
+/// Index of the range channel.
+pub const CHANNEL_RANGE: usize = 3;
+/// Index of the semantic channel.
+pub const CHANNEL_SEMANTIC: usize = 4;
+
+const PIXELS: usize = ROWS * COLS;
+/// An empty pixel's key; also the dummy slot's index offset.
+const EMPTY: u64 = u64::MAX;
+
+/// How the panorama is built.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VmConfig {
+    /// Points farther from the egocentric origin than this are dropped, metres (`10.0`; the range
+    /// channel's maximum).
+    pub max_range: f32,
+    /// Semantic value written to pixels no point reached (`7`, unlabeled); their range is 0.
+    pub unobserved_class: u8,
+}
+
+impl Default for VmConfig {
+    fn default() -> Self {
+        Self { max_range: 10.0, unobserved_class: egonav_core::SemanticClass::Unlabeled.index() }
+    }
+}
+
+impl VmConfig {
+    /// Checks the ranges of every field.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.max_range.is_finite() && self.max_range > 0.0) {
+            return Err(VmError::Config {
+                field: "vm.max_range",
+                value: self.max_range.to_string(),
+                reason: "positive and finite",
+            });
+        }
+        if usize::from(self.unobserved_class) >= egonav_core::SemanticClass::COUNT {
+            return Err(VmError::Config {
+                field: "vm.unobserved_class",
+                value: self.unobserved_class.to_string(),
+                reason: "a class index below 8",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The reference column of a point in the egocentric frame.
+pub fn column_of(p_in_ego: &Point3) -> usize {
+    let deg = f64::from(p_in_ego.x).atan2(f64::from(p_in_ego.y)).to_degrees();
+    ((deg + 90.0).floor() as i64).rem_euclid(COLS as i64) as usize
+}
+
+/// The reference row of a point in the egocentric frame.
+pub fn row_of(p_in_ego: &Point3) -> usize {
+    let (x, y, z) = (f64::from(p_in_ego.x), f64::from(p_in_ego.y), f64::from(p_in_ego.z));
+    let deg = z.atan2(x.hypot(y)).to_degrees();
+    ((-deg).floor() as i64 + 90).clamp(0, ROWS as i64 - 1) as usize
+}
+
+/// Direction (unit vector in the egocentric frame) through the centre of pixel (`row`, `col`).
+pub fn pixel_direction(row: usize, col: usize) -> nalgebra::Vector3<f32> {
+    let azimuth = (col as f32 + 0.5 - 90.0).to_radians(); // atan2(x, y)
+    let elevation = (89.5 - row as f32).to_radians();
+    let (sa, ca) = azimuth.sin_cos();
+    let (se, ce) = elevation.sin_cos();
+    nalgebra::Vector3::new(sa * ce, ca * ce, se)
+}
+
+/// atan2(num, den) in degrees, branch-free so the loop around it vectorises.
+#[inline(always)]
+fn atan2_deg(num: f32, den: f32) -> f32 {
+    let (an, ad) = (num.abs(), den.abs());
+    let (hi, lo) = (an.max(ad), an.min(ad));
+    let a = if hi > 0.0 { lo / hi } else { 0.0 };
+    let s = a * a;
+    // Abramowitz & Stegun 4.4.49: atan(a) on [0, 1], |error| ≤ 2e-8.
+    let p = -0.004_054_058_f32;
+    let p = p.mul_add(s, 0.021_861_229);
+    let p = p.mul_add(s, -0.055_909_886);
+    let p = p.mul_add(s, 0.096_420_044);
+    let p = p.mul_add(s, -0.139_085_33);
+    let p = p.mul_add(s, 0.199_465_36);
+    let p = p.mul_add(s, -0.333_298_56);
+    let p = p.mul_add(s, 0.999_999_33);
+    let r = p * a;
+    let r = if an > ad { std::f32::consts::FRAC_PI_2 - r } else { r };
+    let r = if den < 0.0 { std::f32::consts::PI - r } else { r };
+    let r = if num < 0.0 { -r } else { r };
+    r.to_degrees()
+}
+
+/// The visual memory: a 5 × 180 × 360 channels-first `f32` panorama, the layout the VM encoder
+/// takes. R, G, B in [0, 1]; range in metres (0 = unobserved); semantic class index.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VisualMemory {
+    data: Vec<f32>,
+    world_from_ego: Isometry3,
+}
+
+impl Default for VisualMemory {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl VisualMemory {
+    /// An empty (all unobserved) panorama at the world origin.
+    pub fn new() -> Self {
+        let mut data = vec![0.0; CHANNELS * PIXELS];
+        data[CHANNEL_SEMANTIC * PIXELS..].fill(f32::from(egonav_core::SemanticClass::Unlabeled.index()));
+        Self { data, world_from_ego: Isometry3::identity() }
+    }
+
+    /// Builds the panorama of `buffer`'s keyframes in the egocentric frame of a rig at
+    /// `world_from_rig` (its yaw only: roll and pitch do not tilt the panorama), on the current
+    /// rayon thread pool.
+    pub fn build(buffer: &FrameBuffer, world_from_rig: &Isometry3, config: &VmConfig) -> Result<Self> {
+        let mut vm = Self::new();
+        vm.rebuild(buffer, world_from_rig, config)?;
+        Ok(vm)
+    }
+
+    /// [`Self::build`] into this panorama's storage.
+    pub fn rebuild(
+        &mut self,
+        buffer: &FrameBuffer,
+        world_from_rig: &Isometry3,
+        config: &VmConfig,
+    ) -> Result<()> {
+        config.validate()?;
+        if !world_from_rig.to_homogeneous().iter().all(|v| v.is_finite()) {
+            return Err(VmError::NonFinite { what: "rig pose" });
+        }
+        let ego = EgocentricFrame::of_rig(world_from_rig);
+        let ego_from_world = ego.ego_from_world();
+        let frames: Vec<&PreparedFrame> = buffer.frames().collect();
+        let mut offsets = Vec::with_capacity(frames.len() + 1);
+        offsets.push(0u32);
+        for f in &frames {
+            let last = offsets.last().copied().unwrap_or(0);
+            offsets.push(last + f.len() as u32);
+        }
+
+        // Split the keyframes into one contiguous group per thread, each with its own key buffer.
+        let threads = rayon::current_num_threads().clamp(1, frames.len().max(1));
+        let per_group = frames.len().div_ceil(threads).max(1);
+        let groups: Vec<(usize, &[&PreparedFrame])> =
+            frames.chunks(per_group).enumerate().map(|(g, c)| (g * per_group, c)).collect();
+        let max_range = config.max_range;
+        let rasterise_group = |&(first, group): &(usize, &[&PreparedFrame])| {
+            let mut keys = vec![EMPTY; PIXELS + 1];
+            for (i, frame) in group.iter().enumerate() {
+                let ego_from_rig = ego_from_world * frame.world_from_rig;
+                rasterise(frame, &ego_from_rig, offsets[first + i], max_range, &mut keys);
+            }
+            keys
+        };
+        let keys = if groups.len() <= 1 {
+            groups.first().map(rasterise_group).unwrap_or_else(|| vec![EMPTY; PIXELS + 1])
+        } else {
+            groups
+                .par_iter()
+                .map(rasterise_group)
+                .reduce_with(merge_min)
+                .unwrap_or_else(|| vec![EMPTY; PIXELS + 1])
+        };
+
+        self.world_from_ego = ego.world_from_ego;
+        self.fill(&keys[..PIXELS], &frames, &offsets, config);
+        Ok(())
+    }
+
+    fn fill(&mut self, keys: &[u64], frames: &[&PreparedFrame], offsets: &[u32], config: &VmConfig) {
+        let (rgb, rest) = self.data.split_at_mut(CHANNEL_RANGE * PIXELS);
+        let (range, semantic) = rest.split_at_mut(PIXELS);
+        for (pixel, &key) in keys.iter().enumerate() {
+            if key == EMPTY {
+                rgb[pixel] = 0.0;
+                rgb[PIXELS + pixel] = 0.0;
+                rgb[2 * PIXELS + pixel] = 0.0;
+                range[pixel] = 0.0;
+                semantic[pixel] = f32::from(config.unobserved_class);
+                continue;
+            }
+            let index = (key & 0xffff_ffff) as u32;
+            let frame_index = offsets.partition_point(|&o| o <= index) - 1;
+            let frame = frames[frame_index];
+            let point = (index - offsets[frame_index]) as usize;
+            let [r, g, b] = frame.rgb[point];
+            rgb[pixel] = f32::from(r) / 255.0;
+            rgb[PIXELS + pixel] = f32::from(g) / 255.0;
+            rgb[2 * PIXELS + pixel] = f32::from(b) / 255.0;
+            range[pixel] = f32::from_bits((key >> 32) as u32);
+            semantic[pixel] = f32::from(frame.class[point]);
+        }
+    }
+
+    /// The channels-first tensor `[5, 180, 360]`.
+    pub fn as_tensor(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// One channel, row-major `[180, 360]`.
+    pub fn channel(&self, channel: usize) -> &[f32] {
+        &self.data[channel * PIXELS..(channel + 1) * PIXELS]
+    }
+
+    /// Range at a pixel, metres (0 = unobserved).
+    pub fn range(&self, row: usize, col: usize) -> f32 {
+        self.data[CHANNEL_RANGE * PIXELS + row * COLS + col]
+    }
+
+    /// Semantic class index at a pixel.
+    pub fn class(&self, row: usize, col: usize) -> u8 {
+        self.data[CHANNEL_SEMANTIC * PIXELS + row * COLS + col] as u8
+    }
+
+    /// Colour at a pixel, [0, 1].
+    pub fn rgb(&self, row: usize, col: usize) -> [f32; 3] {
+        let i = row * COLS + col;
+        [self.data[i], self.data[PIXELS + i], self.data[2 * PIXELS + i]]
+    }
+
+    /// Whether any point reached the pixel.
+    pub fn observed(&self, row: usize, col: usize) -> bool {
+        self.range(row, col) > 0.0
+    }
+
+    /// Number of observed pixels.
+    pub fn observed_count(&self) -> usize {
+        self.channel(CHANNEL_RANGE).iter().filter(|r| **r > 0.0).count()
+    }
+
+    /// The egocentric frame the panorama is expressed in.
+    pub fn world_from_ego(&self) -> &Isometry3 {
+        &self.world_from_ego
+    }
+}
+
+/// Reprojects one keyframe and keeps, per pixel, the smallest key: range bits (positive f32s
+/// order like their bit patterns) above the point's global index.
+fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_range: f32, keys: &mut [u64]) {
+    const CHUNK: usize = 256;
+    let r = ego_from_rig.rotation.to_rotation_matrix().into_inner();
+    let t = ego_from_rig.translation.vector;
+    let max_range2 = max_range * max_range;
+    let mut slots = [0u32; CHUNK];
+    let mut ranges = [0f32; CHUNK];
+    for start in (0..frame.len()).step_by(CHUNK) {
+        let end = (start + CHUNK).min(frame.len());
+        let (xs, ys, zs) = (&frame.x[start..end], &frame.y[start..end], &frame.z[start..end]);
+        // Pass 1, vectorisable: pixel slot and range of each point; dropped points go to the dummy
+        // slot at PIXELS.
+        for (k, ((&px, &py), &pz)) in xs.iter().zip(ys).zip(zs).enumerate() {
+            let x = r[(0, 0)] * px + r[(0, 1)] * py + r[(0, 2)] * pz + t.x;
+            let y = r[(1, 0)] * px + r[(1, 1)] * py + r[(1, 2)] * pz + t.y;
+            let z = r[(2, 0)] * px + r[(2, 1)] * py + r[(2, 2)] * pz + t.z;
+            let h2 = x * x + y * y;
+            let r2 = h2 + z * z;
+            let azimuth = atan2_deg(x, y);
+            let elevation = atan2_deg(z, h2.sqrt());
+            let col = (azimuth + 90.0).floor() as i32;
+            let col = if col < 0 { col + COLS as i32 } else { col };
+            let col = if col >= COLS as i32 { col - COLS as i32 } else { col };
+            let row = ((-elevation).floor() as i32 + 90).clamp(0, ROWS as i32 - 1);
+            let slot = (row * COLS as i32 + col) as u32;
+            let keep = r2 > 0.0 && r2 <= max_range2;
+            slots[k] = if keep { slot } else { PIXELS as u32 };
+            ranges[k] = r2.sqrt();
+        }
+        // Pass 2: scatter, nearest wins.
+        for k in 0..end - start {
+            let key = (u64::from(ranges[k].to_bits()) << 32) | u64::from(base + (start + k) as u32);
+            let slot = &mut keys[slots[k] as usize];
+            if key < *slot {
+                *slot = key;
+            }
+        }
+    }
+}
+
+fn merge_min(mut a: Vec<u64>, b: Vec<u64>) -> Vec<u64> {
+    for (x, y) in a.iter_mut().zip(&b) {
+        *x = (*x).min(*y);
+    }
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn fast_atan2_matches_libm() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut worst = 0.0f64;
+        for _ in 0..200_000 {
+            let (a, b): (f32, f32) = (rng.random_range(-10.0..10.0), rng.random_range(-10.0..10.0));
+            let exact = f64::from(a).atan2(f64::from(b)).to_degrees();
+            let err = (f64::from(atan2_deg(a, b)) - exact).abs();
+            worst = worst.max(err);
+            assert!(err < 6e-5, "atan2({a}, {b}): error {err} degrees");
+        }
+        println!("worst fast atan2 error: {worst:e} degrees");
+        for (a, b) in [(0.0, 1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 0.0), (-1.0, -1e-30)] {
+            let exact = f64::from(a).atan2(f64::from(b)).to_degrees();
+            let fast = f64::from(atan2_deg(a, b));
+            assert!(
+                (fast - exact).abs() < 6e-5 || (fast.abs() - 180.0).abs() < 6e-5,
+                "atan2({a}, {b}) = {fast}"
+            );
+        }
+    }
+
+    #[test]
+    fn reference_bins_follow_the_convention() {
+        let p = |x, y, z| Point3::new(x, y, z);
+        assert_eq!(column_of(&p(1.0, 0.0, 0.0)), 180, "forward");
+        assert_eq!(column_of(&p(0.0, 1.0, 0.0)), 90, "left");
+        assert_eq!(column_of(&p(0.0, -1.0, 0.0)), 270, "right");
+        assert_eq!(column_of(&p(-1.0, 0.001, 0.0)), 0, "behind, a little left");
+        assert_eq!(column_of(&p(-1.0, -0.001, 0.0)), 359, "behind, a little right: the seam wraps");
+        assert_eq!(row_of(&p(1.0, 0.0, 0.001)), 89, "just above the horizon");
+        assert_eq!(row_of(&p(1.0, 0.0, -0.001)), 90, "just below the horizon");
+        assert_eq!(row_of(&p(0.0, 0.0, 1.0)), 0, "straight up");
+        assert_eq!(row_of(&p(0.0, 0.0, -1.0)), 179, "straight down, clamped");
+        for (row, col) in [(0, 0), (45, 180), (89, 359), (90, 90), (179, 271)] {
+            let d = pixel_direction(row, col);
+            let p = Point3::from(d * 3.0);
+            assert_eq!((row_of(&p), column_of(&p)), (row, col));
+        }
+    }
+}

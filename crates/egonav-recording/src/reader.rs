@@ -1,0 +1,232 @@
+//! Reading a recording, refusing anything incomplete or inconsistent.
+
+use std::path::{Path, PathBuf};
+
+use egonav_core::math::Isometry3;
+use egonav_core::{CameraMount, PinholeIntrinsics, PoseTrack, RgbdFrame, SemanticClass};
+
+use crate::error::io;
+use crate::manifest::Manifest;
+use crate::tables::{FrameRow, parse_frames, parse_poses, read_table};
+use crate::{RecordingError, RecordingInfo, Result, layout};
+
+/// The PNG end chunk: length 0, "IEND", CRC. A file that does not end with it was cut short.
+const PNG_END: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82];
+
+/// An open recording: manifest and tables are parsed and checked at open; images are decoded
+/// (and checked) when a frame is read.
+#[derive(Debug)]
+pub struct RecordingReader {
+    dir: PathBuf,
+    manifest: Manifest,
+    info: RecordingInfo,
+    poses: PoseTrack,
+    frames: Vec<FrameRow>,
+    partial_tail: bool,
+}
+
+impl RecordingReader {
+    /// Opens a finished recording. Refuses an unfinished one, a manifest of another version,
+    /// malformed or truncated tables, counts that disagree with the manifest, non-increasing time
+    /// stamps, and missing images.
+    pub fn open(dir: impl Into<PathBuf>) -> Result<Self> {
+        Self::open_with(dir.into(), false)
+    }
+
+    /// Opens a recording whose writer did not finish (crashed or still running): its complete
+    /// rows, dropping at most a partial last line per table.
+    pub fn open_unfinished(dir: impl Into<PathBuf>) -> Result<Self> {
+        Self::open_with(dir.into(), true)
+    }
+
+    fn open_with(dir: PathBuf, unfinished_ok: bool) -> Result<Self> {
+        let manifest_path = dir.join(layout::MANIFEST);
+        let text = std::fs::read_to_string(&manifest_path).map_err(io(&manifest_path))?;
+        let manifest = Manifest::parse(&text, &manifest_path)?;
+        if !manifest.complete && !unfinished_ok {
+            return Err(RecordingError::Unfinished { path: manifest_path });
+        }
+        let info = manifest.info(&manifest_path)?;
+        let allow_partial = !manifest.complete;
+        let poses_path = dir.join(layout::POSES);
+        let frames_path = dir.join(layout::FRAMES);
+        let pose_table = read_table(&poses_path, layout::POSES_HEADER, allow_partial)?;
+        let frame_table = read_table(&frames_path, layout::FRAMES_HEADER, allow_partial)?;
+        let poses = parse_poses(&poses_path, &pose_table)?;
+        let frames = parse_frames(&frames_path, &frame_table)?;
+        if manifest.complete {
+            for (path, field, stated, found) in [
+                (&poses_path, "pose_count", manifest.pose_count, poses.len()),
+                (&frames_path, "frame_count", manifest.frame_count, frames.len()),
+            ] {
+                if stated != Some(found as u64) {
+                    return Err(RecordingError::Table {
+                        path: path.clone(),
+                        line: found + 1,
+                        reason: format!(
+                            "{found} rows, but the manifest's `{field}` is {}: the table is truncated or was edited",
+                            stated.map_or("null".into(), |n| n.to_string())
+                        ),
+                    });
+                }
+            }
+        }
+        for row in &frames {
+            for name in layout::frame_files(row.index) {
+                let path = dir.join(&name);
+                let len = std::fs::metadata(&path).map_err(|e| RecordingError::Image {
+                    path: path.clone(),
+                    reason: format!("listed in {} but unreadable: {e}", layout::FRAMES),
+                })?;
+                if len.len() < PNG_END.len() as u64 {
+                    return Err(RecordingError::Image {
+                        path,
+                        reason: format!("{} bytes: truncated", len.len()),
+                    });
+                }
+            }
+        }
+        let poses = PoseTrack::new(poses).map_err(|e| RecordingError::Table {
+            path: poses_path,
+            line: 0,
+            reason: e.to_string(),
+        })?;
+        Ok(Self {
+            dir,
+            manifest,
+            info,
+            poses,
+            frames,
+            partial_tail: pose_table.partial_tail || frame_table.partial_tail,
+        })
+    }
+
+    /// The manifest as stored.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// The recording's info (camera, mounts, rates, source).
+    pub fn info(&self) -> &RecordingInfo {
+        &self.info
+    }
+
+    /// The camera intrinsics.
+    pub fn intrinsics(&self) -> &PinholeIntrinsics {
+        &self.info.intrinsics
+    }
+
+    /// The camera's mount on the rig.
+    pub fn camera_mount(&self) -> &CameraMount {
+        &self.info.camera_mount
+    }
+
+    /// The rig's pose track.
+    pub fn poses(&self) -> &PoseTrack {
+        &self.poses
+    }
+
+    /// The rig pose at `t`, interpolated; `None` outside the pose table's span.
+    pub fn pose_at(&self, t: f64) -> Option<Isometry3> {
+        self.poses.at(t)
+    }
+
+    /// Number of frames.
+    pub fn frame_count(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Time stamp of frame `index`.
+    pub fn frame_stamp(&self, index: usize) -> Option<f64> {
+        self.frames.get(index).map(|f| f.t)
+    }
+
+    /// Index of the last frame captured at or before `t`.
+    pub fn frame_index_at(&self, t: f64) -> Option<usize> {
+        self.frames.partition_point(|f| f.t <= t).checked_sub(1)
+    }
+
+    /// Whether a partial last row was dropped (unfinished recordings only).
+    pub fn had_partial_tail(&self) -> bool {
+        self.partial_tail
+    }
+
+    /// The recording's directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Decodes frame `index`, refusing truncated or corrupt images, images whose size or pixel
+    /// type disagrees with the manifest, and semantic values that are not class indices.
+    pub fn frame(&self, index: usize) -> Result<RgbdFrame> {
+        let row = self.frames.get(index).ok_or_else(|| RecordingError::InvalidInput {
+            path: self.dir.clone(),
+            reason: format!("frame {index} out of range (the recording has {})", self.frames.len()),
+        })?;
+        let k = self.info.intrinsics;
+        let [rgb_name, depth_name, semantic_name] = layout::frame_files(row.index);
+        let rgb = match self.decode(&rgb_name)? {
+            (image::DynamicImage::ImageRgb8(img), _) => img.pixels().map(|p| p.0).collect(),
+            (_, path) => return Err(wrong_type(path, "8-bit RGB")),
+        };
+        let depth = match self.decode(&depth_name)? {
+            (image::DynamicImage::ImageLuma16(img), _) => {
+                img.as_raw().iter().map(|mm| f32::from(*mm) / 1000.0).collect()
+            }
+            (_, path) => return Err(wrong_type(path, "16-bit grey (millimetres)")),
+        };
+        let semantic: Vec<u8> = match self.decode(&semantic_name)? {
+            (image::DynamicImage::ImageLuma8(img), path) => {
+                let raw = img.into_raw();
+                if let Some((i, c)) =
+                    raw.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
+                {
+                    return Err(RecordingError::Image {
+                        path,
+                        reason: format!("pixel {i} has class {c}; classes are 0..{}", SemanticClass::COUNT),
+                    });
+                }
+                raw
+            }
+            (_, path) => return Err(wrong_type(path, "8-bit grey (class index)")),
+        };
+        RgbdFrame::new(row.t, k, rgb, depth, semantic)
+            .map_err(|e| RecordingError::Image { path: self.dir.join(rgb_name), reason: e.to_string() })
+    }
+
+    fn decode(&self, name: &str) -> Result<(image::DynamicImage, PathBuf)> {
+        let path = self.dir.join(name);
+        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        if !bytes.ends_with(&PNG_END) {
+            return Err(RecordingError::Image {
+                path,
+                reason: format!("{} bytes and no PNG end chunk: truncated", bytes.len()),
+            });
+        }
+        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+            .map_err(|e| RecordingError::Image { path: path.clone(), reason: format!("corrupt PNG: {e}") })?;
+        let k = &self.info.intrinsics;
+        if (img.width(), img.height()) != (k.width, k.height) {
+            return Err(RecordingError::Image {
+                path,
+                reason: format!(
+                    "{}x{} pixels, the manifest says {}x{}",
+                    img.width(),
+                    img.height(),
+                    k.width,
+                    k.height
+                ),
+            });
+        }
+        Ok((img, path))
+    }
+
+    /// Decodes every frame, so a damaged image anywhere is found now rather than mid-training.
+    pub fn verify(&self) -> Result<()> {
+        (0..self.frames.len()).try_for_each(|i| self.frame(i).map(drop))
+    }
+}
+
+fn wrong_type(path: PathBuf, expected: &str) -> RecordingError {
+    RecordingError::Image { path, reason: format!("wrong pixel type, expected {expected}") }
+}

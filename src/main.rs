@@ -4,7 +4,11 @@
 //! touches the filesystem on the user's behalf. Each subcommand lives in its own module under
 //! `commands/`, with its clap arguments beside its code.
 
+// Printing results is this binary's job.
+#![allow(clippy::print_stdout)]
+
 mod commands;
+mod figures;
 
 use clap::Parser as _;
 

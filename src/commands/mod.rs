@@ -1,6 +1,10 @@
 //! Subcommands. To add one: a module here with an `Args` struct (clap) and a `run(args)`, a
 //! variant in [`Command`], and its arm in [`Cli::run`].
 
+mod bench;
+mod recording;
+mod vm;
+
 /// EgoNav: learned humanoid navigation from human data, and the bench that tests it.
 #[derive(Debug, clap::Parser)]
 #[command(name = "egonav", version, about, long_about = None, propagate_version = true)]
@@ -10,11 +14,24 @@ pub struct Cli {
 }
 
 #[derive(Debug, clap::Subcommand)]
-enum Command {}
+enum Command {
+    /// Write, inspect and check recordings (the on-disk format of a walk with a chest rig).
+    #[command(subcommand)]
+    Recording(recording::Command),
+    /// Build the 360° visual memory of a recording at one instant and write it as a PNG.
+    Vm(vm::Args),
+    /// Benchmarks that print their figures.
+    #[command(subcommand)]
+    Bench(bench::Command),
+}
 
 impl Cli {
     /// Runs the chosen subcommand.
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {}
+        match self.command {
+            Command::Recording(cmd) => recording::run(cmd),
+            Command::Vm(args) => vm::run(args),
+            Command::Bench(cmd) => bench::run(cmd),
+        }
     }
 }

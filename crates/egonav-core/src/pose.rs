@@ -21,15 +21,15 @@ pub struct PoseTrack {
 impl PoseTrack {
     /// Builds a track, refusing non-finite or non-increasing time stamps.
     pub fn new(poses: Vec<StampedPose>) -> Result<Self> {
+        if let Some(p) = poses.iter().find(|p| !p.t.is_finite()) {
+            return Err(CoreError::InvalidValue { what: "pose time stamp", value: p.t.to_string() });
+        }
         for (i, pair) in poses.windows(2).enumerate() {
             if let [a, b] = pair
-                && !(b.t > a.t)
+                && b.t <= a.t
             {
                 return Err(CoreError::NonMonotonicTime { index: i + 1, t: b.t, previous: a.t });
             }
-        }
-        if let Some(p) = poses.iter().find(|p| !p.t.is_finite()) {
-            return Err(CoreError::InvalidValue { what: "pose time stamp", value: p.t.to_string() });
         }
         Ok(Self { poses })
     }

@@ -38,7 +38,7 @@ pub struct Trajectory {
 impl Trajectory {
     /// Wraps a row-major `[steps, 9]` buffer.
     pub fn from_tensor(data: Vec<Real>) -> Result<Self> {
-        if data.len() % STEP_WIDTH != 0 {
+        if !data.len().is_multiple_of(STEP_WIDTH) {
             return Err(CoreError::TrajectoryShape { len: data.len() });
         }
         Ok(Self { data })
@@ -110,7 +110,10 @@ mod tests {
                 rng.random_range(-1.0..1.0),
             );
             let Some(axis) = nalgebra::Unit::try_new(axis, 1e-3) else { continue };
-            let q = UnitQuaternion::from_axis_angle(&axis, rng.random_range(-3.14..3.14));
+            let q = UnitQuaternion::from_axis_angle(
+                &axis,
+                rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+            );
             let back = rotation_from_ortho6d(&ortho6d_from_rotation(&q)).unwrap();
             assert!(q.angle_to(&back) < 1e-3, "{q:?} vs {back:?}");
         }

@@ -124,7 +124,7 @@ pub(crate) fn parse_poses(path: &Path, table: &TableText) -> Result<Vec<StampedP
             });
         }
         if let Some(prev) = poses.last()
-            && !(t > prev.t)
+            && t <= prev.t
         {
             return Err(RecordingError::NonMonotonic {
                 path: path.to_owned(),
@@ -164,7 +164,7 @@ pub(crate) fn parse_frames(path: &Path, table: &TableText) -> Result<Vec<FrameRo
         let t: f64 = number(path, *line, "t", f[1])?;
         finite(path, *line, "t", t)?;
         if let Some(prev) = frames.last()
-            && !(t > prev.t)
+            && t <= prev.t
         {
             return Err(RecordingError::NonMonotonic {
                 path: path.to_owned(),

@@ -189,7 +189,7 @@ impl RecordingWriter {
             });
         }
         if let Some(previous) = self.last_pose_t
-            && !(pose.t > previous)
+            && pose.t <= previous
         {
             return Err(RecordingError::NonMonotonic {
                 path: self.dir.join(layout::POSES),
@@ -219,7 +219,7 @@ impl RecordingWriter {
             });
         }
         if let Some(previous) = self.last_frame_t
-            && !(frame.stamp() > previous)
+            && frame.stamp() <= previous
         {
             return Err(RecordingError::NonMonotonic {
                 path: frames_path,

@@ -1,5 +1,8 @@
 //! Write, read, compare; and every refusal the reader promises.
 
+// Test helpers outside #[test] functions unwrap too: a failure is a test failure.
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 
 use egonav_core::math::{Isometry3, Translation3, UnitQuaternion, Vector3};

@@ -27,6 +27,26 @@ pub enum KeyframePolicy {
     },
 }
 
+impl KeyframePolicy {
+    /// Whether a frame at `stamp` seen from `world_from_rig` is a keyframe, given the last
+    /// keyframe's stamp and pose (`None`: there is none yet). Needs no pixels, so a reader can
+    /// decide before decoding.
+    pub fn selects(&self, last: Option<(f64, &Isometry3)>, stamp: f64, world_from_rig: &Isometry3) -> bool {
+        let Some((last_stamp, last_pose)) = last else { return true };
+        match *self {
+            Self::EveryFrame => true,
+            Self::Interval { seconds } => stamp - last_stamp >= seconds,
+            Self::Travel { metres, radians } => {
+                let moved = (Point3::from(world_from_rig.translation.vector)
+                    - Point3::from(last_pose.translation.vector))
+                .norm();
+                let turned = last_pose.rotation.angle_to(&world_from_rig.rotation);
+                moved >= metres || turned >= radians
+            }
+        }
+    }
+}
+
 impl Default for KeyframePolicy {
     /// Every frame, as the paper's rolling buffer.
     fn default() -> Self {
@@ -172,19 +192,10 @@ impl FrameBuffer {
         self.frames.push_back(prepared);
     }
 
-    fn is_keyframe(&self, stamp: f64, world_from_rig: &Isometry3) -> bool {
-        let Some(last) = self.frames.back() else { return true };
-        match self.policy {
-            KeyframePolicy::EveryFrame => true,
-            KeyframePolicy::Interval { seconds } => stamp - last.stamp >= seconds,
-            KeyframePolicy::Travel { metres, radians } => {
-                let moved = (Point3::from(world_from_rig.translation.vector)
-                    - Point3::from(last.world_from_rig.translation.vector))
-                .norm();
-                let turned = last.world_from_rig.rotation.angle_to(&world_from_rig.rotation);
-                moved >= metres || turned >= radians
-            }
-        }
+    /// Whether a frame at `stamp` seen from `world_from_rig` would become a keyframe.
+    pub fn is_keyframe(&self, stamp: f64, world_from_rig: &Isometry3) -> bool {
+        let last = self.frames.back().map(|f| (f.stamp, &f.world_from_rig));
+        self.policy.selects(last, stamp, world_from_rig)
     }
 
     /// Forgets every keyframe (after a relocalisation, say).

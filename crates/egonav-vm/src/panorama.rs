@@ -103,19 +103,28 @@ fn atan2_deg(num: f32, den: f32) -> f32 {
     let a = if hi > 0.0 { lo / hi } else { 0.0 };
     let s = a * a;
     // Abramowitz & Stegun 4.4.49: atan(a) on [0, 1], |error| ≤ 2e-8.
+    // Plain multiply-adds: `mul_add` is a (slow) libm call on targets without FMA.
     let p = -0.004_054_058_f32;
-    let p = p.mul_add(s, 0.021_861_229);
-    let p = p.mul_add(s, -0.055_909_886);
-    let p = p.mul_add(s, 0.096_420_044);
-    let p = p.mul_add(s, -0.139_085_33);
-    let p = p.mul_add(s, 0.199_465_36);
-    let p = p.mul_add(s, -0.333_298_56);
-    let p = p.mul_add(s, 0.999_999_33);
+    let p = p * s + 0.021_861_23;
+    let p = p * s - 0.055_909_886;
+    let p = p * s + 0.096_420_04;
+    let p = p * s - 0.139_085_33;
+    let p = p * s + 0.199_465_36;
+    let p = p * s - 0.333_298_56;
+    let p = p * s + 0.999_999_33;
     let r = p * a;
     let r = if an > ad { std::f32::consts::FRAC_PI_2 - r } else { r };
     let r = if den < 0.0 { std::f32::consts::PI - r } else { r };
     let r = if num < 0.0 { -r } else { r };
     r.to_degrees()
+}
+
+/// ⌊x⌋ for |x| < 2³¹, branch-free: `f32::floor` is a libm call on x86-64 without SSE4.1 and
+/// would stop the loop from vectorising.
+#[inline(always)]
+fn floor_i32(x: f32) -> i32 {
+    let t = x as i32;
+    if (t as f32) > x { t - 1 } else { t }
 }
 
 /// The visual memory: a 5 × 180 × 360 channels-first `f32` panorama, the layout the VM encoder
@@ -288,10 +297,10 @@ fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_ran
             let r2 = h2 + z * z;
             let azimuth = atan2_deg(x, y);
             let elevation = atan2_deg(z, h2.sqrt());
-            let col = (azimuth + 90.0).floor() as i32;
+            let col = floor_i32(azimuth + 90.0);
             let col = if col < 0 { col + COLS as i32 } else { col };
             let col = if col >= COLS as i32 { col - COLS as i32 } else { col };
-            let row = ((-elevation).floor() as i32 + 90).clamp(0, ROWS as i32 - 1);
+            let row = (floor_i32(-elevation) + 90).clamp(0, ROWS as i32 - 1);
             let slot = (row * COLS as i32 + col) as u32;
             let keep = r2 > 0.0 && r2 <= max_range2;
             slots[k] = if keep { slot } else { PIXELS as u32 };

@@ -132,3 +132,47 @@ impl BoxRoom {
         self.cast(origin, dir).map(|h| h.t * dir.norm())
     }
 }
+
+impl BoxRoom {
+    /// The demo room: 10 × 8 × 3 m with a cabinet, a door panel on the far wall, a person-sized
+    /// movable box and a low obstacle, so every channel of the VM has something to show.
+    pub fn demo() -> Self {
+        let solid = |min: [f32; 3], max: [f32; 3], class, color| SolidBox {
+            min: Point3::from(min),
+            max: Point3::from(max),
+            class,
+            color,
+        };
+        Self::new(10.0, 8.0, 3.0)
+            .with_box(solid([4.2, 3.4, 0.0], [5.8, 4.6, 1.1], SemanticClass::Obstacle, [140, 90, 40]))
+            .with_box(solid([9.9, 3.5, 0.0], [10.0, 4.5, 2.1], SemanticClass::Door, [90, 50, 20]))
+            .with_box(solid([1.6, 1.2, 0.0], [2.0, 1.6, 1.75], SemanticClass::Movable, [240, 180, 60]))
+            .with_box(solid([7.5, 6.4, 0.0], [8.6, 7.2, 0.5], SemanticClass::Obstacle, [80, 80, 160]))
+    }
+}
+
+/// The rig's pose at time `t` on the demo walk: a 2.8 m-radius circle round the room's centre,
+/// counter-clockwise at 1.1 m/s, heading along the path, with a chest bob (2 cm at step
+/// frequency 1.8 Hz) and sway (2° roll at stride frequency, 1.5° pitch). A simplified walker,
+/// named as such: the bench's human-like walker replaces it.
+pub fn demo_walk(t: f64) -> Isometry3 {
+    use std::f64::consts::TAU;
+    let (speed, radius, step_hz) = (1.1, 2.8, 1.8);
+    let angle = -std::f64::consts::FRAC_PI_2 + speed * t / radius;
+    let x = 5.0 + radius * angle.cos();
+    let y = 4.0 + radius * angle.sin();
+    let z = 1.3 + 0.02 * (TAU * step_hz * t).sin();
+    let yaw = angle + std::f64::consts::FRAC_PI_2;
+    let roll = 2f64.to_radians() * (TAU * step_hz / 2.0 * t).sin();
+    let pitch = 1.5f64.to_radians() * (TAU * step_hz * t).cos();
+    Isometry3::from_parts(
+        egonav_core::math::Translation3::new(x as f32, y as f32, z as f32),
+        egonav_core::math::yaw_rotation(yaw as f32)
+            * egonav_core::math::UnitQuaternion::from_euler_angles(roll as f32, pitch as f32, 0.0),
+    )
+}
+
+/// The chest camera of the demo rig: 8 cm ahead of the rig origin, pitched 15° down.
+pub fn demo_mount() -> CameraMount {
+    CameraMount::forward_looking(Vector3::new(0.08, 0.0, 0.0), 15f32.to_radians())
+}

@@ -1,5 +1,8 @@
 //! The visual memory against scenes whose panorama can be computed by hand.
 
+// Test helpers outside #[test] functions unwrap too: a failure is a test failure.
+#![allow(clippy::unwrap_used)]
+
 use egonav_core::math::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, yaw_rotation};
 use egonav_core::{CameraMount, PinholeIntrinsics, SemanticClass};
 use egonav_vm::panorama::{COLS, ROWS, pixel_direction};

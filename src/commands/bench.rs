@@ -1,0 +1,166 @@
+//! `egonav bench …`: benchmarks that print their figures (never thresholds in tests).
+
+use std::time::Instant;
+
+use egonav_core::PinholeIntrinsics;
+use egonav_vm::synthetic::{BoxRoom, demo_mount, demo_walk};
+use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, PreparedFrame, VisualMemory, VmConfig};
+
+use super::vm::Resolution;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// VM build time: 32 keyframes of the demo room reprojected and rasterised into the
+    /// 180×360×5 panorama, at 424×240 and 848×480, on one thread and on all cores; plus the
+    /// per-frame cost of depth cleaning and lifting as frames arrive.
+    Vm(VmArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct VmArgs {
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Timed VM builds per case.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(1..))]
+    iterations: u32,
+    /// The headline case's resolution.
+    #[arg(long, default_value = "424x240")]
+    resolution: Resolution,
+    /// The headline case's thread count (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn run(cmd: Command) -> anyhow::Result<()> {
+    match cmd {
+        Command::Vm(args) => vm(args),
+    }
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+struct VmCase {
+    width: u32,
+    height: u32,
+    threads: usize,
+    frames: usize,
+    points: usize,
+    iterations: u32,
+    median_ms: f64,
+    p90_ms: f64,
+    min_ms: f64,
+    /// Depth cleaning (Canny) and lifting of one frame into the buffer, median over the frames.
+    prepare_median_ms_per_frame: f64,
+}
+
+#[derive(Debug, serde::Serialize)]
+struct VmReport {
+    bench: &'static str,
+    #[serde(flatten)]
+    headline: VmCase,
+    cores: usize,
+    cases: Vec<VmCase>,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn time_case(res: Resolution, threads: usize, iterations: u32) -> anyhow::Result<VmCase> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    pool.install(|| {
+        let room = BoxRoom::demo();
+        let k = PinholeIntrinsics::d455(res.width, res.height);
+        let mount = demo_mount();
+        let cleaning = DepthCleaning::default();
+        let mut buffer = FrameBuffer::new(FrameBuffer::PAPER_CAPACITY, KeyframePolicy::EveryFrame, cleaning)?;
+        let mut prepare_ms = Vec::new();
+        for i in 0..FrameBuffer::PAPER_CAPACITY {
+            let t = i as f64 * 0.05;
+            let pose = demo_walk(t);
+            let frame = room.render(t, &k, &mount, &pose)?;
+            let start = Instant::now();
+            let prepared = PreparedFrame::new(&frame, &pose, &mount, &cleaning)?;
+            prepare_ms.push(start.elapsed().as_secs_f64() * 1e3);
+            buffer.push_prepared(prepared);
+        }
+        let present = demo_walk((FrameBuffer::PAPER_CAPACITY - 1) as f64 * 0.05);
+        let config = VmConfig::default();
+        let mut vm = VisualMemory::build(&buffer, &present, &config)?; // warm-up
+        let mut ms = Vec::with_capacity(iterations as usize);
+        for _ in 0..iterations {
+            let start = Instant::now();
+            vm.rebuild(&buffer, &present, &config)?;
+            ms.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+        std::hint::black_box(&vm);
+        ms.sort_by(f64::total_cmp);
+        prepare_ms.sort_by(f64::total_cmp);
+        Ok(VmCase {
+            width: res.width,
+            height: res.height,
+            threads,
+            frames: buffer.len(),
+            points: buffer.point_count(),
+            iterations,
+            median_ms: percentile(&ms, 0.5),
+            p90_ms: percentile(&ms, 0.9),
+            min_ms: ms[0],
+            prepare_median_ms_per_frame: percentile(&prepare_ms, 0.5),
+        })
+    })
+}
+
+fn vm(args: VmArgs) -> anyhow::Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let headline_threads = args.threads.unwrap_or(cores).max(1);
+    let mut cases = Vec::new();
+    for res in
+        [Resolution { width: 424, height: 240 }, Resolution { width: 848, height: 480 }, args.resolution]
+    {
+        for threads in [1, cores, headline_threads] {
+            let seen = cases
+                .iter()
+                .any(|c: &VmCase| (c.width, c.height, c.threads) == (res.width, res.height, threads));
+            if !seen {
+                cases.push(time_case(res, threads, args.iterations)?);
+            }
+        }
+    }
+    let headline = cases
+        .iter()
+        .find(|c| {
+            (c.width, c.height, c.threads)
+                == (args.resolution.width, args.resolution.height, headline_threads)
+        })
+        .cloned()
+        .ok_or_else(|| anyhow::anyhow!("headline case missing"))?;
+    let report = VmReport { bench: "vm", headline, cores, cases };
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "VM build, {} keyframes of the demo room ({} cores on this machine)",
+            FrameBuffer::PAPER_CAPACITY,
+            cores
+        );
+        println!(
+            "{:>9} {:>7} {:>9} {:>10} {:>8} {:>8} {:>14}",
+            "size", "threads", "points", "median ms", "p90 ms", "min ms", "prepare ms/f"
+        );
+        for c in &report.cases {
+            println!(
+                "{:>9} {:>7} {:>9} {:>10.2} {:>8.2} {:>8.2} {:>14.2}",
+                format!("{}x{}", c.width, c.height),
+                c.threads,
+                c.points,
+                c.median_ms,
+                c.p90_ms,
+                c.min_ms,
+                c.prepare_median_ms_per_frame
+            );
+        }
+    }
+    Ok(())
+}

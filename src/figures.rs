@@ -1,0 +1,161 @@
+//! PNG figures drawn with the `image` crate and an 8×8 bitmap font (no system fonts needed):
+//! for now the VM panels; the plots of later issues join them in `egonav-viz`.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use egonav_core::SemanticClass;
+use egonav_vm::VisualMemory;
+use egonav_vm::panorama::{COLS, ROWS};
+use image::{Rgb, RgbImage};
+
+/// Colour of each semantic class in every figure (index order).
+pub const CLASS_PALETTE: [[u8; 3]; SemanticClass::COUNT] = [
+    [128, 64, 128],  // ground
+    [250, 170, 30],  // stair
+    [0, 170, 255],   // door
+    [150, 150, 150], // wall
+    [220, 20, 60],   // obstacle
+    [0, 210, 0],     // movable
+    [160, 110, 50],  // rough ground
+    [255, 255, 255], // unlabeled
+];
+
+/// Google's Turbo colour map (polynomial fit), `x` in [0, 1].
+pub fn turbo(x: f32) -> [u8; 3] {
+    let x = x.clamp(0.0, 1.0);
+    let poly = |c: [f32; 6]| c.iter().rev().fold(0.0, |acc, k| acc * x + k);
+    let r = poly([0.135_721_38, 4.615_392_6, -42.660_324, 132.131_08, -152.942_39, 59.286_38]);
+    let g = poly([0.091_402_61, 2.194_188_4, 4.842_966_6, -14.185_033, 4.277_298_6, 2.829_566]);
+    let b = poly([0.106_673_3, 12.641_946, -60.582_05, 110.362_77, -89.903_11, 27.348_25]);
+    [r, g, b].map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8)
+}
+
+const BACKGROUND: Rgb<u8> = Rgb([24, 24, 28]);
+const INK: Rgb<u8> = Rgb([235, 235, 235]);
+const MARGIN: u32 = 10;
+const TITLE: u32 = 14;
+
+/// Draws `text` with the 8×8 font at (`x`, `y`), `scale` pixels per font pixel.
+pub fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, color: Rgb<u8>) {
+    for (i, ch) in text.chars().enumerate() {
+        let glyph = font8x8::legacy::BASIC_LEGACY.get(ch as usize).copied().unwrap_or([0; 8]);
+        for (gy, bits) in glyph.iter().enumerate() {
+            for gx in 0..8 {
+                if bits & (1 << gx) == 0 {
+                    continue;
+                }
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        let px = x + (i as u32 * 8 + gx) * scale + dx;
+                        let py = y + gy as u32 * scale + dy;
+                        if px < img.width() && py < img.height() {
+                            img.put_pixel(px, py, color);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn fill_rect(img: &mut RgbImage, x: u32, y: u32, w: u32, h: u32, color: Rgb<u8>) {
+    for py in y..(y + h).min(img.height()) {
+        for px in x..(x + w).min(img.width()) {
+            img.put_pixel(px, py, color);
+        }
+    }
+}
+
+/// The colour of panorama pixel (row, column) in one panel.
+type PixelColor<'a> = dyn Fn(usize, usize) -> [u8; 3] + 'a;
+
+/// The VM as one image: three panels (RGB; range colour-mapped 0–10 m; semantic classes), each
+/// 360×180 scaled by `scale`, with bearing labels (behind / left / forward / right) above each
+/// panel, black where nothing was observed, and a legend for the range colours and the classes.
+pub fn vm_png(vm: &VisualMemory, scale: u32) -> RgbImage {
+    let (pw, ph) = (COLS as u32 * scale, ROWS as u32 * scale);
+    let legend_h = 16 + 2 * 14 + 8;
+    let width = pw + 2 * MARGIN;
+    let height = MARGIN + 3 * (TITLE + 10 + ph + MARGIN) + legend_h;
+    let mut img = RgbImage::from_pixel(width, height, BACKGROUND);
+    let panels: [(&str, &PixelColor<'_>); 3] = [
+        ("RGB", &|r, c| vm.rgb(r, c).map(|v| (v * 255.0).round() as u8)),
+        ("range, 0-10 m", &|r, c| turbo(vm.range(r, c) / 10.0)),
+        ("semantic class", &|r, c| CLASS_PALETTE[usize::from(vm.class(r, c)).min(SemanticClass::COUNT - 1)]),
+    ];
+    let mut y = MARGIN;
+    for (title, color_of) in panels {
+        draw_text(&mut img, MARGIN, y, title, 1, INK);
+        y += TITLE;
+        for (col, label) in [(0, "B"), (90, "L"), (180, "F"), (270, "R"), (359, "B")] {
+            let x = MARGIN + col * scale + scale / 2;
+            draw_text(&mut img, x.saturating_sub(4).min(MARGIN + pw - 8), y, label, 1, INK);
+        }
+        y += 10;
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let c = if vm.observed(row, col) { color_of(row, col) } else { [0, 0, 0] };
+                fill_rect(
+                    &mut img,
+                    MARGIN + col as u32 * scale,
+                    y + row as u32 * scale,
+                    scale,
+                    scale,
+                    Rgb(c),
+                );
+            }
+        }
+        y += ph + MARGIN;
+    }
+    // Legend: range colour bar with ticks, then the classes in two rows.
+    let bar_w = pw / 2;
+    for x in 0..bar_w {
+        fill_rect(&mut img, MARGIN + x, y, 1, 8, Rgb(turbo(x as f32 / bar_w as f32)));
+    }
+    for m in [0, 5, 10] {
+        let x = MARGIN + bar_w * m / 10;
+        draw_text(&mut img, x.saturating_sub(4), y + 9, &format!("{m}"), 1, INK);
+    }
+    draw_text(&mut img, MARGIN + bar_w + 12, y, "range (m); black: unobserved", 1, INK);
+    y += 22;
+    let slot = pw / 4;
+    for (i, class) in SemanticClass::ALL.iter().enumerate() {
+        let (x, yy) = (MARGIN + (i as u32 % 4) * slot, y + (i as u32 / 4) * 14);
+        fill_rect(&mut img, x, yy, 10, 10, Rgb(CLASS_PALETTE[i]));
+        draw_text(&mut img, x + 14, yy + 1, class.name(), 1, INK);
+    }
+    img
+}
+
+/// Saves a PNG atomically (temp file, then rename), so a reader never sees half an image.
+pub fn save_png_atomic(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .with_context(|| format!("encoding {}", path.display()))?;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", Path::new(&tmp).display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn turbo_runs_from_blue_to_red() {
+        let [r0, _, b0] = turbo(0.15);
+        let [r1, _, b1] = turbo(0.9);
+        assert!(b0 > r0 && r1 > b1);
+        assert_eq!(turbo(-1.0), turbo(0.0));
+    }
+
+    #[test]
+    fn vm_png_has_the_documented_size() {
+        let img = vm_png(&VisualMemory::new(), 2);
+        assert_eq!(img.width(), 720 + 20);
+        assert!(img.height() > 3 * 360);
+    }
+}

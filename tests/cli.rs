@@ -1,0 +1,92 @@
+//! The `egonav` binary, run as a user runs it.
+
+// Test helpers outside #[test] functions unwrap too: a failure is a test failure.
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn egonav(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_egonav")).args(args).output().expect("egonav runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = egonav(args);
+    assert!(out.status.success(), "egonav {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = egonav(args);
+    assert!(!out.status.success(), "egonav {args:?} should fail");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for args in [
+        &["--help"][..],
+        &["recording", "--help"],
+        &["recording", "demo", "--help"],
+        &["recording", "info", "--help"],
+        &["recording", "verify", "--help"],
+        &["vm", "--help"],
+        &["bench", "--help"],
+        &["bench", "vm", "--help"],
+    ] {
+        let text = ok(args);
+        assert!(text.contains("Usage:"), "{args:?}: {text}");
+    }
+}
+
+#[test]
+fn demo_recording_to_vm_png() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("walk");
+    let rec_s = rec.to_str().unwrap();
+    ok(&["recording", "demo", "--out", rec_s, "--seconds", "2"]);
+    let info: serde_json::Value = serde_json::from_str(&ok(&["recording", "info", rec_s, "--json"])).unwrap();
+    assert_eq!(info["frames"], 41);
+    assert_eq!(info["poses"], 41);
+    assert_eq!(info["complete"], true);
+    assert!(ok(&["recording", "verify", rec_s]).starts_with("ok: 41 frames"));
+
+    let png = tmp.path().join("vm.png");
+    ok(&["vm", "--recording", rec_s, "--at", "1.6", "--out", png.to_str().unwrap(), "--scale", "1"]);
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.width(), 360 + 20, "one 360-column panel wide plus margins");
+    // Forward, 10° below the horizon, the range panel shows something (unobserved is black): the
+    // panel starts at y = 248 with --scale 1 (margins and titles of figures::vm_png).
+    assert_ne!(img.get_pixel(10 + 180, 248 + 100).0, [0, 0, 0]);
+    assert!(!Path::new(&format!("{}.tmp", png.display())).exists());
+
+    // Refusals name what is wrong.
+    let e = fails(&["vm", "--recording", rec_s, "--at", "99", "--out", png.to_str().unwrap()]);
+    assert!(e.contains("--at 99") && e.contains("outside"), "{e}");
+    let e = fails(&["vm", "--recording", rec_s, "--at", "1", "--out", "x.png", "--keyframes", "sometimes"]);
+    assert!(e.contains("sometimes"), "{e}");
+    let e = fails(&["recording", "demo", "--out", rec_s]);
+    assert!(e.contains("not empty"), "{e}");
+    std::fs::remove_file(rec.join("depth/000003.png")).unwrap();
+    let e = fails(&["recording", "verify", rec_s]);
+    assert!(e.contains("depth/000003.png"), "{e}");
+}
+
+#[test]
+fn bench_vm_prints_one_json_object() {
+    let out = ok(&["bench", "vm", "--json", "--iterations", "2"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["bench"], "vm");
+    assert_eq!(
+        (v["width"].as_u64(), v["height"].as_u64(), v["frames"].as_u64()),
+        (Some(424), Some(240), Some(32))
+    );
+    assert!(v["median_ms"].as_f64().unwrap() > 0.0);
+    let cases = v["cases"].as_array().unwrap();
+    for (w, threads) in [(424, 1), (848, 1)] {
+        assert!(
+            cases.iter().any(|c| c["width"] == w && c["threads"] == threads),
+            "case {w} x {threads} threads"
+        );
+    }
+}

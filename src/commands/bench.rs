@@ -30,6 +30,9 @@ pub struct VmArgs {
     /// The headline case's thread count (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// The headline case's pixel stride (1: every pixel enters the buffer, as the paper).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=16))]
+    pixel_stride: u32,
 }
 
 pub fn run(cmd: Command) -> anyhow::Result<()> {
@@ -43,6 +46,7 @@ struct VmCase {
     width: u32,
     height: u32,
     threads: usize,
+    pixel_stride: u32,
     frames: usize,
     points: usize,
     iterations: u32,
@@ -67,13 +71,13 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn time_case(res: Resolution, threads: usize, iterations: u32) -> anyhow::Result<VmCase> {
+fn time_case(res: Resolution, threads: usize, pixel_stride: u32, iterations: u32) -> anyhow::Result<VmCase> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     pool.install(|| {
         let room = BoxRoom::demo();
         let k = PinholeIntrinsics::d455(res.width, res.height);
         let mount = demo_mount();
-        let cleaning = DepthCleaning::default();
+        let cleaning = DepthCleaning { pixel_stride, ..Default::default() };
         let mut buffer = FrameBuffer::new(FrameBuffer::PAPER_CAPACITY, KeyframePolicy::EveryFrame, cleaning)?;
         let mut prepare_ms = Vec::new();
         for i in 0..FrameBuffer::PAPER_CAPACITY {
@@ -101,6 +105,7 @@ fn time_case(res: Resolution, threads: usize, iterations: u32) -> anyhow::Result
             width: res.width,
             height: res.height,
             threads,
+            pixel_stride,
             frames: buffer.len(),
             points: buffer.point_count(),
             iterations,
@@ -115,25 +120,26 @@ fn time_case(res: Resolution, threads: usize, iterations: u32) -> anyhow::Result
 fn vm(args: VmArgs) -> anyhow::Result<()> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let headline_threads = args.threads.unwrap_or(cores).max(1);
-    let mut cases = Vec::new();
-    for res in
-        [Resolution { width: 424, height: 240 }, Resolution { width: 848, height: 480 }, args.resolution]
-    {
-        for threads in [1, cores, headline_threads] {
-            let seen = cases
-                .iter()
-                .any(|c: &VmCase| (c.width, c.height, c.threads) == (res.width, res.height, threads));
-            if !seen {
-                cases.push(time_case(res, threads, args.iterations)?);
+    let mut cases: Vec<VmCase> = Vec::new();
+    let key = |c: &VmCase| (c.width, c.height, c.threads, c.pixel_stride);
+    let mut wanted = Vec::new();
+    for res in [Resolution { width: 424, height: 240 }, Resolution { width: 848, height: 480 }] {
+        for threads in [1, cores] {
+            for stride in [1, 2] {
+                wanted.push((res, threads, stride));
             }
         }
     }
+    wanted.push((args.resolution, headline_threads, args.pixel_stride));
+    for (res, threads, stride) in wanted {
+        if !cases.iter().any(|c| key(c) == (res.width, res.height, threads, stride)) {
+            cases.push(time_case(res, threads, stride, args.iterations)?);
+        }
+    }
+    let headline_key = (args.resolution.width, args.resolution.height, headline_threads, args.pixel_stride);
     let headline = cases
         .iter()
-        .find(|c| {
-            (c.width, c.height, c.threads)
-                == (args.resolution.width, args.resolution.height, headline_threads)
-        })
+        .find(|c| key(c) == headline_key)
         .cloned()
         .ok_or_else(|| anyhow::anyhow!("headline case missing"))?;
     let report = VmReport { bench: "vm", headline, cores, cases };
@@ -146,14 +152,15 @@ fn vm(args: VmArgs) -> anyhow::Result<()> {
             cores
         );
         println!(
-            "{:>9} {:>7} {:>9} {:>10} {:>8} {:>8} {:>14}",
-            "size", "threads", "points", "median ms", "p90 ms", "min ms", "prepare ms/f"
+            "{:>9} {:>7} {:>6} {:>9} {:>10} {:>8} {:>8} {:>14}",
+            "size", "threads", "stride", "points", "median ms", "p90 ms", "min ms", "prepare ms/f"
         );
         for c in &report.cases {
             println!(
-                "{:>9} {:>7} {:>9} {:>10.2} {:>8.2} {:>8.2} {:>14.2}",
+                "{:>9} {:>7} {:>6} {:>9} {:>10.2} {:>8.2} {:>8.2} {:>14.2}",
                 format!("{}x{}", c.width, c.height),
                 c.threads,
+                c.pixel_stride,
                 c.points,
                 c.median_ms,
                 c.p90_ms,

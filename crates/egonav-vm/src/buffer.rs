@@ -85,6 +85,7 @@ impl PreparedFrame {
         if !world_from_rig.to_homogeneous().iter().all(|v| v.is_finite()) {
             return Err(VmError::NonFinite { what: "rig pose" });
         }
+        cleaning.validate()?;
         let k = frame.intrinsics();
         let depth = cleaning.clean(frame);
         let valid = depth.iter().filter(|d| **d > 0.0).count();
@@ -101,11 +102,12 @@ impl PreparedFrame {
         let t = mount.rig_from_optical.translation.vector;
         let rays_u: Vec<f32> = (0..k.width).map(|u| (u as f32 + 0.5 - k.cx) / k.fx).collect();
         let w = k.width as usize;
+        let stride = cleaning.pixel_stride.max(1) as usize;
         for (i, &d) in depth.iter().enumerate() {
-            if d <= 0.0 {
+            let (u, v) = (i % w, i / w);
+            if d <= 0.0 || u % stride != 0 || v % stride != 0 {
                 continue;
             }
-            let (u, v) = (i % w, i / w);
             let ray_v = (v as f32 + 0.5 - k.cy) / k.fy;
             let p = r * nalgebra::Vector3::new(rays_u[u] * d, ray_v * d, d) + t;
             out.x.push(p.x);

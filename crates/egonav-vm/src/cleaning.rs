@@ -2,10 +2,8 @@
 //! removes them with a Canny edge filter on the depth image and drops returns outside the sensor's
 //! trusted range.
 
-use egonav_core::RgbdFrame;
-use image::GrayImage;
-
 use crate::{Result, VmError};
+use egonav_core::RgbdFrame;
 
 /// Depth of code 1 in the log-depth image the edge detector sees, metres.
 const LOG_DEPTH_NEAR: f32 = 0.1;
@@ -33,6 +31,11 @@ pub struct DepthCleaning {
     /// Pixels within this many pixels of an edge are dropped too, since flying pixels straddle
     /// both sides of the boundary (`1`).
     pub edge_margin_px: u32,
+    /// Only every `pixel_stride`-th pixel along both image axes enters the buffer (`1`: all, as
+    /// the paper describes). 2 quarters the VM build's work at 0.4° sampling for a 424-wide
+    /// D455 stream, still finer than the panorama's 1° pixels; the edge filter always runs at
+    /// full resolution.
+    pub pixel_stride: u32,
 }
 
 impl Default for DepthCleaning {
@@ -44,6 +47,7 @@ impl Default for DepthCleaning {
             canny_low: 30.0,
             canny_high: 60.0,
             edge_margin_px: 1,
+            pixel_stride: 1,
         }
     }
 }
@@ -63,6 +67,13 @@ impl DepthCleaning {
                 field: "depth_cleaning.canny_low/canny_high",
                 value: format!("{}..{}", self.canny_low, self.canny_high),
                 reason: "need 0 <= canny_low <= canny_high",
+            });
+        }
+        if !(1..=16).contains(&self.pixel_stride) {
+            return Err(VmError::Config {
+                field: "depth_cleaning.pixel_stride",
+                value: self.pixel_stride.to_string(),
+                reason: "1 to 16",
             });
         }
         if self.edge_margin_px > 16 {
@@ -90,29 +101,21 @@ impl DepthCleaning {
     /// Pixels on or next to a Canny edge of the log-depth image.
     fn edge_mask(&self, w: u32, h: u32, depth: &[f32]) -> Vec<bool> {
         let scale = 254.0 / (LOG_DEPTH_FAR / LOG_DEPTH_NEAR).ln();
-        let codes = depth
+        let codes: Vec<f32> = depth
             .iter()
-            .map(|&d| {
-                if d <= 0.0 {
-                    0
-                } else {
-                    (1.0 + scale * (d / LOG_DEPTH_NEAR).ln()).round().clamp(1.0, 255.0) as u8
-                }
-            })
+            .map(
+                |&d| if d <= 0.0 { 0.0 } else { (1.0 + scale * (d / LOG_DEPTH_NEAR).ln()).clamp(1.0, 255.0) },
+            )
             .collect();
-        let edges = match GrayImage::from_raw(w, h, codes) {
-            Some(img) => imageproc::edges::canny(&img, self.canny_low, self.canny_high),
-            None => return vec![false; depth.len()],
-        };
         let (w, h) = (w as usize, h as usize);
+        let edges = canny(&codes, w, h, self.canny_low, self.canny_high);
         let m = self.edge_margin_px as usize;
-        let raw = edges.as_raw();
         // Separable dilation by the margin: rows, then columns.
         let mut rows = vec![false; w * h];
         for v in 0..h {
-            let line = &raw[v * w..(v + 1) * w];
+            let line = &edges[v * w..(v + 1) * w];
             for (u, out) in rows[v * w..(v + 1) * w].iter_mut().enumerate() {
-                *out = line[u.saturating_sub(m)..(u + m + 1).min(w)].iter().any(|&e| e > 0);
+                *out = line[u.saturating_sub(m)..(u + m + 1).min(w)].iter().any(|&e| e);
             }
         }
         let mut mask = vec![false; w * h];
@@ -123,6 +126,126 @@ impl DepthCleaning {
         }
         mask
     }
+}
+
+/// Canny's edge detector on an `f32` image, row-major `w` × `h`: Gaussian blur (σ = 1.4, as
+/// `imageproc`'s), Sobel gradients, non-maximum suppression along the gradient direction
+/// (quantised to 0°, 45°, 90°, 135° by comparisons, not atan2), and hysteresis (edges are pixels
+/// at or above `high`, grown through 8-connected pixels at or above `low`). Borders are clamped.
+///
+/// Written here rather than taken from `imageproc` because its generic filters cost ~850
+/// instructions per pixel (12 ms for a 424×240 frame, measured), a quarter of a core at 20 Hz;
+/// this one works on the log-depth values directly, without 8-bit rounding.
+pub fn canny(img: &[f32], w: usize, h: usize, low: f32, high: f32) -> Vec<bool> {
+    if w == 0 || h == 0 || img.len() != w * h {
+        return vec![false; img.len()];
+    }
+    const SIGMA: f32 = 1.4;
+    const RADIUS: usize = 4; // ⌈3σ⌉
+    let mut kernel = [0f32; 2 * RADIUS + 1];
+    for (i, k) in kernel.iter_mut().enumerate() {
+        let x = i as f32 - RADIUS as f32;
+        *k = (-x * x / (2.0 * SIGMA * SIGMA)).exp();
+    }
+    let sum: f32 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= sum);
+    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+
+    // Separable blur: horizontal, then vertical.
+    let mut tmp = vec![0f32; w * h];
+    for v in 0..h {
+        let row = &img[v * w..(v + 1) * w];
+        for u in 0..w {
+            let mut acc = 0.0;
+            for (i, k) in kernel.iter().enumerate() {
+                acc += k * row[clamp(u as isize + i as isize - RADIUS as isize, w)];
+            }
+            tmp[v * w + u] = acc;
+        }
+    }
+    let mut blurred = vec![0f32; w * h];
+    for v in 0..h {
+        let out = &mut blurred[v * w..(v + 1) * w];
+        for (i, k) in kernel.iter().enumerate() {
+            let src = &tmp[clamp(v as isize + i as isize - RADIUS as isize, h) * w..][..w];
+            for (o, s) in out.iter_mut().zip(src) {
+                *o += k * s;
+            }
+        }
+    }
+
+    // Sobel gradients and their magnitude.
+    let mut gx = vec![0f32; w * h];
+    let mut gy = vec![0f32; w * h];
+    let mut mag = vec![0f32; w * h];
+    for v in 0..h {
+        let (up, down) = (clamp(v as isize - 1, h) * w, clamp(v as isize + 1, h) * w);
+        let mid = v * w;
+        for u in 0..w {
+            let (l, r) = (clamp(u as isize - 1, w), clamp(u as isize + 1, w));
+            let p = |row: usize, col: usize| blurred[row + col];
+            let x = (p(up, r) + 2.0 * p(mid, r) + p(down, r)) - (p(up, l) + 2.0 * p(mid, l) + p(down, l));
+            let y = (p(down, l) + 2.0 * p(down, u) + p(down, r)) - (p(up, l) + 2.0 * p(up, u) + p(up, r));
+            gx[mid + u] = x;
+            gy[mid + u] = y;
+            mag[mid + u] = (x * x + y * y).sqrt();
+        }
+    }
+
+    // Non-maximum suppression: keep a pixel only if it is a maximum along its gradient.
+    const TAN_22_5: f32 = 0.414_213_57;
+    let mut strength = vec![0u8; w * h]; // 0 none, 1 weak, 2 strong
+    for v in 1..h.saturating_sub(1) {
+        for u in 1..w.saturating_sub(1) {
+            let i = v * w + u;
+            let m = mag[i];
+            if m < low {
+                continue;
+            }
+            let (x, y) = (gx[i], gy[i]);
+            let (ax, ay) = (x.abs(), y.abs());
+            let (a, b) = if ay <= TAN_22_5 * ax {
+                (mag[i - 1], mag[i + 1]) // horizontal gradient
+            } else if ax <= TAN_22_5 * ay {
+                (mag[i - w], mag[i + w]) // vertical gradient
+            } else if (x > 0.0) == (y > 0.0) {
+                (mag[i - w - 1], mag[i + w + 1]) // down-right diagonal
+            } else {
+                (mag[i - w + 1], mag[i + w - 1]) // down-left diagonal
+            };
+            if m >= a && m >= b {
+                strength[i] = if m >= high { 2 } else { 1 };
+            }
+        }
+    }
+
+    // Hysteresis: grow strong edges through weak ones.
+    let mut edges = vec![false; w * h];
+    let mut stack: Vec<usize> = Vec::new();
+    for start in 0..w * h {
+        if strength[start] != 2 || edges[start] {
+            continue;
+        }
+        edges[start] = true;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (u, v) = ((i % w) as isize, (i / w) as isize);
+            for dv in -1..=1 {
+                for du in -1..=1 {
+                    let (nu, nv) = (u + du, v + dv);
+                    if nu < 0 || nv < 0 || nu >= w as isize || nv >= h as isize {
+                        continue;
+                    }
+                    let n = nv as usize * w + nu as usize;
+                    if strength[n] > 0 && !edges[n] {
+                        edges[n] = true;
+                        stack.push(n);
+                    }
+                }
+            }
+        }
+    }
+    edges
 }
 
 #[cfg(test)]
@@ -204,6 +327,32 @@ mod tests {
         let kept = cleaned.iter().filter(|d| **d > 0.0).count();
         // Only the band next to the 10 m cut-off and the image border may go.
         assert!(kept as f32 > 0.97 * valid as f32, "kept {kept} of {valid}");
+    }
+
+    #[test]
+    fn canny_finds_a_thin_edge_and_applies_hysteresis() {
+        let (w, h) = (40usize, 30usize);
+        assert!(canny(&vec![50.0; w * h], w, h, 30.0, 60.0).iter().all(|e| !e), "flat: no edge");
+        // A vertical step of 100 between columns 19 and 20: one thin line of edge pixels.
+        let step: Vec<f32> = (0..w * h).map(|i| if i % w < 20 { 0.0 } else { 100.0 }).collect();
+        let edges = canny(&step, w, h, 30.0, 60.0);
+        for v in 2..h - 2 {
+            let cols: Vec<usize> = (0..w).filter(|u| edges[v * w + u]).collect();
+            assert!(cols.len() == 1 && (19..=20).contains(&cols[0]), "row {v}: {cols:?}");
+        }
+        // A step fading down the image, 100·exp(−v/8): strong (Sobel ≥ 60) in the top rows, weak
+        // (≥ 10) down to about row 24. Hysteresis keeps the weak part grown from the strong part…
+        let fading = |gain: f32| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| if i % w < 20 { 0.0 } else { gain * 100.0 * (-((i / w) as f32) / 8.0).exp() })
+                .collect()
+        };
+        let edges = canny(&fading(1.0), w, h, 10.0, 60.0);
+        assert!(edges[20 * w + 19] || edges[20 * w + 20], "weak part grown from the strong part");
+        assert!(!edges[28 * w + 19] && !edges[28 * w + 20], "below the low threshold");
+        // … and drops the same weak edge when nothing strong touches it.
+        let edges = canny(&fading(0.2), w, h, 10.0, 60.0);
+        assert!(edges.iter().all(|e| !e));
     }
 
     #[test]

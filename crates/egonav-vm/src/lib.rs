@@ -20,7 +20,7 @@
 //! controller or the bench, does no file I/O, and keeps no global state.
 
 mod buffer;
-mod cleaning;
+pub mod cleaning;
 mod cloud;
 pub mod panorama;
 pub mod synthetic;

@@ -228,7 +228,7 @@ impl VisualMemory {
             rgb[pixel] = f32::from(r) / 255.0;
             rgb[PIXELS + pixel] = f32::from(g) / 255.0;
             rgb[2 * PIXELS + pixel] = f32::from(b) / 255.0;
-            range[pixel] = f32::from_bits((key >> 32) as u32);
+            range[pixel] = f32::from_bits((key >> 32) as u32).sqrt();
             semantic[pixel] = f32::from(frame.class[point]);
         }
     }
@@ -275,15 +275,15 @@ impl VisualMemory {
     }
 }
 
-/// Reprojects one keyframe and keeps, per pixel, the smallest key: range bits (positive f32s
-/// order like their bit patterns) above the point's global index.
+/// Reprojects one keyframe and keeps, per pixel, the smallest key: the bits of the squared range
+/// (positive f32s order like their bit patterns, and r² like r) above the point's global index.
 fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_range: f32, keys: &mut [u64]) {
     const CHUNK: usize = 256;
     let r = ego_from_rig.rotation.to_rotation_matrix().into_inner();
     let t = ego_from_rig.translation.vector;
     let max_range2 = max_range * max_range;
     let mut slots = [0u32; CHUNK];
-    let mut ranges = [0f32; CHUNK];
+    let mut ranges2 = [0f32; CHUNK];
     for start in (0..frame.len()).step_by(CHUNK) {
         let end = (start + CHUNK).min(frame.len());
         let (xs, ys, zs) = (&frame.x[start..end], &frame.y[start..end], &frame.z[start..end]);
@@ -304,11 +304,11 @@ fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_ran
             let slot = (row * COLS as i32 + col) as u32;
             let keep = r2 > 0.0 && r2 <= max_range2;
             slots[k] = if keep { slot } else { PIXELS as u32 };
-            ranges[k] = r2.sqrt();
+            ranges2[k] = r2;
         }
         // Pass 2: scatter, nearest wins.
         for k in 0..end - start {
-            let key = (u64::from(ranges[k].to_bits()) << 32) | u64::from(base + (start + k) as u32);
+            let key = (u64::from(ranges2[k].to_bits()) << 32) | u64::from(base + (start + k) as u32);
             let slot = &mut keys[slots[k] as usize];
             if key < *slot {
                 *slot = key;

@@ -237,3 +237,41 @@ fn the_same_input_gives_the_same_panorama_on_any_thread_count() {
     assert_eq!(one, build(2));
     assert_eq!(one, build(5));
 }
+
+#[test]
+fn a_pixel_stride_of_two_keeps_the_panorama() {
+    let room = room().with_box(marker([6.0, 3.0], SemanticClass::Obstacle));
+    let k = PinholeIntrinsics::d455(424, 240);
+    let build = |pixel_stride| {
+        let cleaning = DepthCleaning { edge_filter: false, pixel_stride, ..Default::default() };
+        let mut buffer = FrameBuffer::new(32, KeyframePolicy::EveryFrame, cleaning).unwrap();
+        for i in 0..8 {
+            let pose = rig_pose(RIG, i as f32 * 45.0, 0.0, 0.0);
+            buffer.push(&room.render(0.0, &k, &mount(), &pose).unwrap(), &pose, &mount()).unwrap();
+        }
+        (buffer.point_count(), vm_at(&buffer, RIG, 0.0))
+    };
+    let ((all_points, all), (some_points, strided)) = (build(1), build(2));
+    assert_eq!(some_points * 4, all_points);
+    // Every pixel the full buffer sees, the strided one sees too (up to the coverage's rim), with
+    // the same class; ranges differ by where the nearest sample falls inside the 1° cell.
+    let mut both = 0;
+    let mut same_class = 0;
+    let mut rel = Vec::new();
+    for r in 0..ROWS {
+        for c in 0..COLS {
+            if all.observed(r, c) && strided.observed(r, c) {
+                both += 1;
+                same_class += usize::from(all.class(r, c) == strided.class(r, c));
+                rel.push((all.range(r, c) - strided.range(r, c)).abs() / all.range(r, c));
+            }
+        }
+    }
+    rel.sort_by(f32::total_cmp);
+    let (median, p95) = (rel[rel.len() / 2], rel[rel.len() * 95 / 100]);
+    eprintln!("both {both} of {}, same class {same_class}, median {median}, p95 {p95}", all.observed_count());
+    assert!(both as f32 > 0.99 * all.observed_count() as f32);
+    assert!(same_class as f32 > 0.995 * both as f32);
+    assert!(median < 0.002 && p95 < 0.02, "relative range differences: median {median}, p95 {p95}");
+    assert!(DepthCleaning { pixel_stride: 0, ..Default::default() }.validate().is_err());
+}

@@ -275,8 +275,16 @@ impl VisualMemory {
     }
 }
 
+/// Compiled for AVX-512 and AVX2+FMA too, picked at run time by CPU detection
+/// (`multiversion`), so the default x86-64 build keeps running everywhere.
+///
 /// Reprojects one keyframe and keeps, per pixel, the smallest key: the bits of the squared range
 /// (positive f32s order like their bit patterns, and r² like r) above the point's global index.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+    "x86_64+sse4.1"
+))]
 fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_range: f32, keys: &mut [u64]) {
     const CHUNK: usize = 256;
     let r = ego_from_rig.rotation.to_rotation_matrix().into_inner();

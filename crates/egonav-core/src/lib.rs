@@ -1,6 +1,7 @@
 //! The vocabulary every EgoNav crate shares: poses and their frames, the `[steps, 9]` trajectory
 //! tensor with its ortho6d rotation encoding, the gravity-aligned egocentric frame, pinhole cameras
-//! and their mounts, RGB-D + semantic frames, and the eight semantic classes.
+//! and their mounts, RGB-D + semantic frames, the eight semantic classes, and the velocity command
+//! the stack sends to the robot.
 //!
 //! Conventions (DESIGN.md §4), fixed here once:
 //! - metres, seconds, radians; `f32` geometry ([`math::Real`]), `f64` time stamps;
@@ -12,6 +13,7 @@
 //! the on-disk formats keep their own serializable copies (`egonav-recording`).
 
 pub mod camera;
+pub mod command;
 pub mod egocentric;
 pub mod frame;
 pub mod math;
@@ -22,6 +24,7 @@ pub mod trajectory;
 mod error;
 
 pub use self::camera::{CameraMount, PinholeIntrinsics, body_from_optical};
+pub use self::command::VelocityCommand;
 pub use self::egocentric::EgocentricFrame;
 pub use self::error::{CoreError, Result};
 pub use self::frame::RgbdFrame;

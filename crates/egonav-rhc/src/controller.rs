@@ -1,0 +1,300 @@
+//! The controller's state machine: batches in, selections and commands out.
+
+use egonav_core::math::{Isometry3, Point3};
+use egonav_core::{Trajectory, VelocityCommand};
+use egonav_vm::ObstacleIndex;
+
+use crate::{Clustering, LatencyEstimator, ParamError, Plan, PlanPoint, RhcParams, follow, kmeans};
+
+/// One batch of predicted futures.
+#[derive(Clone, Copy, Debug)]
+pub struct PredictionBatch<'a> {
+    /// Time of the observation the batch was predicted from, s.
+    pub observed_at: f64,
+    /// The egocentric frame of that observation (the candidates are expressed in it).
+    pub world_from_ego: Isometry3,
+    /// The candidates, `[100, 9]` each.
+    pub candidates: &'a [Trajectory],
+}
+
+/// Why the controller has no command: the caller commands a safe stop and logs the reason.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum StopReason {
+    /// The batch was empty.
+    #[error("the predictor returned no candidates")]
+    EmptyBatch,
+    /// A candidate held NaN or infinity: the predictor is not to be trusted for this batch.
+    #[error("candidate {candidate} of the batch is not finite")]
+    NonFinitePrediction {
+        /// Index of the first bad candidate.
+        candidate: usize,
+    },
+    /// Every candidate collides with the visual memory.
+    #[error("all {candidates} candidates collide with the visual memory")]
+    NoCollisionFreeCandidate {
+        /// How many there were.
+        candidates: usize,
+    },
+    /// No plan yet (or it was reset).
+    #[error("no plan yet")]
+    NoPlan,
+    /// The plan ended before the next batch arrived.
+    #[error("the plan ended at t = {end} s (now {now} s)")]
+    PlanExhausted {
+        /// The plan's last time stamp.
+        end: f64,
+        /// The present.
+        now: f64,
+    },
+}
+
+/// The score of one cluster.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClusterScore {
+    /// Centre at the cluster horizon, egocentric frame of the batch.
+    pub centre: [f32; 2],
+    /// Members.
+    pub size: usize,
+    /// Share of the kept candidates.
+    pub popularity: f32,
+    /// Distance of the centre to the previous intention point, m (0 without one).
+    pub momentum_penalty: f32,
+    /// popularity − momentum_weight × momentum_penalty.
+    pub score: f32,
+}
+
+/// What the controller did with a batch: everything a recording or a plot needs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Selection {
+    /// Indices (into the batch) of the collision-free candidates.
+    pub kept: Vec<usize>,
+    /// The clustering of the kept candidates (assignment in `kept` order).
+    pub clustering: Clustering,
+    /// One score per cluster.
+    pub scores: Vec<ClusterScore>,
+    /// The winning cluster.
+    pub chosen_cluster: usize,
+    /// Index into the batch of the executed candidate (the winner's medoid).
+    pub chosen_candidate: usize,
+    /// The new intention point (the winner's centre), world frame.
+    pub intention_in_world: [f32; 2],
+    /// The latency estimate after this batch, s.
+    pub latency_s: f64,
+    /// Steps of the medoid discarded as already past.
+    pub discarded_steps: usize,
+}
+
+/// The receding-horizon controller.
+#[derive(Clone, Debug)]
+pub struct RecedingHorizonController {
+    params: RhcParams,
+    latency: LatencyEstimator,
+    intention_in_world: Option<[f32; 2]>,
+    plan: Option<Plan>,
+    previous: Option<Plan>,
+    blend_start: f64,
+}
+
+impl RecedingHorizonController {
+    /// A controller with no plan and no intention yet.
+    pub fn new(params: RhcParams) -> Result<Self, ParamError> {
+        params.validate()?;
+        Ok(Self {
+            latency: LatencyEstimator::new(params.latency),
+            params,
+            intention_in_world: None,
+            plan: None,
+            previous: None,
+            blend_start: f64::NEG_INFINITY,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &RhcParams {
+        &self.params
+    }
+
+    /// The latency estimate, s.
+    pub fn latency_s(&self) -> f64 {
+        self.latency.estimate_s()
+    }
+
+    /// The current plan, if any.
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    /// Forgets the plan and the intention (after a takeover, or when the data went stale); the
+    /// latency estimate is kept.
+    pub fn reset(&mut self) {
+        self.plan = None;
+        self.previous = None;
+        self.intention_in_world = None;
+    }
+
+    /// Takes a batch that became available at `now`: filter, cluster, score, select, and replace
+    /// the plan. On a [`StopReason`] the plan is dropped, so the robot stops until a good batch.
+    pub fn on_prediction(
+        &mut self,
+        batch: &PredictionBatch<'_>,
+        index: &ObstacleIndex,
+        now: f64,
+    ) -> Result<Selection, StopReason> {
+        let result = self.select(batch, index, now);
+        if result.is_err() {
+            self.plan = None;
+            self.previous = None;
+        }
+        result
+    }
+
+    fn select(
+        &mut self,
+        batch: &PredictionBatch<'_>,
+        index: &ObstacleIndex,
+        now: f64,
+    ) -> Result<Selection, StopReason> {
+        let p = self.params;
+        if batch.candidates.is_empty() {
+            return Err(StopReason::EmptyBatch);
+        }
+        if let Some(candidate) =
+            batch.candidates.iter().position(|c| c.as_tensor().iter().any(|v| !v.is_finite()))
+        {
+            return Err(StopReason::NonFinitePrediction { candidate });
+        }
+        let latency_s = self.latency.observe(now - batch.observed_at);
+
+        let kept: Vec<usize> = (0..batch.candidates.len())
+            .filter(|&i| {
+                index.first_collision(batch.candidates[i].positions().take(p.collision_steps)).is_none()
+            })
+            .collect();
+        if kept.is_empty() {
+            return Err(StopReason::NoCollisionFreeCandidate { candidates: batch.candidates.len() });
+        }
+
+        let at_horizon: Vec<[f32; 2]> = kept
+            .iter()
+            .map(|&i| {
+                let c = &batch.candidates[i];
+                let step = p.cluster_step.min(c.steps().saturating_sub(1));
+                c.position(step).map_or([0.0, 0.0], |q| [q.x, q.y])
+            })
+            .collect();
+        let clustering = kmeans(&at_horizon, p.clusters, p.kmeans_iterations);
+        let sizes = clustering.sizes();
+        let ego_from_world = batch.world_from_ego.inverse();
+        let previous_intention = self.intention_in_world.map(|[x, y]| {
+            let q = ego_from_world * Point3::new(x, y, batch.world_from_ego.translation.z);
+            [q.x, q.y]
+        });
+        let scores: Vec<ClusterScore> = clustering
+            .centres
+            .iter()
+            .zip(&sizes)
+            .map(|(centre, &size)| {
+                let popularity = size as f32 / kept.len() as f32;
+                let momentum_penalty = previous_intention
+                    .map_or(0.0, |q| ((centre[0] - q[0]).powi(2) + (centre[1] - q[1]).powi(2)).sqrt());
+                ClusterScore {
+                    centre: *centre,
+                    size,
+                    popularity,
+                    momentum_penalty,
+                    score: popularity - p.momentum_weight * momentum_penalty,
+                }
+            })
+            .collect();
+        // Best score; ties go to the larger, then the earlier cluster.
+        let mut chosen_cluster = 0;
+        for (i, s) in scores.iter().enumerate() {
+            let best = &scores[chosen_cluster];
+            if s.score > best.score || (s.score == best.score && s.size > best.size) {
+                chosen_cluster = i;
+            }
+        }
+
+        let members: Vec<usize> = kept
+            .iter()
+            .zip(&clustering.assignment)
+            .filter(|(_, a)| **a == chosen_cluster)
+            .map(|(i, _)| *i)
+            .collect();
+        let chosen_candidate = medoid(batch.candidates, &members);
+        let centre = scores[chosen_cluster].centre;
+        let centre_in_world = batch.world_from_ego * Point3::new(centre[0], centre[1], 0.0);
+        self.intention_in_world = Some([centre_in_world.x, centre_in_world.y]);
+
+        let medoid_traj = &batch.candidates[chosen_candidate];
+        let (plan, discarded_steps) = if p.latency.compensate {
+            let full =
+                Plan::from_trajectory(medoid_traj, &batch.world_from_ego, batch.observed_at, p.step_dt);
+            let before = full.points.len();
+            let plan = full.after(batch.observed_at + latency_s);
+            let discarded = before - plan.points.len();
+            (plan, discarded)
+        } else {
+            // Uncompensated: the plan is executed as if it had been computed now.
+            (Plan::from_trajectory(medoid_traj, &batch.world_from_ego, now, p.step_dt), 0)
+        };
+        self.previous = self.plan.take();
+        self.plan = Some(plan);
+        self.blend_start = now;
+
+        Ok(Selection {
+            kept,
+            clustering,
+            scores,
+            chosen_cluster,
+            chosen_candidate,
+            intention_in_world: [centre_in_world.x, centre_in_world.y],
+            latency_s,
+            discarded_steps,
+        })
+    }
+
+    /// The blended reference at `t`: the new plan, faded in over the previous one for `blend_s`
+    /// after it arrived.
+    pub fn reference(&self, t: f64) -> Option<PlanPoint> {
+        let current = self.plan.as_ref()?.at(t)?;
+        let alpha = if self.params.blend_s > 0.0 {
+            ((t - self.blend_start) / self.params.blend_s).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        match self.previous.as_ref().and_then(|prev| prev.at(t)) {
+            Some(old) if alpha < 1.0 => Some(old.lerp(&current, alpha as f32)),
+            _ => Some(current),
+        }
+    }
+
+    /// The velocity command at `now` for a robot at `world_from_rig`.
+    pub fn command(&self, now: f64, world_from_rig: &Isometry3) -> Result<VelocityCommand, StopReason> {
+        let plan = self.plan.as_ref().ok_or(StopReason::NoPlan)?;
+        let end = plan.end().ok_or(StopReason::NoPlan)?;
+        let lookahead = self.params.follower.lookahead_s;
+        let target_t = (now + lookahead).min(end);
+        if target_t <= now {
+            return Err(StopReason::PlanExhausted { end, now });
+        }
+        let target = self.reference(target_t).ok_or(StopReason::PlanExhausted { end, now })?;
+        Ok(follow(&target, target_t - now, world_from_rig, &self.params.follower))
+    }
+}
+
+/// The member whose mean pointwise distance to the other members is smallest (ties: lower index).
+fn medoid(candidates: &[Trajectory], members: &[usize]) -> usize {
+    let distance = |a: &Trajectory, b: &Trajectory| -> f32 {
+        let n = a.steps().min(b.steps()).max(1);
+        a.positions().zip(b.positions()).map(|(p, q)| (p - q).xy().norm()).sum::<f32>() / n as f32
+    };
+    let mut best = (members.first().copied().unwrap_or(0), f32::INFINITY);
+    for &i in members {
+        let total: f32 = members.iter().map(|&j| distance(&candidates[i], &candidates[j])).sum();
+        if total < best.1 {
+            best = (i, total);
+        }
+    }
+    best.0
+}

@@ -1,0 +1,152 @@
+//! Every knob of the controller, with the paper's defaults where it gives them.
+
+use egonav_core::ClassSet;
+use egonav_vm::CollisionQuery;
+
+use crate::ParamError;
+
+/// Parameters of the receding-horizon controller. Plain data; one `Default`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RhcParams {
+    /// Number of clusters of k-means (`3`, the paper's).
+    pub clusters: usize,
+    /// Future step whose position is clustered: index 39 is t + 2.0 s at 20 Hz (`39`).
+    pub cluster_step: usize,
+    /// k-means iterations at most (`25`).
+    pub kmeans_iterations: usize,
+    /// Momentum weight: score = popularity − weight × (distance of the cluster centre to the
+    /// previous intention point, metres) (`0.5` per metre: a cluster 1 m off the previous
+    /// intention needs half the candidates more to win). Not given by the paper; tuned with sweeps.
+    pub momentum_weight: f32,
+    /// The collision query against the VM point cloud (the paper's 20 nearest, > 10 within 16 cm).
+    pub collision: CollisionQuery,
+    /// Classes a candidate must not run into (`ClassSet::OBSTACLES`).
+    pub collision_classes: ClassSet,
+    /// Future steps checked for collisions, from the first (`100`: the whole 5 s).
+    pub collision_steps: usize,
+    /// Period of the trajectory steps, s (`0.05`, 20 Hz).
+    pub step_dt: f64,
+    /// Latency estimation and compensation.
+    pub latency: LatencyParams,
+    /// Time over which a new plan blends in over the previous one, s (`0.5`).
+    pub blend_s: f64,
+    /// The path follower.
+    pub follower: FollowerParams,
+}
+
+impl Default for RhcParams {
+    fn default() -> Self {
+        Self {
+            clusters: 3,
+            cluster_step: 39,
+            kmeans_iterations: 25,
+            momentum_weight: 0.5,
+            collision: CollisionQuery::default(),
+            collision_classes: ClassSet::OBSTACLES,
+            collision_steps: 100,
+            step_dt: 0.05,
+            latency: LatencyParams::default(),
+            blend_s: 0.5,
+            follower: FollowerParams::default(),
+        }
+    }
+}
+
+/// How the system latency (observation → plan available) is estimated and compensated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LatencyParams {
+    /// Whether the initial segment a plan's latency already consumed is discarded (`true`).
+    pub compensate: bool,
+    /// Estimate before the first measurement, s (`0.5`, the paper's ≈ 2 Hz loop).
+    pub initial_s: f64,
+    /// Weight of a new measurement in the exponential average, 0–1 (`0.3`).
+    pub smoothing: f64,
+    /// Measurements above this are clamped, s (`3.0`).
+    pub max_s: f64,
+}
+
+impl Default for LatencyParams {
+    fn default() -> Self {
+        Self { compensate: true, initial_s: 0.5, smoothing: 0.3, max_s: 3.0 }
+    }
+}
+
+/// A pursuit-style path follower for a humanoid that can side-step a little.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FollowerParams {
+    /// The follower aims at the plan this far ahead in time, s (`0.6`).
+    pub lookahead_s: f64,
+    /// Gain from the target's heading error to yaw rate, 1/s (`1.5`).
+    pub heading_gain: f32,
+    /// Forward speed limit, m/s (`1.0`).
+    pub max_forward: f32,
+    /// Backward speed limit, m/s (`0.3`).
+    pub max_backward: f32,
+    /// Lateral speed limit, m/s (`0.3`).
+    pub max_lateral: f32,
+    /// Yaw-rate limit, rad/s (`1.0`).
+    pub max_yaw_rate: f32,
+}
+
+impl Default for FollowerParams {
+    fn default() -> Self {
+        Self {
+            lookahead_s: 0.6,
+            heading_gain: 1.5,
+            max_forward: 1.0,
+            max_backward: 0.3,
+            max_lateral: 0.3,
+            max_yaw_rate: 1.0,
+        }
+    }
+}
+
+fn check(
+    ok: bool,
+    field: &'static str,
+    value: impl ToString,
+    reason: &'static str,
+) -> Result<(), ParamError> {
+    if ok { Ok(()) } else { Err(ParamError { field, value: value.to_string(), reason }) }
+}
+
+impl RhcParams {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        check((1..=16).contains(&self.clusters), "rhc.clusters", self.clusters, "1 to 16")?;
+        check(self.kmeans_iterations >= 1, "rhc.kmeans_iterations", self.kmeans_iterations, "at least 1")?;
+        check(
+            self.momentum_weight.is_finite() && self.momentum_weight >= 0.0,
+            "rhc.momentum_weight",
+            self.momentum_weight,
+            "finite, >= 0",
+        )?;
+        check(self.step_dt.is_finite() && self.step_dt > 0.0, "rhc.step_dt", self.step_dt, "positive")?;
+        check(self.blend_s.is_finite() && self.blend_s >= 0.0, "rhc.blend_s", self.blend_s, "finite, >= 0")?;
+        let l = &self.latency;
+        check(l.initial_s.is_finite() && l.initial_s >= 0.0, "rhc.latency.initial_s", l.initial_s, ">= 0")?;
+        check((0.0..=1.0).contains(&l.smoothing), "rhc.latency.smoothing", l.smoothing, "0 to 1")?;
+        check(l.max_s.is_finite() && l.max_s > 0.0, "rhc.latency.max_s", l.max_s, "positive")?;
+        let f = &self.follower;
+        check(
+            f.lookahead_s.is_finite() && f.lookahead_s > 0.0,
+            "rhc.follower.lookahead_s",
+            f.lookahead_s,
+            "positive",
+        )?;
+        for (field, v) in [
+            ("rhc.follower.heading_gain", f.heading_gain),
+            ("rhc.follower.max_forward", f.max_forward),
+            ("rhc.follower.max_backward", f.max_backward),
+            ("rhc.follower.max_lateral", f.max_lateral),
+            ("rhc.follower.max_yaw_rate", f.max_yaw_rate),
+        ] {
+            check(v.is_finite() && v >= 0.0, field, v, "finite, >= 0")?;
+        }
+        self.collision.validate().map_err(|_| ParamError {
+            field: "rhc.collision",
+            value: format!("{:?}", self.collision),
+            reason: "neighbours > max_within >= 0, radius > 0",
+        })
+    }
+}

@@ -1,0 +1,26 @@
+//! The EgoNav loop: frames and poses in, velocity commands out, against any [`Robot`] and
+//! [`Clock`] — the real G1 or the bench.
+//!
+//! One [`Stack::tick`] ingests what the robot sensed (frames into the frame buffer, poses into the
+//! history), delivers a prediction whose (modelled or measured) latency has elapsed to the
+//! receding-horizon controller, starts the next prediction when none is in flight (VM at the
+//! present, obstacle index, 5 s of past trajectory, the latest frame → a [`Predictor`]), and
+//! returns the command to send, or a safe stop and why ([`StopCause`]). [`run`] drives ticks at
+//! the control rate until a deadline.
+//!
+//! When a plan becomes available is decided by a [`PlanTiming`]: a [`LatencyModel`] (fixed, seeded
+//! distribution, or replayed timings, so bench results do not depend on the machine), or the
+//! measured compute time (budgeted mode, and the real robot).
+//!
+//! Architecture invariant: nothing here knows the bench exists; no rapier, no rerun, no I/O.
+//! API boundary: the public types are plain data.
+
+mod predictor;
+mod robot;
+mod stack;
+mod timing;
+
+pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, PredictorError};
+pub use self::robot::{Clock, Robot, RobotError, SensorEvent};
+pub use self::stack::{Stack, StackConfig, StackError, StopCause, Tick, run};
+pub use self::timing::{LatencyModel, PlanTiming};

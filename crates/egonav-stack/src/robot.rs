@@ -1,0 +1,36 @@
+//! The seam between the stack and a robot, real or simulated.
+
+use egonav_core::{CameraMount, RgbdFrame, StampedPose, VelocityCommand};
+
+/// Something a robot sensed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SensorEvent {
+    /// An aligned RGB + depth + semantic frame.
+    Frame(RgbdFrame),
+    /// A pose of the rig from odometry.
+    Pose(StampedPose),
+}
+
+/// A robot failure the stack cannot fix by itself.
+#[derive(Debug, thiserror::Error)]
+#[error("robot: {0}")]
+pub struct RobotError(pub String);
+
+/// A robot: sensors in, velocity commands out.
+pub trait Robot {
+    /// Everything sensed since the last call, in time order.
+    fn poll(&mut self) -> Result<Vec<SensorEvent>, RobotError>;
+    /// Sends a command to the locomotion controller (which holds it until the next one, or stops
+    /// by itself when commands stop coming).
+    fn send(&mut self, command: VelocityCommand) -> Result<(), RobotError>;
+    /// Where the camera sits on the rig.
+    fn camera_mount(&self) -> CameraMount;
+}
+
+/// Time, as the robot lives it: wall-clock on hardware, simulated time on the bench.
+pub trait Clock {
+    /// The present, s.
+    fn now(&self) -> f64;
+    /// Waits until `t` (the bench steps its world there).
+    fn wait_until(&mut self, t: f64) -> Result<(), RobotError>;
+}

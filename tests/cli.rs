@@ -33,6 +33,7 @@ fn every_subcommand_has_help() {
         &["vm", "--help"],
         &["bench", "--help"],
         &["bench", "vm", "--help"],
+        &["score", "--help"],
     ] {
         let text = ok(args);
         assert!(text.contains("Usage:"), "{args:?}: {text}");
@@ -89,4 +90,51 @@ fn bench_vm_prints_one_json_object() {
             "case {w} x {threads} threads"
         );
     }
+}
+
+/// Writes a trial log of `minutes` walking `metres` in a straight line with `n` 3 s takeovers.
+fn trial(dir: &Path, category: &str, minutes: f64, metres: f64, n: usize) -> String {
+    let path = dir.join(format!("{category}.jsonl"));
+    let mut lines = vec![format!(
+        r#"{{"kind":"header","format":"egonav-trial-log","version":1,"category":"{category}","trial":"{category}-1","takeover_s":3.0}}"#
+    )];
+    let steps = 100;
+    for i in 0..=steps {
+        let f = i as f64 / steps as f64;
+        lines.push(format!(r#"{{"kind":"odometry","t":{},"x":{},"y":0.0}}"#, f * minutes * 60.0, f * metres));
+    }
+    for k in 0..n {
+        lines
+            .push(format!(r#"{{"kind":"takeover","t":{},"cause":"contact","hit":"wall"}}"#, 10.0 + k as f64));
+    }
+    lines.push(format!(r#"{{"kind":"end","t":{}}}"#, minutes * 60.0));
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn score_reproduces_table_ii_from_trial_logs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let logs = [
+        trial(tmp.path(), "static", 16.0, 471.0, 9),
+        trial(tmp.path(), "corridor", 7.5, 240.0, 1),
+        trial(tmp.path(), "glass", 6.5, 225.0, 5),
+        trial(tmp.path(), "dynamic", 7.5, 201.0, 6),
+    ];
+    let mut args = vec!["score"];
+    args.extend(logs.iter().map(String::as_str));
+    let table = ok(&args);
+    assert!(table.contains("| Interventions/min | 0.56 | 0.13 | 0.77 | 0.80 | 0.56 |"), "{table}");
+    assert!(table.contains("| Autonomous time % | 97.2 | 99.3 | 96.2 | 96.0 | 97.2 |"), "{table}");
+    assert!(table.contains("| Distance (m) | 471 | 240 | 225 | 201 | 1137 |"), "{table}");
+    args.push("--json");
+    let v: serde_json::Value = serde_json::from_str(&ok(&args)).unwrap();
+    assert_eq!(v["rows"][4]["name"], "total");
+    assert_eq!(v["rows"][4]["interventions"], 21);
+    // A log cut short is refused with its file and line.
+    let text = std::fs::read_to_string(&logs[0]).unwrap();
+    let cut: Vec<&str> = text.lines().take(50).collect();
+    std::fs::write(&logs[0], cut.join("\n") + "\n").unwrap();
+    let e = fails(&["score", &logs[0]]);
+    assert!(e.contains("static.jsonl:51") && e.contains("cut short"), "{e}");
 }

@@ -3,6 +3,7 @@
 
 mod bench;
 mod recording;
+mod score;
 mod vm;
 
 /// EgoNav: learned humanoid navigation from human data, and the bench that tests it.
@@ -20,6 +21,8 @@ enum Command {
     Recording(recording::Command),
     /// Build the 360° visual memory of a recording at one instant and write it as a PNG.
     Vm(vm::Args),
+    /// Score field-trial logs as the paper's Table II (the same code scores bench runs).
+    Score(score::Args),
     /// Benchmarks that print their figures.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -31,6 +34,7 @@ impl Cli {
         match self.command {
             Command::Recording(cmd) => recording::run(cmd),
             Command::Vm(args) => vm::run(args),
+            Command::Score(args) => score::run(args),
             Command::Bench(cmd) => bench::run(cmd),
         }
     }

@@ -1,0 +1,13 @@
+//! Scoring as the paper's field trials (its Table II): per category and in total, duration (min),
+//! distance (m), interventions, interventions per minute and autonomous time
+//! % = 100 · (1 − takeover time / duration). The bench and real field trials are scored by the same
+//! code: the bench hands [`EpisodeScore`]s over directly, a field trial is read from its log
+//! ([`trial_log`]).
+//!
+//! Invariant: no dependency on the simulator or the stack; scoring returns data (and text tables
+//! as strings), it never prints.
+
+mod table;
+pub mod trial_log;
+
+pub use self::table::{Category, EpisodeScore, Row, TableII, Takeover};

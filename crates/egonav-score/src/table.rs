@@ -1,0 +1,227 @@
+//! Episodes, their takeovers, and the table that sums them.
+
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+
+/// The paper's field-trial categories.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Category {
+    /// Rooms with furniture (kitchen, lab, office).
+    Static,
+    /// Corridors and junctions.
+    Corridor,
+    /// Glass walls, partitions and doors.
+    Glass,
+    /// Pedestrians, carts and doors that move.
+    Dynamic,
+}
+
+impl Category {
+    /// All, in the paper's column order.
+    pub const ALL: [Self; 4] = [Self::Static, Self::Corridor, Self::Glass, Self::Dynamic];
+
+    /// The snake_case name used in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Static => "static",
+            Self::Corridor => "corridor",
+            Self::Glass => "glass",
+            Self::Dynamic => "dynamic",
+        }
+    }
+
+    /// Parses a name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+}
+
+/// One takeover by the safety operator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Takeover {
+    /// Start, s.
+    pub t: f64,
+    /// How long the operator held the robot, s (3.0 by default on the bench).
+    pub duration_s: f64,
+    /// Why: `contact`, `imminent_contact`, `stuck`, `left_area`, `stairs_down`, `manual`, …
+    pub cause: String,
+    /// What was hit or nearly hit, if anything (`wall`, `glass`, `door`, `person`, …).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hit: Option<String>,
+    /// Where the robot was, world x and y, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<[f64; 2]>,
+}
+
+/// The score of one episode (a bench run or a field trial).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeScore {
+    /// Its category.
+    pub category: Category,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// Distance walked, m.
+    pub distance_m: f64,
+    /// The takeovers.
+    pub takeovers: Vec<Takeover>,
+}
+
+impl EpisodeScore {
+    /// Time under the operator's control, s (takeovers clipped to the episode's end are counted
+    /// as logged).
+    pub fn takeover_s(&self) -> f64 {
+        self.takeovers.iter().map(|t| t.duration_s).sum()
+    }
+}
+
+/// One column of Table II (a category, or the total).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// `static`, `corridor`, `glass`, `dynamic` or `total`.
+    pub name: String,
+    /// Episodes summed.
+    pub episodes: usize,
+    /// Duration, min.
+    pub duration_min: f64,
+    /// Distance, m.
+    pub distance_m: f64,
+    /// Interventions.
+    pub interventions: usize,
+    /// Interventions per minute.
+    pub interventions_per_min: f64,
+    /// 100 · (1 − takeover time / duration).
+    pub autonomous_pct: f64,
+}
+
+impl Row {
+    fn of<'a>(name: &str, episodes: impl IntoIterator<Item = &'a EpisodeScore>) -> Self {
+        let (mut n, mut duration_s, mut distance_m, mut interventions, mut takeover_s) =
+            (0, 0.0, 0.0, 0, 0.0);
+        for e in episodes {
+            n += 1;
+            duration_s += e.duration_s;
+            distance_m += e.distance_m;
+            interventions += e.takeovers.len();
+            takeover_s += e.takeover_s();
+        }
+        let duration_min = duration_s / 60.0;
+        Self {
+            name: name.into(),
+            episodes: n,
+            duration_min,
+            distance_m,
+            interventions,
+            interventions_per_min: if duration_min > 0.0 { interventions as f64 / duration_min } else { 0.0 },
+            autonomous_pct: if duration_s > 0.0 { 100.0 * (1.0 - takeover_s / duration_s) } else { 100.0 },
+        }
+    }
+}
+
+/// Table II: one row per category present, then the total.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableII {
+    /// Category rows in the paper's order (only categories with episodes), then `total`.
+    pub rows: Vec<Row>,
+}
+
+impl TableII {
+    /// Sums episodes per category and in total.
+    pub fn from_episodes(episodes: &[EpisodeScore]) -> Self {
+        let mut rows: Vec<Row> = Category::ALL
+            .iter()
+            .filter(|c| episodes.iter().any(|e| e.category == **c))
+            .map(|c| Row::of(c.name(), episodes.iter().filter(|e| e.category == *c)))
+            .collect();
+        rows.push(Row::of("total", episodes));
+        Self { rows }
+    }
+
+    /// The row of a category (or `total`).
+    pub fn row(&self, name: &str) -> Option<&Row> {
+        self.rows.iter().find(|r| r.name == name)
+    }
+
+    /// The table in the paper's layout (metrics as rows, categories as columns), Markdown, to the
+    /// paper's printed precision.
+    pub fn to_markdown(&self) -> String {
+        let mut out = String::new();
+        let cols: Vec<&Row> = self.rows.iter().collect();
+        let header: Vec<String> = cols.iter().map(|r| capitalise(&r.name)).collect();
+        writeln!(out, "| | {} |", header.join(" | ")).ok();
+        writeln!(out, "|---|{}", "---|".repeat(cols.len())).ok();
+        let line = |label: &str, f: &dyn Fn(&Row) -> String| {
+            format!("| {label} | {} |\n", cols.iter().map(|r| f(r)).collect::<Vec<_>>().join(" | "))
+        };
+        out += &line("Duration (min)", &|r| trim(r.duration_min, 1));
+        out += &line("Distance (m)", &|r| format!("{:.0}", r.distance_m));
+        out += &line("Interventions", &|r| r.interventions.to_string());
+        out += &line("Interventions/min", &|r| format!("{:.2}", r.interventions_per_min));
+        out += &line("Autonomous time %", &|r| format!("{:.1}", r.autonomous_pct));
+        out
+    }
+}
+
+fn capitalise(s: &str) -> String {
+    let mut c = s.chars();
+    c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
+}
+
+/// `digits` decimals, without trailing zeros (16 → "16", 7.5 → "7.5").
+fn trim(v: f64, digits: usize) -> String {
+    let s = format!("{v:.digits$}");
+    if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn takeovers(n: usize) -> Vec<Takeover> {
+        (0..n)
+            .map(|i| Takeover {
+                t: 10.0 * i as f64,
+                duration_s: 3.0,
+                cause: "contact".into(),
+                hit: None,
+                position: None,
+            })
+            .collect()
+    }
+
+    fn episode(category: Category, minutes: f64, metres: f64, n: usize) -> EpisodeScore {
+        EpisodeScore { category, duration_s: minutes * 60.0, distance_m: metres, takeovers: takeovers(n) }
+    }
+
+    /// The paper's Table II, from its raw counts with 3.0 s takeovers, to the printed precision.
+    #[test]
+    fn reproduces_the_papers_table_ii() {
+        let with = TableII::from_episodes(&[
+            episode(Category::Static, 16.0, 471.0, 9),
+            episode(Category::Corridor, 7.5, 240.0, 1),
+            episode(Category::Glass, 6.5, 225.0, 5),
+            episode(Category::Dynamic, 7.5, 201.0, 6),
+        ]);
+        let md = with.to_markdown();
+        assert!(md.contains("| Duration (min) | 16 | 7.5 | 6.5 | 7.5 | 37.5 |"), "{md}");
+        assert!(md.contains("| Distance (m) | 471 | 240 | 225 | 201 | 1137 |"), "{md}");
+        assert!(md.contains("| Interventions | 9 | 1 | 5 | 6 | 21 |"), "{md}");
+        assert!(md.contains("| Interventions/min | 0.56 | 0.13 | 0.77 | 0.80 | 0.56 |"), "{md}");
+        assert!(md.contains("| Autonomous time % | 97.2 | 99.3 | 96.2 | 96.0 | 97.2 |"), "{md}");
+        // Glass without DINOv3: 5 min, 120 m, 11 interventions → 2.2/min, 89.0 %.
+        let without = TableII::from_episodes(&[episode(Category::Glass, 5.0, 120.0, 11)]);
+        let glass = without.row("glass").unwrap();
+        assert_eq!(format!("{:.1} {:.1}", glass.interventions_per_min, glass.autonomous_pct), "2.2 89.0");
+    }
+
+    #[test]
+    fn empty_and_partial_tables() {
+        let t = TableII::from_episodes(&[]);
+        assert_eq!(t.rows.len(), 1);
+        assert_eq!(t.rows[0].autonomous_pct, 100.0);
+        assert_eq!(Category::from_name("glass"), Some(Category::Glass));
+        assert_eq!(Category::from_name("Glass"), None);
+    }
+}

@@ -119,14 +119,6 @@ fn atan2_deg(num: f32, den: f32) -> f32 {
     r.to_degrees()
 }
 
-/// ⌊x⌋ for |x| < 2³¹, branch-free: `f32::floor` is a libm call on x86-64 without SSE4.1 and
-/// would stop the loop from vectorising.
-#[inline(always)]
-fn floor_i32(x: f32) -> i32 {
-    let t = x as i32;
-    if (t as f32) > x { t - 1 } else { t }
-}
-
 /// The visual memory: a 5 × 180 × 360 channels-first `f32` panorama, the layout the VM encoder
 /// takes. R, G, B in [0, 1]; range in metres (0 = unobserved); semantic class index.
 #[derive(Clone, Debug, PartialEq)]
@@ -275,8 +267,9 @@ impl VisualMemory {
     }
 }
 
-/// Compiled for AVX-512 and AVX2+FMA too, picked at run time by CPU detection
-/// (`multiversion`), so the default x86-64 build keeps running everywhere.
+/// Compiled for AVX-512, AVX2+FMA and SSE4.1 too (where `floor` is one instruction and the
+/// loop vectorises), picked at run time by CPU detection (`multiversion`), so the default
+/// x86-64 build keeps running everywhere.
 ///
 /// Reprojects one keyframe and keeps, per pixel, the smallest key: the bits of the squared range
 /// (positive f32s order like their bit patterns, and r² like r) above the point's global index.
@@ -288,39 +281,44 @@ impl VisualMemory {
 fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_range: f32, keys: &mut [u64]) {
     const CHUNK: usize = 256;
     let r = ego_from_rig.rotation.to_rotation_matrix().into_inner();
-    let t = ego_from_rig.translation.vector;
+    let [r00, r01, r02, r10, r11, r12, r20, r21, r22] =
+        [r[(0, 0)], r[(0, 1)], r[(0, 2)], r[(1, 0)], r[(1, 1)], r[(1, 2)], r[(2, 0)], r[(2, 1)], r[(2, 2)]];
+    let [tx, ty, tz] = [ego_from_rig.translation.x, ego_from_rig.translation.y, ego_from_rig.translation.z];
     let max_range2 = max_range * max_range;
-    let mut slots = [0u32; CHUNK];
+    let mut slots = [0f32; CHUNK];
     let mut ranges2 = [0f32; CHUNK];
     for start in (0..frame.len()).step_by(CHUNK) {
         let end = (start + CHUNK).min(frame.len());
         let (xs, ys, zs) = (&frame.x[start..end], &frame.y[start..end], &frame.z[start..end]);
         // Pass 1, vectorisable: pixel slot and range of each point; dropped points go to the dummy
         // slot at PIXELS.
-        for (k, ((&px, &py), &pz)) in xs.iter().zip(ys).zip(zs).enumerate() {
-            let x = r[(0, 0)] * px + r[(0, 1)] * py + r[(0, 2)] * pz + t.x;
-            let y = r[(1, 0)] * px + r[(1, 1)] * py + r[(1, 2)] * pz + t.y;
-            let z = r[(2, 0)] * px + r[(2, 1)] * py + r[(2, 2)] * pz + t.z;
+        let n = end - start;
+        // Zipped output slices, not indexing: a bounds check in the loop stops it vectorising.
+        let outputs = slots[..n].iter_mut().zip(&mut ranges2[..n]);
+        for (((&px, &py), &pz), (slot_out, range2_out)) in xs.iter().zip(ys).zip(zs).zip(outputs) {
+            let x = r00 * px + r01 * py + r02 * pz + tx;
+            let y = r10 * px + r11 * py + r12 * pz + ty;
+            let z = r20 * px + r21 * py + r22 * pz + tz;
             let h2 = x * x + y * y;
             let r2 = h2 + z * z;
             let azimuth = atan2_deg(x, y);
             let elevation = atan2_deg(z, h2.sqrt());
-            let col = floor_i32(azimuth + 90.0);
-            let col = if col < 0 { col + COLS as i32 } else { col };
-            let col = if col >= COLS as i32 { col - COLS as i32 } else { col };
-            let row = (floor_i32(-elevation) + 90).clamp(0, ROWS as i32 - 1);
-            let slot = (row * COLS as i32 + col) as u32;
+            // Bins in f32 (exact for these small integers): a float-to-int cast per point would be
+            // scalarised (Rust's casts saturate), so the one cast happens in the scalar pass 2.
+            let col = (azimuth + 90.0).floor();
+            let col = if col < 0.0 { col + COLS as f32 } else { col };
+            let col = if col >= COLS as f32 { col - COLS as f32 } else { col };
+            let row = ((-elevation).floor() + 90.0).max(0.0).min(ROWS as f32 - 1.0);
             let keep = r2 > 0.0 && r2 <= max_range2;
-            slots[k] = if keep { slot } else { PIXELS as u32 };
-            ranges2[k] = r2;
+            *slot_out = if keep { row * COLS as f32 + col } else { PIXELS as f32 };
+            *range2_out = r2;
         }
         // Pass 2: scatter, nearest wins.
-        for k in 0..end - start {
-            let key = (u64::from(ranges2[k].to_bits()) << 32) | u64::from(base + (start + k) as u32);
-            let slot = &mut keys[slots[k] as usize];
-            if key < *slot {
-                *slot = key;
-            }
+        for (k, (&slot, &range2)) in slots[..n].iter().zip(&ranges2[..n]).enumerate() {
+            let key = (u64::from(range2.to_bits()) << 32) | u64::from(base + (start + k) as u32);
+            // Branch-free: whether a point wins is data-dependent and mispredicts often.
+            let slot = &mut keys[(slot as usize).min(PIXELS)];
+            *slot = (*slot).min(key);
         }
     }
 }

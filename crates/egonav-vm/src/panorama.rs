@@ -225,6 +225,12 @@ impl VisualMemory {
         }
     }
 
+    /// A panorama from its channels-first tensor `[5, 180, 360]` (as [`Self::as_tensor`] gives
+    /// it) and its frame; `None` if the length is wrong.
+    pub fn from_tensor(data: Vec<f32>, world_from_ego: Isometry3) -> Option<Self> {
+        (data.len() == CHANNELS * PIXELS).then_some(Self { data, world_from_ego })
+    }
+
     /// The channels-first tensor `[5, 180, 360]`.
     pub fn as_tensor(&self) -> &[f32] {
         &self.data

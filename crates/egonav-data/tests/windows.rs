@@ -1,0 +1,107 @@
+//! Samples from a recorded demo walk, checked against the walk itself.
+
+// Test helpers outside #[test] functions unwrap too: a failure is a test failure.
+#![allow(clippy::unwrap_used)]
+
+use egonav_core::math::Isometry3;
+use egonav_core::{EgocentricFrame, PinholeIntrinsics, StampedPose};
+use egonav_data::{Sample, SampleConfig, SampleIndex, mirror_sample};
+use egonav_recording::{RecordingInfo, RecordingReader, RecordingWriter, SourceKind, WriterOptions};
+use egonav_vm::synthetic::{BoxRoom, demo_mount, demo_walk};
+
+fn record(dir: &std::path::Path, seconds: f64) -> RecordingReader {
+    let k = PinholeIntrinsics::d455(106, 60);
+    let info = RecordingInfo {
+        source_kind: SourceKind::Synthetic,
+        description: "demo walk".into(),
+        intrinsics: k,
+        camera_mount: demo_mount(),
+        rig_from_odometry: Isometry3::identity(),
+        pose_hz: 20.0,
+        frame_hz: 20.0,
+    };
+    let room = BoxRoom::demo();
+    let mut w = RecordingWriter::create(dir, &info, WriterOptions { sync: false }).unwrap();
+    for i in 0..=(seconds * 20.0) as u64 {
+        let t = i as f64 / 20.0;
+        w.write_pose(&StampedPose { t, world_from_rig: demo_walk(t) }).unwrap();
+        w.write_frame(&room.render(t, &k, &info.camera_mount, &demo_walk(t)).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    RecordingReader::open(dir).unwrap()
+}
+
+#[test]
+fn windows_match_the_walk_and_stream_equals_random_access() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = record(tmp.path(), 12.0);
+    let config = SampleConfig::default();
+    let index = SampleIndex::new(&rec, config).unwrap();
+    // Presents from 4.95 s (99 past steps) to 7.0 s (100 future steps), every 0.25 s.
+    assert_eq!(index.len(), 9);
+    assert!((index.present(0).unwrap() - 4.95).abs() < 1e-9);
+    assert!((index.present(8).unwrap() - 6.95).abs() < 1e-9);
+
+    let mut streamed: Vec<Sample> = Vec::new();
+    let n = index
+        .for_each(|s| {
+            streamed.push(s);
+            Ok(())
+        })
+        .unwrap();
+    assert_eq!(n, 9);
+    for (i, s) in streamed.iter().enumerate() {
+        assert_eq!(s, &index.sample(i).unwrap(), "window {i}: streamed and random access differ");
+        // The past ends at the egocentric origin; the future is the walk seen from the present.
+        let last = s.past.position(99).unwrap();
+        assert!(last.coords.xy().norm() < 1e-5 && last.z.abs() < 1e-5, "{last:?}");
+        let ego = EgocentricFrame::of_rig(&demo_walk(s.t));
+        for step in [0usize, 39, 99] {
+            let expected = ego
+                .to_ego(&(demo_walk(s.t + (step + 1) as f64 * 0.05) * egonav_core::math::Point3::origin()));
+            assert!((s.future.position(step).unwrap() - expected).norm() < 1e-4, "step {step}");
+        }
+        // 5 s at 1.1 m/s on a 2.8 m circle turns 112° left: 2.6 m ahead, 3.9 m to the left.
+        let end = s.future.position(99).unwrap();
+        assert!((end.x - 2.6).abs() < 0.1 && (end.y - 3.86).abs() < 0.1, "{end:?}");
+        assert!(s.vm.observed_count() > 1000);
+        assert_eq!(s.rgb.len(), 3 * 240 * 432);
+        assert!(s.rgb.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+}
+
+#[test]
+fn mirroring_reflects_trajectories_panorama_and_image() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = record(tmp.path(), 10.5);
+    let index = SampleIndex::new(&rec, SampleConfig::default()).unwrap();
+    let s = index.sample(0).unwrap();
+    let m = mirror_sample(&s, 432, 240);
+    assert!(m.mirrored);
+    // The walk turns left (counter-clockwise); its mirror turns right.
+    let (a, b) = (s.future.position(99).unwrap(), m.future.position(99).unwrap());
+    assert!(a.y > 1.0 && (b.y + a.y).abs() < 1e-5 && (b.x - a.x).abs() < 1e-6);
+    let (qa, qb) = (s.future.pose(50).unwrap().rotation, m.future.pose(50).unwrap().rotation);
+    let yaw = |q: &egonav_core::math::UnitQuaternion| egonav_core::math::yaw_of(q);
+    assert!((yaw(&qa) + yaw(&qb)).abs() < 1e-4, "heading mirrored: {} vs {}", yaw(&qa), yaw(&qb));
+    // Column 90 (left) of the mirror is column 270 (right) of the original; forward stays.
+    for row in [60, 89, 120] {
+        assert_eq!(m.vm.range(row, 90), s.vm.range(row, 270));
+        assert_eq!(m.vm.range(row, 180), s.vm.range(row, 180));
+        assert_eq!(m.vm.range(row, 0), s.vm.range(row, 0));
+    }
+    assert_eq!(m.rgb[0], s.rgb[431]);
+    let back = mirror_sample(&m, 432, 240);
+    assert_eq!(back.vm, s.vm);
+    assert_eq!(back.rgb, s.rgb);
+    assert!((back.future.position(99).unwrap() - a).norm() < 1e-6);
+}
+
+#[test]
+fn a_recording_too_short_for_a_window_has_no_samples() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = record(tmp.path(), 6.0);
+    let index = SampleIndex::new(&rec, SampleConfig::default()).unwrap();
+    assert!(index.is_empty());
+    assert!(SampleIndex::new(&rec, SampleConfig { window_stride: 0, ..Default::default() }).is_err());
+}

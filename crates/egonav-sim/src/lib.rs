@@ -1,0 +1,31 @@
+//! `egonav-sim`: the bench world the EgoNav stack is tested in. It holds the G1 robot model and
+//! its sensor rig ([`robot`]), a G1-like locomotion model ([`locomotion`]), scene generators driven
+//! by `scenes/*.toml` ([`scene`]), a deterministic rapier3d world with doors, carts and
+//! social-force pedestrians ([`world`], [`agents`]), and simulated D455/T265-like sensors
+//! ([`render`], [`odometry`]). [`sequence`] yields camera sequences for the recording writer.
+//!
+//! Invariant: this crate depends on `egonav-core` and on no other egonav crate: it knows nothing of
+//! the stack (VM, model, controller), the recording format or the CLI. Every random draw comes from
+//! a seeded stream ([`rng`]); the same scene, seed and commands give bit-identical results.
+//! rapier/parry use glam; conversion to egonav-core's nalgebra types happens only in [`world`].
+
+pub mod agents;
+pub mod geometry;
+pub mod locomotion;
+pub mod odometry;
+pub mod render;
+pub mod rng;
+pub mod robot;
+pub mod scene;
+pub mod sequence;
+pub mod world;
+
+mod error;
+
+pub use self::error::{Result, SimError};
+
+/// Third-party crates whose types appear in this crate's API.
+pub mod external {
+    pub use image;
+    pub use rapier3d;
+}

@@ -1,0 +1,209 @@
+//! Camera sequences: run a world at its physics rate and take an RGB-D frame plus the rig pose at
+//! 20 Hz, as the recording format and the VM expect. This is the API the recording writer wires
+//! to (`egonav sim frames`).
+
+use std::path::Path;
+
+use egonav_core::math::Real;
+use egonav_core::{CameraMount, PinholeIntrinsics, RgbdFrame, StampedPose};
+
+use crate::locomotion::VelocityCommand;
+use crate::odometry::{Odometry, OdometryDrift};
+use crate::render::{CameraConfig, DepthNoise, Renderer};
+use crate::rng::{fnv1a, rng_for};
+use crate::scene::Scene;
+use crate::world::{World, WorldConfig};
+use crate::{Result, SimError};
+
+/// Camera and pose rate of sequences, Hz (DESIGN.md §4).
+pub const FRAME_RATE_HZ: f64 = 20.0;
+
+/// A recorded camera sequence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraSequence {
+    /// RGB + depth + semantic frames at 20 Hz, stamped in sim time.
+    pub frames: Vec<RgbdFrame>,
+    /// Ground-truth `world_from_rig` at each frame's stamp.
+    pub poses: Vec<StampedPose>,
+    /// T265-like odometry `odom_from_rig` at each frame's stamp (drifting).
+    pub odometry: Vec<StampedPose>,
+    /// Where the camera is on the rig.
+    pub mount: CameraMount,
+    /// The camera's intrinsics.
+    pub intrinsics: PinholeIntrinsics,
+}
+
+impl CameraSequence {
+    /// A hash of every frame's pixels and every pose's bits: equal hashes mean bit-identical runs.
+    pub fn content_hash(&self) -> u64 {
+        let mut bytes: Vec<u8> = Vec::new();
+        for f in &self.frames {
+            bytes.extend(f.stamp().to_le_bytes());
+            bytes.extend(f.rgb().iter().flatten());
+            bytes.extend(f.depth().iter().flat_map(|d| d.to_le_bytes()));
+            bytes.extend(f.semantic());
+        }
+        for p in self.poses.iter().chain(&self.odometry) {
+            bytes.extend(p.t.to_le_bytes());
+            let iso = &p.world_from_rig;
+            for v in iso.translation.vector.iter().chain(iso.rotation.coords.iter()) {
+                bytes.extend(v.to_le_bytes());
+            }
+        }
+        fnv1a(&bytes)
+    }
+}
+
+/// A simple deterministic pilot for sequences without the stack: walk forward, turn towards the
+/// freer side when something is close ahead (probing with the world's ray casts).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WanderPilot {
+    /// Cruise speed, m/s (0.6).
+    pub speed: Real,
+    /// Clearance below which it turns, m (1.2).
+    pub clearance: Real,
+}
+
+impl Default for WanderPilot {
+    fn default() -> Self {
+        Self { speed: 0.6, clearance: 1.2 }
+    }
+}
+
+impl WanderPilot {
+    /// The command for the world's current state.
+    pub fn command(&self, world: &World) -> VelocityCommand {
+        let [x, y, yaw] = world.robot_planar();
+        let probe = |a: Real| {
+            let dir = nalgebra::Vector3::new((yaw + a).cos(), (yaw + a).sin(), 0.0);
+            world.cast_ray(&nalgebra::Point3::new(x, y, 0.6), &dir, 6.0, false).map_or(6.0, |h| h.distance)
+        };
+        let (ahead, left, right) = (probe(0.0).min(probe(0.25)).min(probe(-0.25)), probe(0.8), probe(-0.8));
+        if ahead > self.clearance + 0.3 {
+            let steer = ((left - right) * 0.15).clamp(-0.4, 0.4);
+            VelocityCommand::new(self.speed, 0.0, steer)
+        } else {
+            let turn = if left >= right { 0.9 } else { -0.9 };
+            VelocityCommand::new(0.0, 0.0, turn)
+        }
+    }
+}
+
+/// Everything a sequence run needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SequenceConfig {
+    /// Number of frames (at 20 Hz).
+    pub frames: usize,
+    /// World settings.
+    pub world: WorldConfig,
+    /// Camera settings (intrinsics are taken from the rig unless `override_intrinsics`).
+    pub camera: CameraConfig,
+    /// Use `camera.intrinsics` instead of the rig's (false).
+    pub override_intrinsics: bool,
+    /// Odometry drift.
+    pub odometry: OdometryDrift,
+}
+
+impl Default for SequenceConfig {
+    fn default() -> Self {
+        Self {
+            frames: 100,
+            world: WorldConfig::default(),
+            camera: CameraConfig::default(),
+            override_intrinsics: false,
+            odometry: OdometryDrift::default(),
+        }
+    }
+}
+
+impl SequenceConfig {
+    /// The same settings with every noise source off (depth, tracking, odometry, gait motion).
+    #[must_use]
+    pub fn noiseless(mut self) -> Self {
+        self.camera.noise = DepthNoise::OFF;
+        self.world.locomotion.noise = false;
+        self.world.locomotion.gait_motion = false;
+        self.odometry.enabled = false;
+        self
+    }
+}
+
+/// Runs `world` for `frames` frames at 20 Hz, asking `commands` for a velocity command before
+/// every physics step, and renders a frame and the rig pose at each 20 Hz tick (the first at the
+/// world's current time).
+pub fn record(
+    world: &mut World,
+    renderer: &Renderer,
+    frames: usize,
+    odometry: &mut Odometry,
+    mut commands: impl FnMut(&World) -> VelocityCommand,
+) -> Result<CameraSequence> {
+    let dt = f64::from(world.config().dt);
+    let substeps = (1.0 / FRAME_RATE_HZ / dt).round().max(1.0) as usize;
+    let mount = world.rig().camera_mount;
+    let mut out = CameraSequence {
+        frames: Vec::with_capacity(frames),
+        poses: Vec::with_capacity(frames),
+        odometry: Vec::with_capacity(frames),
+        mount,
+        intrinsics: renderer.config().intrinsics,
+    };
+    let noise_base =
+        fnv1a(format!("{}/episode{}/depth", world.scene().name, world.config().episode).as_bytes())
+            ^ world.scene().seed;
+    for k in 0..frames {
+        let t = world.time();
+        let rig = world.rig_pose();
+        let camera = rig * mount.rig_from_optical;
+        let frame = renderer.render(
+            &camera,
+            &world.dynamic_solids(),
+            t,
+            noise_base.wrapping_add(k as u64 * 0x9e37_79b9),
+        )?;
+        out.frames.push(frame);
+        out.poses.push(StampedPose { t, world_from_rig: rig });
+        out.odometry.push(odometry.update(t, &rig));
+        if k + 1 < frames {
+            for _ in 0..substeps {
+                let cmd = commands(world);
+                world.step(cmd);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Generates `scene_file` with `seed`, builds its world and records `config.frames` frames with
+/// the [`WanderPilot`]: the one call behind `egonav sim frames SCENE --seed N`.
+pub fn simulate_scene_file(scene_file: &Path, seed: u64, config: &SequenceConfig) -> Result<CameraSequence> {
+    let scene = Scene::load(scene_file, seed)?;
+    simulate_scene(scene, seed, config, WanderPilot::default())
+}
+
+/// As [`simulate_scene_file`] for a generated scene and a given pilot.
+pub fn simulate_scene(
+    scene: Scene,
+    seed: u64,
+    config: &SequenceConfig,
+    pilot: WanderPilot,
+) -> Result<CameraSequence> {
+    if config.frames == 0 {
+        return Err(SimError::Invalid {
+            path: "<sequence>".into(),
+            field: "frames".into(),
+            value: "0".into(),
+            reason: "at least one frame".into(),
+        });
+    }
+    let mut camera = config.camera;
+    camera.glass_class = scene.glass_class;
+    let scope = format!("{}/episode{}", scene.name, config.world.episode);
+    let mut world = World::new(scene, config.world, seed)?;
+    if !config.override_intrinsics {
+        camera.intrinsics = world.rig().intrinsics;
+    }
+    let renderer = Renderer::new(world.scene(), camera);
+    let mut odometry = Odometry::new(config.odometry, rng_for(&scope, seed, "odometry"));
+    record(&mut world, &renderer, config.frames, &mut odometry, |w| pilot.command(w))
+}

@@ -1,0 +1,114 @@
+//! `egonav sim`: run the bench world without the stack and look at what the camera sees.
+
+#![allow(clippy::print_stdout, reason = "a command's output is its job")]
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use egonav_sim::render::images::{depth_image, rgb_image, semantic_image, triple_image};
+use egonav_sim::scene::{MapStyle, Scene, render_map};
+use egonav_sim::sequence::{SequenceConfig, WanderPilot, simulate_scene};
+
+/// Run the bench world with a simple wandering pilot.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: SimCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum SimCommand {
+    /// Walk the robot through a scene and write the camera's last RGB, depth and semantic images
+    /// plus a top-down map with the path (DIR/rgb.png, depth.png, semantic.png, triple.png with
+    /// the three side by side, map.png).
+    Snapshot(SnapshotArgs),
+    /// Walk the robot through a scene and print the content hash of frames and poses (equal
+    /// hashes: bit-identical runs).
+    Hash(HashArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct SnapshotArgs {
+    /// The scene file.
+    scene: PathBuf,
+    /// Seed (scene generation and every noise stream).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Seconds to walk before the snapshot (frames at 20 Hz).
+    #[arg(long, default_value_t = 2.0)]
+    time: f32,
+    /// Output folder.
+    #[arg(long)]
+    out_dir: PathBuf,
+    /// Turn every noise source off.
+    #[arg(long)]
+    no_noise: bool,
+}
+
+#[derive(Debug, clap::Args)]
+struct HashArgs {
+    /// The scene file.
+    scene: PathBuf,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of 20 Hz frames.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+}
+
+/// Runs `egonav sim`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        SimCommand::Snapshot(a) => snapshot(a),
+        SimCommand::Hash(a) => hash(a),
+    }
+}
+
+fn snapshot(args: SnapshotArgs) -> anyhow::Result<()> {
+    let scene = Scene::load(&args.scene, args.seed)?;
+    let mut config =
+        SequenceConfig { frames: ((args.time * 20.0).round() as usize).max(1), ..SequenceConfig::default() };
+    if args.no_noise {
+        config = config.noiseless();
+    }
+    let seq = simulate_scene(scene.clone(), args.seed, &config, WanderPilot::default())?;
+    let last = seq.frames.last().context("no frames")?;
+    std::fs::create_dir_all(&args.out_dir).with_context(|| format!("creating {}", args.out_dir.display()))?;
+    let save = |img: image::RgbImage, name: &str| -> anyhow::Result<()> {
+        let p = args.out_dir.join(name);
+        img.save(&p).with_context(|| format!("writing {}", p.display()))
+    };
+    save(rgb_image(last), "rgb.png")?;
+    save(depth_image(last, config.camera.max_range), "depth.png")?;
+    save(semantic_image(last), "semantic.png")?;
+    save(triple_image(last, config.camera.max_range), "triple.png")?;
+    let path: Vec<[f32; 2]> =
+        seq.poses.iter().map(|p| [p.world_from_rig.translation.x, p.world_from_rig.translation.y]).collect();
+    save(render_map(&scene, &MapStyle::default(), &[], &[], &path), "map.png")?;
+    let valid = last.depth().iter().filter(|d| **d > 0.0).count();
+    println!(
+        "{}: {} frames, last at t = {:.2} s, {:.1}% pixels with depth -> {}",
+        scene.name,
+        seq.frames.len(),
+        last.stamp(),
+        100.0 * valid as f64 / last.depth().len() as f64,
+        args.out_dir.display()
+    );
+    Ok(())
+}
+
+fn hash(args: HashArgs) -> anyhow::Result<()> {
+    let scene = Scene::load(&args.scene, args.seed)?;
+    let config = SequenceConfig { frames: args.frames.max(1), ..SequenceConfig::default() };
+    let seq = simulate_scene(scene, args.seed, &config, WanderPilot::default())?;
+    let end = seq.poses.last().context("no poses")?.world_from_rig.translation;
+    println!(
+        "{:016x}  ({} frames, rig ends at x={:.3} y={:.3})",
+        seq.content_hash(),
+        seq.frames.len(),
+        end.x,
+        end.y
+    );
+    Ok(())
+}

@@ -10,8 +10,7 @@
 use egonav_core::SemanticClass;
 use egonav_core::math::{Isometry3, Point3, Real, Translation3, Vector3, yaw_rotation};
 use rapier3d::control::{CharacterLength, KinematicCharacterController};
-use rapier3d::dynamics::{RigidBodyBuilder, RigidBodyHandle};
-use rapier3d::geometry::{Capsule, ColliderBuilder, ColliderHandle, Ray};
+use rapier3d::geometry::{ColliderBuilder, ColliderHandle, Cylinder, Ray};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::pipeline::{PhysicsWorld, QueryFilter};
 
@@ -28,11 +27,12 @@ use crate::scene::{DoorMode, Scene};
 pub struct WorldConfig {
     /// Physics step, s (0.01).
     pub dt: Real,
-    /// Robot collision capsule radius, m (0.25: the G1's shoulder half-width with arms in).
+    /// Robot collision cylinder radius, m (0.25: the G1's shoulder half-width with arms in).
     pub robot_radius: Real,
-    /// Half length of the capsule's cylinder part, m (0.4).
+    /// Half height of the robot's collision cylinder less its radius, m (0.4: with the clearance,
+    /// the cylinder spans 0.1–1.4 m).
     pub robot_half_height: Real,
-    /// Gap between the floor and the capsule's bottom, m (0.1): lower things (rough ground,
+    /// Gap between the floor and the cylinder's bottom, m (0.1): lower things (rough ground,
     /// cables) are walked over, higher ones (a 15 cm stair riser) block.
     pub robot_clearance: Real,
     /// Standing pelvis height, m (0.78: the G1's 0.793 m with knees slightly bent).
@@ -122,14 +122,14 @@ pub struct RayHit {
 struct DoorState {
     openness: Real,
     last_trigger: Option<Real>,
-    body: RigidBodyHandle,
+    collider: ColliderHandle,
 }
 
 #[derive(Clone, Debug)]
 struct CartState {
     along: Real,
     forward: bool,
-    body: RigidBodyHandle,
+    collider: ColliderHandle,
 }
 
 /// Converts a nalgebra isometry to a rapier pose.
@@ -167,10 +167,10 @@ pub struct World {
     robot_xy_yaw: [Real; 3],
     locomotion: Locomotion,
     controller: KinematicCharacterController,
-    robot_shape: Capsule,
+    robot_shape: Cylinder,
     doors: Vec<DoorState>,
     crowd: Crowd,
-    ped_bodies: Vec<RigidBodyHandle>,
+    ped_colliders: Vec<ColliderHandle>,
     carts: Vec<CartState>,
     /// Static solids the robot collides with (not floor, ceiling or rough ground).
     robot_blocking: Vec<bool>,
@@ -199,6 +199,18 @@ impl World {
         model: RobotModel,
         rig: SensorRig,
     ) -> Result<Self> {
+        let rate = 1.0 / f64::from(config.dt);
+        if !(config.dt > 0.0
+            && (rate - rate.round()).abs() < 1e-3
+            && (rate.round() as u64).is_multiple_of(20))
+        {
+            return Err(crate::SimError::Invalid {
+                path: "<world config>".into(),
+                field: "dt".into(),
+                value: config.dt.to_string(),
+                reason: "must be 1/N s with N a multiple of 20 (frames and poses run at 20 Hz)".into(),
+            });
+        }
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::ZERO;
         physics.integration_parameters.dt = config.dt;
@@ -215,38 +227,34 @@ impl World {
                 ped_walls.push(*s);
             }
         }
+        // Moving things are parentless colliders moved by hand: a kinematic parent body would drag
+        // the character along (rapier's moving-platform friction).
         let mut doors = Vec::new();
         for (i, d) in scene.doors.iter().enumerate() {
             let leaf = d.leaf(0.0);
-            let body =
-                physics.insert_body(RigidBodyBuilder::kinematic_position_based().pose(solid_pose(&leaf)));
-            physics.insert_collider(collider_for(&leaf, Body::Door(i)), Some(body));
-            doors.push(DoorState { openness: 0.0, last_trigger: None, body });
+            let collider =
+                physics.insert_collider(collider_for(&leaf, Body::Door(i)).position(solid_pose(&leaf)), None);
+            doors.push(DoorState { openness: 0.0, last_trigger: None, collider });
         }
         let scope = format!("{}/episode{}", scene.name, config.episode);
         let crowd =
             Crowd::from_scene(&scene, config.pedestrians, &ped_walls, rng_for(&scope, seed, "pedestrians"));
-        let mut ped_bodies = Vec::new();
+        let mut ped_colliders = Vec::new();
         let pr = config.pedestrians.radius;
         let half = (config.pedestrians.height / 2.0 - pr).max(0.01);
         for (i, p) in crowd.pedestrians.iter().enumerate() {
             let z = if p.active { config.pedestrians.height / 2.0 } else { -100.0 };
-            let body = physics.insert_body(
-                RigidBodyBuilder::kinematic_position_based().translation(Vector::new(p.pos[0], p.pos[1], z)),
-            );
-            physics.insert_collider(
-                ColliderBuilder::capsule_z(half, pr).user_data(Body::Pedestrian(i).encode()),
-                Some(body),
-            );
-            ped_bodies.push(body);
+            let builder = ColliderBuilder::capsule_z(half, pr)
+                .user_data(Body::Pedestrian(i).encode())
+                .position(Pose::from_translation(Vector::new(p.pos[0], p.pos[1], z)));
+            ped_colliders.push(physics.insert_collider(builder, None));
         }
         let mut carts = Vec::new();
         for (i, c) in scene.carts.iter().enumerate() {
             let solid = cart_solid(c, 0.0);
-            let body =
-                physics.insert_body(RigidBodyBuilder::kinematic_position_based().pose(solid_pose(&solid)));
-            physics.insert_collider(collider_for(&solid, Body::Cart(i)), Some(body));
-            carts.push(CartState { along: 0.0, forward: true, body });
+            let collider = physics
+                .insert_collider(collider_for(&solid, Body::Cart(i)).position(solid_pose(&solid)), None);
+            carts.push(CartState { along: 0.0, forward: true, collider });
         }
         // One step to build the broad phase.
         physics.step();
@@ -258,7 +266,7 @@ impl World {
             snap_to_ground: None,
             ..KinematicCharacterController::default()
         };
-        let robot_shape = Capsule::new_z(config.robot_half_height, config.robot_radius);
+        let robot_shape = Cylinder::new(config.robot_half_height + config.robot_radius, config.robot_radius);
         let torso = model.link_pose(&JointPositions::new(), &rig.parent_link).ok_or_else(|| {
             crate::SimError::Robot {
                 path: model.source().to_owned(),
@@ -278,7 +286,7 @@ impl World {
             robot_shape,
             doors,
             crowd,
-            ped_bodies,
+            ped_colliders,
             carts,
             robot_blocking,
             ped_walls,
@@ -290,9 +298,14 @@ impl World {
         })
     }
 
-    /// Simulated time, s.
+    /// Simulated time, s: steps over the step rate, so 20 Hz ticks land on exact multiples.
     pub fn time(&self) -> f64 {
-        self.steps as f64 * f64::from(self.config.dt)
+        self.steps as f64 / self.steps_per_second()
+    }
+
+    /// Physics steps per second (`1 / dt`, a whole number).
+    pub fn steps_per_second(&self) -> f64 {
+        (1.0 / f64::from(self.config.dt)).round()
     }
 
     /// Number of steps taken.
@@ -420,7 +433,7 @@ impl World {
     /// Advances the world by one physics step with the robot following `cmd`.
     pub fn step(&mut self, cmd: VelocityCommand) {
         let dt = self.config.dt;
-        let t = (self.steps + 1) as Real * dt;
+        let t = ((self.steps + 1) as f64 / self.steps_per_second()) as Real;
         let (robot_xy, robot_r) = self.robot_disc();
         let ped_r = self.config.pedestrians.radius;
         // Doors.
@@ -464,8 +477,8 @@ impl World {
             if !(hits_robot || hits_ped) || next > state.openness {
                 state.openness = next;
             }
-            if let Some(body) = self.physics.bodies.get_mut(state.body) {
-                body.set_next_kinematic_position(solid_pose(&door.leaf(state.openness)));
+            if let Some(c) = self.physics.colliders.get_mut(state.collider) {
+                c.set_position(solid_pose(&door.leaf(state.openness)));
             }
         }
         // Carts.
@@ -485,8 +498,8 @@ impl World {
             if !blocked {
                 state.along = along;
             }
-            if let Some(body) = self.physics.bodies.get_mut(state.body) {
-                body.set_next_kinematic_position(solid_pose(&cart_solid(spec, state.along)));
+            if let Some(c) = self.physics.colliders.get_mut(state.collider) {
+                c.set_position(solid_pose(&cart_solid(spec, state.along)));
             }
         }
         // Pedestrians.
@@ -495,10 +508,10 @@ impl World {
         walls.extend(self.scene.carts.iter().zip(&self.carts).map(|(c, s)| cart_solid(c, s.along)));
         self.crowd.step(dt, t, &walls, Some((robot_xy, robot_r)));
         let h = self.config.pedestrians.height / 2.0;
-        for (p, handle) in self.crowd.pedestrians.iter().zip(&self.ped_bodies) {
-            if let Some(body) = self.physics.bodies.get_mut(*handle) {
+        for (p, handle) in self.crowd.pedestrians.iter().zip(&self.ped_colliders) {
+            if let Some(c) = self.physics.colliders.get_mut(*handle) {
                 let z = if p.active { h } else { -100.0 };
-                body.set_next_kinematic_position(Pose::from_translation(Vector::new(p.pos[0], p.pos[1], z)));
+                c.set_position(Pose::from_translation(Vector::new(p.pos[0], p.pos[1], z)));
             }
         }
         self.physics.step();
@@ -510,7 +523,9 @@ impl World {
         let (s, c) = mid.sin_cos();
         let desired = Vector::new((c * v[0] - s * v[1]) * dt, (s * v[0] + c * v[1]) * dt, 0.0);
         let z = self.config.robot_clearance + self.config.robot_radius + self.config.robot_half_height;
-        let pose = Pose::from_translation(Vector::new(x, y, z));
+        // rapier's cylinders stand along y: turn the robot's to z.
+        let pose =
+            Pose::from_parts(Vector::new(x, y, z), Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2));
         let blocking = &self.robot_blocking;
         let filter =
             |_h: ColliderHandle, col: &rapier3d::geometry::Collider| match Body::decode(col.user_data) {

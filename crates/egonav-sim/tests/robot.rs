@@ -1,6 +1,8 @@
 //! The G1 models: Unitree's official description loads with its known facts, and our simplified
 //! `robots/g1` model agrees with it in forward kinematics and shape.
 
+#![allow(clippy::unwrap_used, reason = "test helpers may panic")]
+
 use std::path::PathBuf;
 
 use egonav_sim::robot::{JointKind, JointPositions, LinkShape, RobotModel, SensorRig};

@@ -400,7 +400,7 @@ fn place_items(
     let mut taken: Vec<[Real; 4]> = vec![[start[0] - 0.9, start[1] - 0.9, start[0] + 0.9, start[1] + 0.9]];
     for &item in items {
         let (l, fw) = item.footprint(rng);
-        for _ in 0..60 {
+        for _ in 0..200 {
             let (x, y, yaw) = if item.against_wall() && !pulled_out {
                 // Pick a wall and slide along it.
                 match rng.random_range(0..4) {
@@ -424,7 +424,7 @@ fn place_items(
             } else if pulled_out {
                 // Out from a wall by 0.4–1.2 m at an odd angle.
                 let off = rng.random_range(0.4..1.2);
-                let yaw = rng.random_range(-0.6..0.6);
+                let yaw = rng.random_range(0.15..0.6) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
                 match rng.random_range(0..4) {
                     0 => (rng.random_range(1.0..w - 1.0), off, yaw),
                     1 => (w - off, rng.random_range(1.0..d - 1.0), yaw + 1.57),
@@ -440,7 +440,13 @@ fn place_items(
             let fp = aabb(x, y, l, fw + extra, yaw);
             let inside = fp[0] > -0.01 && fp[1] > -0.01 && fp[2] < w + 0.01 && fp[3] < d + 0.01;
             // Free-standing items keep a passage of 0.9 m around them.
-            let margin = if item.against_wall() { 0.05 } else { 0.9 };
+            let margin = if item.against_wall() {
+                0.05
+            } else if pulled_out {
+                0.3
+            } else {
+                0.9
+            };
             if inside && !taken.iter().any(|t| overlaps(t, &fp, margin)) {
                 taken.push(fp);
                 item.build(&mut b.solids, rng, x, y, l, fw, yaw);

@@ -43,6 +43,9 @@ struct SnapshotArgs {
     /// Turn every noise source off.
     #[arg(long)]
     no_noise: bool,
+    /// Also write triple_small.png, the triple at half size (for docs).
+    #[arg(long)]
+    small: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -82,7 +85,15 @@ fn snapshot(args: SnapshotArgs) -> anyhow::Result<()> {
     save(rgb_image(last), "rgb.png")?;
     save(depth_image(last, config.camera.max_range), "depth.png")?;
     save(semantic_image(last), "semantic.png")?;
-    save(triple_image(last, config.camera.max_range), "triple.png")?;
+    let triple = triple_image(last, config.camera.max_range);
+    if args.small {
+        let (w, h) = (triple.width() / 2, triple.height() / 2);
+        save(
+            image::imageops::resize(&triple, w, h, image::imageops::FilterType::Triangle),
+            "triple_small.png",
+        )?;
+    }
+    save(triple, "triple.png")?;
     let path: Vec<[f32; 2]> =
         seq.poses.iter().map(|p| [p.world_from_rig.translation.x, p.world_from_rig.translation.y]).collect();
     save(render_map(&scene, &MapStyle::default(), &[], &[], &path), "map.png")?;

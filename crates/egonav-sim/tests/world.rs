@@ -345,3 +345,39 @@ fn odometry_drifts_slowly_and_only_when_switched_on() {
         .norm();
     assert!(err < 1e-3, "no drift when off: {err}");
 }
+
+#[test]
+fn walking_bobs_the_camera_and_swings_the_legs() {
+    let path = scenes_dir().join("corridor_straight.toml");
+    let heights = |gait_motion: bool| {
+        let mut config = WorldConfig::default();
+        config.locomotion.gait_motion = gait_motion;
+        config.locomotion.noise = false;
+        let mut world = World::new(Scene::load(&path, 0).unwrap(), config, 0).unwrap();
+        drive(&mut world, VelocityCommand::new(0.8, 0.0, 0.0), 2.0);
+        let mut z = Vec::new();
+        let mut feet_dx = Vec::new();
+        let model = world.robot_model().clone();
+        let (l, r) = (
+            model.link_index("left_ankle_roll_link").unwrap(),
+            model.link_index("right_ankle_roll_link").unwrap(),
+        );
+        for _ in 0..200 {
+            world.step(VelocityCommand::new(0.8, 0.0, 0.0));
+            z.push(world.camera_pose().translation.z);
+            let links = world.link_poses();
+            let pelvis = world.pelvis_pose();
+            let local = |i: usize| (pelvis.inverse() * links[i]).translation.x;
+            feet_dx.push(local(l) - local(r));
+        }
+        let (lo, hi) = z.iter().fold((f32::MAX, f32::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+        let (flo, fhi) = feet_dx.iter().fold((f32::MAX, f32::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+        (hi - lo, flo, fhi)
+    };
+    let (bob, flo, fhi) = heights(true);
+    assert!(bob > 0.01 && bob < 0.06, "camera bob {bob} m peak to peak");
+    // The feet alternate: each is in front of the other during the stride.
+    assert!(flo < -0.15 && fhi > 0.15, "feet fore-aft difference ranges {flo}..{fhi}");
+    let (bob, _, _) = heights(false);
+    assert!(bob < 1e-4, "no bob when gait motion is off: {bob}");
+}

@@ -81,8 +81,10 @@ const BAND: usize = 8;
 pub struct Renderer {
     config: CameraConfig,
     statics: TriangleSoup,
-    /// Unit rays per pixel in the optical frame, scaled so that `ray.z = 1`.
+    /// Rays per pixel in the optical frame, scaled so that `ray.z = 1`.
     rays: Vec<Vector3>,
+    /// `1 / |ray|` per pixel.
+    inv_norms: Vec<f32>,
 }
 
 impl Renderer {
@@ -99,7 +101,8 @@ impl Renderer {
                 rays.push(k.unproject(u, v, 1.0).coords);
             }
         }
-        Self { config, statics, rays }
+        let inv_norms = rays.iter().map(|r| 1.0 / r.norm()).collect();
+        Self { config, statics, rays, inv_norms }
     }
 
     /// The settings.
@@ -148,7 +151,7 @@ impl Renderer {
         let mut rgb = vec![[0u8; 3]; w * h];
         let mut semantic = vec![SemanticClass::Unlabeled.index(); w * h];
         let glass_class = self.config.glass_class;
-        let world_rot = world_from_optical.rotation;
+        let world_rot = world_from_optical.rotation.to_rotation_matrix().into_inner();
         let cam_pos = world_from_optical.translation.vector;
         depth
             .par_chunks_mut(BAND * w)
@@ -173,20 +176,21 @@ impl Renderer {
                 for i in 0..rows * w {
                     let (u, v) = (i % w, v0 + i / w);
                     let ray_c = self.rays[v * w + u];
+                    let inv_norm = self.inv_norms[v * w + u];
                     let dir_w = world_rot * ray_c;
+                    let view = dir_w * inv_norm;
                     let z = depth[i];
                     let (mut color, mut class) = if let Some(s) = surfaces.get(opaque_id[i] as usize) {
                         let p_w = cam_pos + dir_w * z;
-                        (shade(s, &p_w, &dir_w), s.class)
+                        (shade(s, &p_w, &view), s.class)
                     } else {
                         // No surface: a dim horizon gradient.
-                        let up = dir_w.z / dir_w.norm();
+                        let up = view.z;
                         ([0.55 + 0.3 * up, 0.6 + 0.3 * up, 0.7 + 0.25 * up], SemanticClass::Unlabeled.index())
                     };
                     if glass_z[i] < z
                         && let Some(g) = surfaces.get(glass_id[i] as usize)
                     {
-                        let view = dir_w / dir_w.norm();
                         let cos = g.normal.dot(&view).abs();
                         let fresnel = 0.06 + 0.6 * (1.0 - cos).powi(5);
                         let tint = g.color.map(|c| c as f32 / 255.0);
@@ -222,12 +226,11 @@ impl Renderer {
     }
 }
 
-fn shade(s: &Surface, p_w: &Vector3, dir_w: &Vector3) -> [f32; 3] {
+fn shade(s: &Surface, p_w: &Vector3, view: &Vector3) -> [f32; 3] {
     // (0.35, 0.25, 0.9) normalised: light mostly from above.
     let light = Vector3::new(0.350_931, 0.250_665, 0.902_394);
-    let view = dir_w / dir_w.norm();
     let lambert = s.normal.dot(&light).max(0.0);
-    let facing = s.normal.dot(&view).abs();
+    let facing = s.normal.dot(view).abs();
     let mut k = 0.42 + 0.33 * lambert + 0.25 * facing;
     match s.pattern {
         Pattern::Plain => {}

@@ -3,10 +3,9 @@
 //!
 //! Model (Intel's D400 depth-error formula): `σ_z = z² · s / (f · B)` with subpixel RMS `s`
 //! (0.08 px), focal length `f` in pixels of the stream, baseline `B` (95 mm). Every draw comes from
-//! a stream seeded per frame; with `enabled = false` only the range limits apply.
+//! a counter-based stream keyed by (frame seed, pixel); with `enabled = false` only the range
+//! limits apply.
 
-use rand::{Rng as _, RngCore as _, SeedableRng as _};
-use rand_chacha::ChaCha8Rng;
 use rayon::prelude::{IndexedParallelIterator as _, ParallelIterator as _, ParallelSliceMut as _};
 
 use super::CameraConfig;
@@ -70,12 +69,25 @@ impl DepthNoise {
     }
 }
 
-/// Standard normal draw from an Irwin–Hall sum of four uniforms (variance-corrected): cheap and
+/// SplitMix64: a counter-based generator, so each pixel's draws depend only on (seed, pixel) and
+/// the rows can run in parallel in any order.
+fn splitmix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Standard normal from an Irwin–Hall sum of four 16-bit uniforms (variance-corrected): cheap and
 /// deterministic; tails are bounded at ±3.46 σ, fine for a sensor model.
-fn fast_normal(rng: &mut ChaCha8Rng) -> f32 {
-    let x = rng.next_u64();
+fn normal_from_bits(x: u64) -> f32 {
     let s: u32 = (0..4).map(|k| ((x >> (16 * k)) & 0xffff) as u32).sum();
     (s as f32 / 65535.0 - 2.0) * 3.0f32.sqrt()
+}
+
+/// Uniform in [0, 1) from 24 bits.
+fn unit(x: u64, shift: u32) -> f32 {
+    ((x >> shift) & 0xff_ffff) as f32 / 16_777_216.0
 }
 
 /// Applies range limits and (if enabled) noise to clean optical-z depth (`INFINITY` = no return).
@@ -92,39 +104,46 @@ pub fn apply(config: &CameraConfig, clean: &[f32], seed: u64) -> Vec<f32> {
     let fx = k.fx;
     let mut out = vec![0.0f32; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (v as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let at = |u: usize, v: usize| clean[v * w + u];
+        let gain = n.subpixel / (fx * n.baseline);
+        // Neighbour rows (clamped at the borders: a pixel is its own neighbour there).
+        let up = &clean[v.saturating_sub(1) * w..][..w];
+        let mid = &clean[v * w..][..w];
+        let down = &clean[(v + 1).min(h - 1) * w..][..w];
         for (u, out) in row.iter_mut().enumerate() {
-            let z = at(u, v);
+            let z = mid[u];
             if !z.is_finite() {
                 *out = 0.0;
                 continue;
             }
-            // Edge test against the 4-neighbourhood.
+            // Edge test against the 4-neighbourhood; the farthest differing neighbour is kept.
             let thresh = n.edge_abs + n.edge_rel * z;
-            let mut far_neighbour: Option<f32> = None;
-            for (du, dv) in [(-1i32, 0i32), (1, 0), (0, -1), (0, 1)] {
-                let (uu, vv) = (u as i32 + du, v as i32 + dv);
-                if uu < 0 || vv < 0 || uu >= w as i32 || vv >= h as i32 {
-                    continue;
-                }
-                let zn = at(uu as usize, vv as usize);
-                if (zn - z).abs() > thresh || !zn.is_finite() {
-                    far_neighbour =
-                        Some(far_neighbour.map_or(zn, |f: f32| if zn.is_finite() { f.max(zn) } else { f }));
+            let neighbours = [mid[u.saturating_sub(1)], mid[(u + 1).min(w - 1)], up[u], down[u]];
+            let mut far = f32::NEG_INFINITY;
+            let mut edge = false;
+            for zn in neighbours {
+                // `INFINITY` (no return) counts as a jump; only finite neighbours give a depth.
+                let jump = (zn - z).abs();
+                if jump > thresh || jump.is_nan() {
+                    edge = true;
+                    if zn.is_finite() {
+                        far = far.max(zn);
+                    }
                 }
             }
-            let r: f32 = rng.random();
-            let mut d = z + n.rms_at(z, fx) * fast_normal(&mut rng);
-            if let Some(zn) = far_neighbour {
-                if r < n.flying_prob && zn.is_finite() {
-                    let t: f32 = rng.random_range(0.2..0.8);
-                    d = z + (zn - z) * t;
+            let key = seed ^ ((v * w + u) as u64).wrapping_mul(0xd6e8_feb8_6659_fd93);
+            let (a, b) = (splitmix(key), splitmix(key ^ 0x5bd1_e995));
+            let mut d = z + gain * z * z * normal_from_bits(a);
+            if edge {
+                let r = unit(b, 0);
+                if r < n.flying_prob && far.is_finite() {
+                    let t = 0.2 + 0.6 * unit(b, 24);
+                    d = z + (far - z) * t;
                 } else if r < n.flying_prob + n.edge_hole_prob {
                     d = 0.0;
                 }
             }
-            if rng.random::<f32>() < n.dropout_prob {
+            if unit(b, 40) < n.dropout_prob {
                 d = 0.0;
             }
             *out = if d > 0.0 { limit(d) } else { 0.0 };

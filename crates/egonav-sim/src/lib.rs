@@ -8,6 +8,22 @@
 //! the stack (VM, model, controller), the recording format or the CLI. Every random draw comes from
 //! a seeded stream ([`rng`]); the same scene, seed and commands give bit-identical results.
 //! rapier/parry use glam; conversion to egonav-core's nalgebra types happens only in [`world`].
+//!
+//! A camera sequence for the recording writer (20 Hz RGB-D frames, rig poses, odometry, mount and
+//! intrinsics):
+//!
+//! ```
+//! use egonav_sim::scene::Scene;
+//! use egonav_sim::sequence::{SequenceConfig, WanderPilot, simulate_scene};
+//!
+//! let scene_file = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/office.toml");
+//! let scene = Scene::load(std::path::Path::new(scene_file), 7)?;
+//! let config = SequenceConfig { frames: 3, ..SequenceConfig::default() };
+//! let seq = simulate_scene(scene, 7, &config, WanderPilot::default())?;
+//! assert_eq!((seq.frames.len(), seq.poses.len()), (3, 3));
+//! assert_eq!(seq.intrinsics.width, 424);
+//! # Ok::<(), egonav_sim::SimError>(())
+//! ```
 
 pub mod agents;
 pub mod geometry;

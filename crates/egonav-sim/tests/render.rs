@@ -274,3 +274,19 @@ fn holes_and_flying_pixels_sit_at_depth_edges() {
     let zeros = |f: &egonav_core::RgbdFrame| f.depth().iter().filter(|d| **d == 0.0).count();
     assert!(zeros(&s) > zeros(&n) + 200, "shadow holes: {} vs {}", zeros(&s), zeros(&n));
 }
+
+#[test]
+fn frames_do_not_depend_on_the_thread_count() {
+    let scene = Scene::load(&scenes_dir().join("dynamic_pedestrians.toml"), 5).unwrap();
+    let world = World::new(scene.clone(), WorldConfig::default(), 5).unwrap();
+    let renderer = Renderer::new(&scene, CameraConfig::default());
+    let pose = world.camera_pose();
+    let dynamic = world.dynamic_solids();
+    let with = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| renderer.render(&pose, &dynamic, 0.0, 11).unwrap())
+    };
+    let one = with(1);
+    assert_eq!(one, with(2));
+    assert_eq!(one, with(3));
+}

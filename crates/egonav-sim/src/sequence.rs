@@ -128,47 +128,108 @@ impl SequenceConfig {
     }
 }
 
-/// Runs `world` for `frames` frames at 20 Hz, asking `commands` for a velocity command before
-/// every physics step, and renders a frame and the rig pose at each 20 Hz tick (the first at the
-/// world's current time).
+/// What the robot's sensors give at one 20 Hz tick.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    /// The RGB-D + semantic frame.
+    pub frame: RgbdFrame,
+    /// Ground-truth `world_from_rig`.
+    pub pose: StampedPose,
+    /// T265-like `odom_from_rig`.
+    pub odometry: StampedPose,
+}
+
+/// A world with its camera and odometry, stepped in 20 Hz ticks: the closed-loop interface
+/// (observe, decide, advance) that [`record`] and the scenario runner build on.
+pub struct Simulation {
+    /// The world.
+    pub world: World,
+    /// The camera.
+    pub renderer: Renderer,
+    /// The odometry sensor.
+    pub odometry: Odometry,
+    ticks: u64,
+    noise_base: u64,
+}
+
+impl Simulation {
+    /// Builds the world of `scene` with `seed`; the camera takes the rig's intrinsics unless
+    /// `config.override_intrinsics`, and the scene's glass label.
+    pub fn new(scene: Scene, seed: u64, config: &SequenceConfig) -> Result<Self> {
+        let mut camera = config.camera;
+        camera.glass_class = scene.glass_class;
+        let scope = format!("{}/episode{}", scene.name, config.world.episode);
+        let world = World::new(scene, config.world, seed)?;
+        if !config.override_intrinsics {
+            camera.intrinsics = world.rig().intrinsics;
+        }
+        let renderer = Renderer::new(world.scene(), camera);
+        let odometry = Odometry::new(config.odometry, rng_for(&scope, seed, "odometry"));
+        Ok(Self::from_parts(world, renderer, odometry))
+    }
+
+    /// Bundles parts built by hand.
+    pub fn from_parts(world: World, renderer: Renderer, odometry: Odometry) -> Self {
+        let noise_base =
+            fnv1a(format!("{}/episode{}/depth", world.scene().name, world.config().episode).as_bytes())
+                ^ world.scene().seed;
+        Self { world, renderer, odometry, ticks: 0, noise_base }
+    }
+
+    /// The camera's mount on the rig.
+    pub fn mount(&self) -> CameraMount {
+        self.world.rig().camera_mount
+    }
+
+    /// The camera's intrinsics.
+    pub fn intrinsics(&self) -> PinholeIntrinsics {
+        self.renderer.config().intrinsics
+    }
+
+    /// Renders the camera and reads the rig pose and odometry at the current time. Call once per
+    /// tick (the odometry integrates between calls).
+    pub fn observe(&mut self) -> Result<Observation> {
+        let t = self.world.time();
+        let rig = self.world.rig_pose();
+        let camera = rig * self.world.rig().camera_mount.rig_from_optical;
+        let seed = self.noise_base.wrapping_add(self.ticks.wrapping_mul(0x9e37_79b9));
+        let frame = self.renderer.render(&camera, &self.world.dynamic_solids(), t, seed)?;
+        let odometry = self.odometry.update(t, &rig);
+        Ok(Observation { frame, pose: StampedPose { t, world_from_rig: rig }, odometry })
+    }
+
+    /// Advances one 20 Hz tick, asking `commands` before every physics step.
+    pub fn advance(&mut self, mut commands: impl FnMut(&World) -> VelocityCommand) {
+        let substeps = (self.world.steps_per_second() / FRAME_RATE_HZ).round().max(1.0) as usize;
+        for _ in 0..substeps {
+            let cmd = commands(&self.world);
+            self.world.step(cmd);
+        }
+        self.ticks += 1;
+    }
+}
+
+/// Runs `sim` for `frames` frames at 20 Hz, asking `commands` for a velocity command before every
+/// physics step; the first frame is taken at the world's current time.
 pub fn record(
-    world: &mut World,
-    renderer: &Renderer,
+    sim: &mut Simulation,
     frames: usize,
-    odometry: &mut Odometry,
     mut commands: impl FnMut(&World) -> VelocityCommand,
 ) -> Result<CameraSequence> {
-    let dt = f64::from(world.config().dt);
-    let substeps = (1.0 / FRAME_RATE_HZ / dt).round().max(1.0) as usize;
-    let mount = world.rig().camera_mount;
     let mut out = CameraSequence {
         frames: Vec::with_capacity(frames),
         poses: Vec::with_capacity(frames),
         odometry: Vec::with_capacity(frames),
-        mount,
-        intrinsics: renderer.config().intrinsics,
+        mount: sim.mount(),
+        intrinsics: sim.intrinsics(),
     };
-    let noise_base =
-        fnv1a(format!("{}/episode{}/depth", world.scene().name, world.config().episode).as_bytes())
-            ^ world.scene().seed;
     for k in 0..frames {
-        let t = world.time();
-        let rig = world.rig_pose();
-        let camera = rig * mount.rig_from_optical;
-        let frame = renderer.render(
-            &camera,
-            &world.dynamic_solids(),
-            t,
-            noise_base.wrapping_add(k as u64 * 0x9e37_79b9),
-        )?;
-        out.frames.push(frame);
-        out.poses.push(StampedPose { t, world_from_rig: rig });
-        out.odometry.push(odometry.update(t, &rig));
+        let obs = sim.observe()?;
+        out.frames.push(obs.frame);
+        out.poses.push(obs.pose);
+        out.odometry.push(obs.odometry);
         if k + 1 < frames {
-            for _ in 0..substeps {
-                let cmd = commands(world);
-                world.step(cmd);
-            }
+            sim.advance(&mut commands);
         }
     }
     Ok(out)
@@ -196,14 +257,6 @@ pub fn simulate_scene(
             reason: "at least one frame".into(),
         });
     }
-    let mut camera = config.camera;
-    camera.glass_class = scene.glass_class;
-    let scope = format!("{}/episode{}", scene.name, config.world.episode);
-    let mut world = World::new(scene, config.world, seed)?;
-    if !config.override_intrinsics {
-        camera.intrinsics = world.rig().intrinsics;
-    }
-    let renderer = Renderer::new(world.scene(), camera);
-    let mut odometry = Odometry::new(config.odometry, rng_for(&scope, seed, "odometry"));
-    record(&mut world, &renderer, config.frames, &mut odometry, |w| pilot.command(w))
+    let mut sim = Simulation::new(scene, seed, config)?;
+    record(&mut sim, config.frames, |w| pilot.command(w))
 }

@@ -11,7 +11,7 @@ use egonav_sim::odometry::{Odometry, OdometryDrift};
 use egonav_sim::render::{CameraConfig, Renderer};
 use egonav_sim::rng::rng_for;
 use egonav_sim::scene::{Scene, SceneSpec, generate};
-use egonav_sim::sequence::{SequenceConfig, WanderPilot, record, simulate_scene};
+use egonav_sim::sequence::{SequenceConfig, Simulation, WanderPilot, record, simulate_scene};
 use egonav_sim::world::{World, WorldConfig};
 
 fn scenes_dir() -> PathBuf {
@@ -78,11 +78,11 @@ fn determinism_does_not_depend_on_what_ran_before() {
             drive(&mut w, VelocityCommand::new(0.5, 0.0, 0.3), 1.0);
         }
         let scene = Scene::load(&path, 1).unwrap();
-        let mut world = World::new(scene, WorldConfig::default(), 1).unwrap();
+        let world = World::new(scene, WorldConfig::default(), 1).unwrap();
         let renderer = Renderer::new(world.scene(), CameraConfig::default());
-        let mut odo = Odometry::new(OdometryDrift::default(), rng_for("crowd", 1, "odometry"));
-        let seq =
-            record(&mut world, &renderer, 10, &mut odo, |_| VelocityCommand::new(0.8, 0.0, 0.1)).unwrap();
+        let odo = Odometry::new(OdometryDrift::default(), rng_for("crowd", 1, "odometry"));
+        let mut sim = Simulation::from_parts(world, renderer, odo);
+        let seq = record(&mut sim, 10, |_| VelocityCommand::new(0.8, 0.0, 0.1)).unwrap();
         seq.content_hash()
     };
     assert_eq!(one(false), one(true));

@@ -381,3 +381,45 @@ fn walking_bobs_the_camera_and_swings_the_legs() {
     let (bob, _, _) = heights(false);
     assert!(bob < 1e-4, "no bob when gait motion is off: {bob}");
 }
+
+#[test]
+fn timer_doors_follow_their_schedule_and_carts_never_push_the_robot() {
+    let mut world = World::new(
+        Scene::load(&scenes_dir().join("dynamic_doors.toml"), 0).unwrap(),
+        WorldConfig::default(),
+        0,
+    )
+    .unwrap();
+    // Door 0: open 5 s, closed 5 s from t = 0; leaves travel in 1 s.
+    let mut samples = Vec::new();
+    for _ in 0..1950 {
+        world.step(VelocityCommand::default());
+        samples.push((world.time(), world.door_openness()[0]));
+    }
+    let at = |t: f64| samples.iter().find(|(s, _)| (*s - t).abs() < 1e-6).map(|(_, o)| *o).unwrap();
+    assert!(at(1.5) > 0.99 && at(4.9) > 0.99, "open in the first phase");
+    assert!(at(6.5) < 0.01 && at(9.9) < 0.01, "closed in the second");
+    assert!(at(11.5) > 0.99, "open again");
+    // Door 2 stays closed for the first 20 s (now t = 19.5 s).
+    assert!(world.door_openness()[2] < 0.01);
+    // A robot standing on the cart's track stops the cart.
+    let text = r#"
+name = "cart_test"
+category = "dynamic"
+start = [5.0, 2.0, 0.0]
+[hall]
+width = 10.0
+depth = 4.0
+[[carts]]
+from = [1.0, 2.0]
+to = [9.0, 2.0]
+speed = 1.0
+"#;
+    let mut world = World::new(scene(text, 0), WorldConfig::default(), 0).unwrap();
+    drive(&mut world, VelocityCommand::default(), 8.0);
+    let cart = world.dynamic_solids().into_iter().find(|s| s.class == SemanticClass::Movable).unwrap();
+    let gap = cart.distance_2d([5.0, 2.0]);
+    assert!(gap > 0.25 && gap < 0.4, "cart waits in front of the robot: gap {gap}");
+    let [x, y, _] = world.robot_planar();
+    assert!((x - 5.0).abs() < 1e-3 && (y - 2.0).abs() < 1e-3, "the robot was not pushed");
+}

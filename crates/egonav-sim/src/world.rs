@@ -9,8 +9,10 @@
 
 use egonav_core::SemanticClass;
 use egonav_core::math::{Isometry3, Point3, Real, Translation3, Vector3, yaw_rotation};
+use parry3d::query::Ray;
+use parry3d::shape::Cylinder;
 use rapier3d::control::{CharacterLength, KinematicCharacterController};
-use rapier3d::geometry::{ColliderBuilder, ColliderHandle, Cylinder, Ray};
+use rapier3d::geometry::{ColliderBuilder, ColliderHandle};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::pipeline::{PhysicsWorld, QueryFilter};
 

@@ -90,8 +90,12 @@ fn determinism_does_not_depend_on_what_ran_before() {
 
 #[test]
 fn the_robot_cannot_pass_any_wall() {
-    for entry in std::fs::read_dir(scenes_dir()).unwrap() {
-        let path = entry.unwrap().path();
+    let mut files: Vec<PathBuf> =
+        std::fs::read_dir(scenes_dir()).unwrap().map(|e| e.unwrap().path()).collect();
+    files.retain(|p| p.extension().is_some_and(|e| e == "toml"));
+    files.sort();
+    assert!(files.len() >= 10, "{} scene files", files.len());
+    for path in files {
         let mut world = World::new(Scene::load(&path, 0).unwrap(), WorldConfig::default(), 0).unwrap();
         let [x0, y0, x1, y1] = world.scene().bounds;
         // Full speed in eight headings, 12 s each, turning on the spot in between.

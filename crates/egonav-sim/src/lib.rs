@@ -9,8 +9,10 @@
 //! a seeded stream ([`rng`]); the same scene, seed and commands give bit-identical results.
 //! rapier/parry use glam; conversion to egonav-core's nalgebra types happens only in [`world`].
 //!
-//! A camera sequence for the recording writer (20 Hz RGB-D frames, rig poses, odometry, mount and
-//! intrinsics):
+//! Closed loop: [`sequence::Simulation`] (`observe()` a frame + rig pose + odometry, then
+//! `advance(|world| command)` one 20 Hz tick). A whole camera sequence for the recording writer
+//! (20 Hz RGB-D frames, rig poses, odometry, mount and intrinsics, all in memory, about 0.8 MB per
+//! 424×240 frame):
 //!
 //! ```
 //! use egonav_sim::scene::Scene;

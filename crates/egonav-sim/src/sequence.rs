@@ -10,7 +10,7 @@ use egonav_core::{CameraMount, PinholeIntrinsics, RgbdFrame, StampedPose};
 use crate::locomotion::VelocityCommand;
 use crate::odometry::{Odometry, OdometryDrift};
 use crate::render::{CameraConfig, DepthNoise, Renderer};
-use crate::rng::{fnv1a, rng_for};
+use crate::rng::{Fnv1a, fnv1a, rng_for};
 use crate::scene::Scene;
 use crate::world::{World, WorldConfig};
 use crate::{Result, SimError};
@@ -36,21 +36,23 @@ pub struct CameraSequence {
 impl CameraSequence {
     /// A hash of every frame's pixels and every pose's bits: equal hashes mean bit-identical runs.
     pub fn content_hash(&self) -> u64 {
-        let mut bytes: Vec<u8> = Vec::new();
+        let mut h = Fnv1a::default();
         for f in &self.frames {
-            bytes.extend(f.stamp().to_le_bytes());
-            bytes.extend(f.rgb().iter().flatten());
-            bytes.extend(f.depth().iter().flat_map(|d| d.to_le_bytes()));
-            bytes.extend(f.semantic());
+            h.update(&f.stamp().to_le_bytes());
+            h.update(f.rgb().as_flattened());
+            for d in f.depth() {
+                h.update(&d.to_le_bytes());
+            }
+            h.update(f.semantic());
         }
         for p in self.poses.iter().chain(&self.odometry) {
-            bytes.extend(p.t.to_le_bytes());
+            h.update(&p.t.to_le_bytes());
             let iso = &p.world_from_rig;
             for v in iso.translation.vector.iter().chain(iso.rotation.coords.iter()) {
-                bytes.extend(v.to_le_bytes());
+                h.update(&v.to_le_bytes());
             }
         }
-        fnv1a(&bytes)
+        h.finish()
     }
 }
 

@@ -120,3 +120,26 @@ fn bad_scene_files_name_file_field_and_value() {
     let msg = parse_err(&doors.replace("mode = \"timer\"", "mode = \"sometimes\""));
     assert!(msg.contains("sometimes"), "{msg}");
 }
+
+#[test]
+fn maps_show_what_the_scene_holds() {
+    use egonav_sim::scene::{MapStyle, class_color, render_map};
+    use egonav_sim::world::{World, WorldConfig};
+    let count = |img: &image::RgbImage, c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+    let glass = Scene::load(&scenes_dir().join("glass_atrium.toml"), 0).unwrap();
+    let img = render_map(&glass, &MapStyle::default(), &[], &[], &[]);
+    let [x0, y0, x1, y1] = glass.bounds;
+    assert_eq!(
+        (img.width(), img.height()),
+        (((x1 - x0 + 1.0) * 25.0).ceil() as u32, ((y1 - y0 + 1.0) * 25.0).ceil() as u32)
+    );
+    assert!(count(&img, [60, 200, 230]) > 500, "glass drawn in cyan");
+    assert!(count(&img, class_color(SemanticClass::Wall)) > 1000, "walls drawn");
+    let crowd = Scene::load(&scenes_dir().join("dynamic_crowd.toml"), 0).unwrap();
+    let world = World::new(crowd.clone(), WorldConfig::default(), 0).unwrap();
+    let people = world.dynamic_solids();
+    let with = render_map(&crowd, &MapStyle::default(), &[], &people, &[]);
+    let without = render_map(&crowd, &MapStyle::default(), &[], &[], &[]);
+    let red = class_color(SemanticClass::Movable);
+    assert!(count(&with, red) > 40 * 100 && count(&without, red) == 0, "40 people drawn");
+}

@@ -14,6 +14,8 @@ pub enum Command {
     /// 180×360×5 panorama, at 424×240 and 848×480, on one thread and on all cores; plus the
     /// per-frame cost of depth cleaning and lifting as frames arrive.
     Vm(VmArgs),
+    /// Simulated camera rendering speed (frames/s at 424x240 by default).
+    Render(super::bench_render::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -38,6 +40,7 @@ pub struct VmArgs {
 pub fn run(cmd: Command) -> anyhow::Result<()> {
     match cmd {
         Command::Vm(args) => vm(args),
+        Command::Render(args) => super::bench_render::run(args),
     }
 }
 

@@ -2,8 +2,12 @@
 //! variant in [`Command`], and its arm in [`Cli::run`].
 
 mod bench;
+mod bench_render;
 mod recording;
+mod robot;
+mod scene;
 mod score;
+mod sim;
 mod vm;
 
 /// EgoNav: learned humanoid navigation from human data, and the bench that tests it.
@@ -23,6 +27,12 @@ enum Command {
     Vm(vm::Args),
     /// Score field-trial logs as the paper's Table II (the same code scores bench runs).
     Score(score::Args),
+    /// Inspect robot descriptions (URDF): links, joints, mass.
+    Robot(robot::Args),
+    /// Generate bench scenes from scenes/*.toml and draw top-down maps.
+    Scene(scene::Args),
+    /// Run the bench world with a simple pilot and look at the camera.
+    Sim(sim::Args),
     /// Benchmarks that print their figures.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -35,6 +45,9 @@ impl Cli {
             Command::Recording(cmd) => recording::run(cmd),
             Command::Vm(args) => vm::run(args),
             Command::Score(args) => score::run(args),
+            Command::Robot(args) => robot::run(args),
+            Command::Scene(args) => scene::run(args),
+            Command::Sim(args) => sim::run(args),
             Command::Bench(cmd) => bench::run(cmd),
         }
     }

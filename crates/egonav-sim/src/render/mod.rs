@@ -235,19 +235,25 @@ fn shade(s: &Surface, p_w: &Vector3, view: &Vector3) -> [f32; 3] {
     match s.pattern {
         Pattern::Plain => {}
         Pattern::Checker { size } => {
-            let cell = (p_w.x / size).floor() as i64 + (p_w.y / size).floor() as i64;
+            let cell = fast_floor(p_w.x / size) + fast_floor(p_w.y / size);
             if cell.rem_euclid(2) == 1 {
                 k *= 0.85;
             }
         }
         Pattern::Stripes { width } => {
-            if ((p_w.x + p_w.y) / width).floor() as i64 % 2 == 0 {
+            if fast_floor((p_w.x + p_w.y) / width).rem_euclid(2) == 0 {
                 k *= 0.88;
             }
         }
     }
     // Faint distance falloff, as indoor lighting has.
     s.color.map(|c| c as f32 / 255.0 * k)
+}
+
+/// `floor` without a libm call (the baseline x86-64 target has no SSE4.1 `roundss`).
+fn fast_floor(x: f32) -> i64 {
+    let t = x as i64;
+    if (t as f32) > x { t - 1 } else { t }
 }
 
 fn clip_and_project(

@@ -78,11 +78,11 @@ fn splitmix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Standard normal from an Irwin–Hall sum of four 16-bit uniforms (variance-corrected): cheap and
-/// deterministic; tails are bounded at ±3.46 σ, fine for a sensor model.
+/// Standard normal from an Irwin–Hall sum of three 16-bit uniforms (variance-corrected, the low
+/// 48 bits of `x`): cheap and deterministic; tails are bounded at ±3 σ, fine for a sensor model.
 fn normal_from_bits(x: u64) -> f32 {
-    let s: u32 = (0..4).map(|k| ((x >> (16 * k)) & 0xffff) as u32).sum();
-    (s as f32 / 65535.0 - 2.0) * 3.0f32.sqrt()
+    let s = (x & 0xffff) + ((x >> 16) & 0xffff) + ((x >> 32) & 0xffff);
+    (s as f32 / 65535.0 - 1.5) * 2.0
 }
 
 /// Uniform in [0, 1) from 24 bits.
@@ -132,9 +132,10 @@ pub fn apply(config: &CameraConfig, clean: &[f32], seed: u64) -> Vec<f32> {
                 }
             }
             let key = seed ^ ((v * w + u) as u64).wrapping_mul(0xd6e8_feb8_6659_fd93);
-            let (a, b) = (splitmix(key), splitmix(key ^ 0x5bd1_e995));
+            let a = splitmix(key);
             let mut d = z + gain * z * z * normal_from_bits(a);
             if edge {
+                let b = splitmix(key ^ 0x5bd1_e995);
                 let r = unit(b, 0);
                 if r < n.flying_prob && far.is_finite() {
                     let t = 0.2 + 0.6 * unit(b, 24);
@@ -143,7 +144,7 @@ pub fn apply(config: &CameraConfig, clean: &[f32], seed: u64) -> Vec<f32> {
                     d = 0.0;
                 }
             }
-            if unit(b, 40) < n.dropout_prob {
+            if ((a >> 48) as f32) < n.dropout_prob * 65536.0 {
                 d = 0.0;
             }
             *out = if d > 0.0 { limit(d) } else { 0.0 };

@@ -123,9 +123,7 @@ impl CameraMount {
     /// `pitch_down` radians (positive tilts the view toward the floor).
     pub fn forward_looking(position_in_rig: nalgebra::Vector3<Real>, pitch_down: Real) -> Self {
         let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), pitch_down);
-        Self {
-            rig_from_optical: Isometry3::from_parts(position_in_rig.into(), tilt * body_from_optical()),
-        }
+        Self { rig_from_optical: Isometry3::from_parts(position_in_rig.into(), tilt * body_from_optical()) }
     }
 }
 

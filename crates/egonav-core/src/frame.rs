@@ -47,7 +47,8 @@ impl RgbdFrame {
         if let Some((i, d)) = depth.iter().enumerate().find(|(_, d)| !(d.is_finite() && **d >= 0.0)) {
             return Err(CoreError::InvalidValue { what: "depth", value: format!("{d} at pixel {i}") });
         }
-        if let Some((i, c)) = semantic.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
+        if let Some((i, c)) =
+            semantic.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
         {
             return Err(CoreError::InvalidValue {
                 what: "semantic class index",

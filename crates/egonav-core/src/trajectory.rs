@@ -23,9 +23,9 @@ pub fn rotation_from_ortho6d(v: &[Real; 6]) -> Option<UnitQuaternion> {
     let c2 = (b - c1 * c1.dot(&b)).try_normalize(1e-6)?;
     let c3 = c1.cross(&c2);
     let m = nalgebra::Matrix3::from_columns(&[c1, c2, c3]);
-    m.iter().all(|x| x.is_finite()).then(|| {
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
-    })
+    m.iter()
+        .all(|x| x.is_finite())
+        .then(|| UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m)))
 }
 
 /// A sequence of poses as a row-major `[steps, 9]` tensor, in whatever frame its producer says
@@ -104,7 +104,11 @@ mod tests {
     fn ortho6d_round_trips_random_rotations() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         for _ in 0..1000 {
-            let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let axis = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
             let Some(axis) = nalgebra::Unit::try_new(axis, 1e-3) else { continue };
             let q = UnitQuaternion::from_axis_angle(
                 &axis,

@@ -12,23 +12,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::rng::normal;
 use crate::robot::GaitPhase;
 
-/// A velocity command in the robot's heading frame: forward, left, counter-clockwise.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct VelocityCommand {
-    /// Forward speed, m/s.
-    pub vx: Real,
-    /// Leftward speed, m/s.
-    pub vy: Real,
-    /// Yaw rate, rad/s.
-    pub wz: Real,
-}
-
-impl VelocityCommand {
-    /// A command.
-    pub const fn new(vx: Real, vy: Real, wz: Real) -> Self {
-        Self { vx, vy, wz }
-    }
-}
+/// The command the stack sends (forward, left, counter-clockwise, in the heading frame): the same
+/// type on the bench and on the robot.
+pub use egonav_core::VelocityCommand;
 
 /// Parameters of the locomotion model. Defaults are G1-like (Unitree's published walking limits
 /// are about 2 m/s; the RL locomotion policies used for navigation run at most ~1 m/s).

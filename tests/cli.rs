@@ -34,6 +34,10 @@ fn every_subcommand_has_help() {
         &["bench", "--help"],
         &["bench", "vm", "--help"],
         &["score", "--help"],
+        &["sim", "frames", "--help"],
+        &["robot", "info", "--help"],
+        &["scene", "render", "--help"],
+        &["bench", "render", "--help"],
     ] {
         let text = ok(args);
         assert!(text.contains("Usage:"), "{args:?}: {text}");
@@ -137,4 +141,42 @@ fn score_reproduces_table_ii_from_trial_logs() {
     std::fs::write(&logs[0], cut.join("\n") + "\n").unwrap();
     let e = fails(&["score", &logs[0]]);
     assert!(e.contains("static.jsonl:51") && e.contains("cut short"), "{e}");
+}
+
+#[test]
+fn a_bench_walk_becomes_a_recording_and_a_vm() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("office");
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office.toml");
+    ok(&["sim", "frames", scene, "--seed", "3", "--frames", "60", "--out", rec.to_str().unwrap()]);
+    let info: serde_json::Value =
+        serde_json::from_str(&ok(&["recording", "info", rec.to_str().unwrap(), "--json"])).unwrap();
+    assert_eq!((info["frames"].as_u64(), info["poses"].as_u64()), (Some(60), Some(60)));
+    assert!(info["description"].as_str().unwrap().contains("office"));
+    assert!(ok(&["recording", "verify", rec.to_str().unwrap()]).starts_with("ok: 60 frames"));
+    let png = tmp.path().join("vm.png");
+    ok(&[
+        "vm",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--at",
+        "2.9",
+        "--out",
+        png.to_str().unwrap(),
+        "--scale",
+        "1",
+    ]);
+    let img = image::open(&png).unwrap().to_rgb8();
+    // Straight ahead, 10° below the horizon, the range panel sees the office floor or furniture.
+    assert_ne!(img.get_pixel(10 + 180, 248 + 100).0, [0, 0, 0]);
+    // The same scene and seed give the same recording, byte for byte.
+    let again = tmp.path().join("again");
+    ok(&["sim", "frames", scene, "--seed", "3", "--frames", "60", "--out", again.to_str().unwrap()]);
+    for name in ["poses.csv", "frames.csv", "manifest.json", "depth/000059.png", "rgb/000030.png"] {
+        assert_eq!(
+            std::fs::read(rec.join(name)).unwrap(),
+            std::fs::read(again.join(name)).unwrap(),
+            "{name}"
+        );
+    }
 }

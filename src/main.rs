@@ -6,9 +6,15 @@
 
 mod commands;
 
+/// mimalloc: the diffusion sampler allocates and frees multi-megabyte activations every step;
+/// glibc returns them to the kernel and page-faults them back in (≈10% of sampling time).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use clap::Parser as _;
 
 fn main() -> std::process::ExitCode {
+    default_candle_threads();
     let cli = commands::Cli::parse();
     match cli.run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -16,5 +22,17 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {err:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// candle runs large element-wise ops on its own spin-waiting pool beside rayon's; on a 2-core
+/// machine the two fight for the cores (most of a training step was spinning). Unless the user
+/// chose otherwise, keep candle's element-wise ops inline; GEMMs and the model's fused kernels
+/// still use rayon's pool. Must run before any candle op, while the process is single-threaded.
+#[allow(unsafe_code, reason = "set_var before any thread exists; candle reads it once")]
+fn default_candle_threads() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in `main`, before any other thread is spawned.
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
     }
 }

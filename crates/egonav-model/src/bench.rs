@@ -1,0 +1,120 @@
+//! Measurements behind `egonav model info` and `egonav bench sampler`. They return figures; the
+//! CLI prints them. Nothing here asserts on wall-clock time.
+
+use std::time::Instant;
+
+use candle_core::{Device, Result};
+use serde::Serialize;
+
+use crate::init::{ParamStore, frozen_var_builder, seeded_normal};
+use crate::model::{Conditions, ModelConfig, TrajectoryModel};
+use crate::sampler::{HybridConfig, SamplerState};
+
+/// Parameter count of one part of the model.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartParams {
+    /// Part name (`unet`, `condition_adapter`, …).
+    pub part: String,
+    /// Scalars.
+    pub params: usize,
+}
+
+/// Parameter counts per part for a configuration (built with seeded random weights).
+pub fn param_counts(cfg: &ModelConfig) -> Result<Vec<PartParams>> {
+    let store = ParamStore::new(0, &Device::Cpu);
+    let _model = TrajectoryModel::new(cfg, store.var_builder())?;
+    let parts = vec![
+        PartParams { part: "unet".into(), params: store.count("unet.") },
+        PartParams { part: "condition_adapter".into(), params: store.count("cond.") },
+        PartParams { part: "vm_adapter".into(), params: store.count("vm_adapter.") },
+        PartParams { part: "video_adapter".into(), params: store.count("video_adapter.") },
+    ];
+    Ok(parts)
+}
+
+/// Result of a sampler benchmark.
+#[derive(Debug, Clone, Serialize)]
+pub struct SamplerBench {
+    /// Configuration name.
+    pub config: String,
+    /// UNet parameters.
+    pub unet_params: usize,
+    /// Trajectories per sampler call.
+    pub samples: usize,
+    /// DDIM + DDPM steps.
+    pub ddim_steps: usize,
+    /// DDPM steps.
+    pub ddpm_steps: usize,
+    /// Rows per UNet forward (2 × samples with guidance).
+    pub batch_per_step: usize,
+    /// Timed calls.
+    pub repeats: usize,
+    /// Median wall time of one call (ms).
+    pub ms_per_call: f64,
+    /// Fastest call (ms).
+    pub ms_best: f64,
+    /// samples / median call time.
+    pub trajectories_per_s: f64,
+    /// UNet multiply-adds per sample forward.
+    pub macs_per_sample_forward: usize,
+    /// 2 × MACs × rows × steps / median call time.
+    pub gflop_per_s: f64,
+}
+
+/// Times `repeats` sampler calls (after one warm-up) of `samples` trajectories with guidance
+/// `guidance` (batched CFG) for `cfg`, random weights, random conditions.
+pub fn bench_sampler(
+    cfg: &ModelConfig,
+    samples: usize,
+    hybrid: HybridConfig,
+    guidance: Option<f64>,
+    repeats: usize,
+) -> Result<SamplerBench> {
+    let dev = Device::Cpu;
+    let store = ParamStore::new(7, &dev);
+    let _ = TrajectoryModel::new(cfg, store.var_builder())?;
+    let unet_params = store.count("unet.");
+    let model = TrajectoryModel::new(cfg, frozen_var_builder(store.snapshot()?, &dev))?;
+    drop(store);
+    let sampler = model.sampler(hybrid)?;
+    let conditions = Conditions {
+        past: seeded_normal(&[1, cfg.condition.past_steps, cfg.unet.traj_dim], 1, &dev)?,
+        vm_latent: cfg
+            .vm_adapter
+            .as_ref()
+            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], 2, &dev))
+            .transpose()?,
+        video_tokens: cfg
+            .video_adapter
+            .as_ref()
+            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], 3, &dev))
+            .transpose()?,
+    };
+    let _ = model.sample(&conditions, samples, guidance, &sampler, &mut SamplerState::new(0))?;
+    let mut times = Vec::with_capacity(repeats.max(1));
+    for r in 0..repeats.max(1) {
+        let start = Instant::now();
+        let _ =
+            model.sample(&conditions, samples, guidance, &sampler, &mut SamplerState::new(r as u64 + 1))?;
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let steps = hybrid.ddim_steps + hybrid.ddpm_steps;
+    let rows = if guidance.is_some() { 2 * samples } else { samples };
+    let macs = model.unet().macs_per_sample_forward();
+    Ok(SamplerBench {
+        config: cfg.name.clone(),
+        unet_params,
+        samples,
+        ddim_steps: hybrid.ddim_steps,
+        ddpm_steps: hybrid.ddpm_steps,
+        batch_per_step: rows,
+        repeats: times.len(),
+        ms_per_call: median,
+        ms_best: times[0],
+        trajectories_per_s: samples as f64 / (median / 1e3),
+        macs_per_sample_forward: macs,
+        gflop_per_s: 2.0 * macs as f64 * rows as f64 * steps as f64 / (median / 1e3) / 1e9,
+    })
+}

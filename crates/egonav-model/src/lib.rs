@@ -1,0 +1,37 @@
+//! The learned part of the EgoNav stack ("Learning Humanoid Navigation from Human Data"), on
+//! candle: the VM encoder (a spatial VAE to an 8×20×8 latent), the video branch (a backbone giving
+//! a 15×27 token grid — DINOv3 ViT-S/16 or a small conv net — and the axial attention adapter),
+//! the conditional 1D diffusion UNet over 100 future steps × 9 channels, the linear β schedule
+//! with the DDPM / DDIM / hybrid samplers, and training with checkpoints.
+//!
+//! Layout: one file per network (`unet1d`, `vae`, `vit`, `video`, `adapter`), the shared
+//! channels-last layers and fused CPU kernels in `nn`, seeded parameter creation in `init`.
+//! Sampler state (the noise stream) lives in [`sampler::SamplerState`], apart from the weights.
+//!
+//! Invariant: this is the only egonav crate that sees candle; it does no printing and reads no
+//! environment. Every random draw comes from a seeded ChaCha stream.
+
+pub mod adapter;
+pub mod bench;
+pub mod checkpoint;
+pub mod init;
+pub mod model;
+pub mod nn;
+pub mod sampler;
+pub mod schedule;
+pub mod toy;
+pub mod train;
+pub mod unet1d;
+pub mod vae;
+pub mod video;
+pub mod vit;
+
+pub use self::model::{Conditions, ModelConfig, TrajectoryModel};
+pub use self::sampler::{HybridConfig, HybridSampler, SamplerState};
+
+/// Third-party crates whose types appear in this crate's API.
+pub mod external {
+    pub use candle_core;
+    pub use candle_nn;
+    pub use safetensors;
+}

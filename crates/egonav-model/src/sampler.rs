@@ -1,0 +1,260 @@
+//! Samplers: DDPM, skip-step DDIM and the paper's hybrid (k DDIM skip steps down to a low-noise
+//! point, then m consecutive DDPM steps; 5 + 5 by default).
+//!
+//! The sampler holds no weights and no RNG: the denoiser comes in as a [`NoisePredictor`] and all
+//! noise is drawn from a [`SamplerState`] seeded by the caller, so a seed fixes the samples.
+
+use candle_core::{Device, Result, Tensor};
+use rand::SeedableRng as _;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::init::rand_distr_free::normal;
+use crate::schedule::{Schedule, StepCoefficients};
+
+/// Something that predicts the noise ε̂ in `x` `[n, steps, channels]` at time step `t`.
+pub trait NoisePredictor {
+    /// ε̂, same shape as `x`.
+    fn predict_noise(&self, x: &Tensor, t: usize) -> Result<Tensor>;
+}
+
+impl<F: Fn(&Tensor, usize) -> Result<Tensor>> NoisePredictor for F {
+    fn predict_noise(&self, x: &Tensor, t: usize) -> Result<Tensor> {
+        self(x, t)
+    }
+}
+
+/// The noise source of a sampler run (kept apart from the weights and the sampler settings).
+#[derive(Debug, Clone)]
+pub struct SamplerState {
+    rng: ChaCha8Rng,
+}
+
+impl SamplerState {
+    /// A state seeded by `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self { rng: ChaCha8Rng::seed_from_u64(seed) }
+    }
+
+    /// Standard normal noise of `shape`.
+    pub fn normal(&mut self, shape: &[usize], device: &Device) -> Result<Tensor> {
+        let n: usize = shape.iter().product();
+        let v: Vec<f32> = (0..n).map(|_| normal(&mut self.rng) as f32).collect();
+        Tensor::from_vec(v, shape, device)
+    }
+}
+
+/// Settings of the hybrid sampler. `ddim_steps = 0, ddpm_steps = T` is full DDPM;
+/// `ddpm_steps = 0` is pure DDIM.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HybridConfig {
+    /// k: DDIM skip steps from T−1 down to the start of the DDPM tail.
+    pub ddim_steps: usize,
+    /// m: consecutive DDPM steps at t = m−1 … 0.
+    pub ddpm_steps: usize,
+    /// DDIM stochasticity η (0 = deterministic DDIM).
+    pub eta: f64,
+}
+
+impl Default for HybridConfig {
+    fn default() -> Self {
+        Self { ddim_steps: 5, ddpm_steps: 5, eta: 0.0 }
+    }
+}
+
+/// One planned update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannedStep {
+    /// Time step the model is evaluated at.
+    pub t: usize,
+    /// Time step reached (−1 = clean data).
+    pub to: isize,
+    /// Update coefficients.
+    pub coefficients: StepCoefficients,
+}
+
+/// The hybrid DDIM → DDPM sampler.
+#[derive(Debug, Clone)]
+pub struct HybridSampler {
+    schedule: Schedule,
+    cfg: HybridConfig,
+}
+
+impl HybridSampler {
+    /// A sampler over `schedule`.
+    pub fn new(schedule: Schedule, cfg: HybridConfig) -> Result<Self> {
+        let t = schedule.train_steps();
+        if cfg.ddpm_steps > t || cfg.ddim_steps + cfg.ddpm_steps == 0 {
+            candle_core::bail!(
+                "sampler: {} DDIM + {} DDPM steps do not fit T = {t}",
+                cfg.ddim_steps,
+                cfg.ddpm_steps
+            );
+        }
+        if cfg.ddim_steps > 0 && t - cfg.ddpm_steps < cfg.ddim_steps {
+            candle_core::bail!("sampler: {} DDIM steps do not fit above the DDPM tail", cfg.ddim_steps);
+        }
+        Ok(Self { schedule, cfg })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> HybridConfig {
+        self.cfg
+    }
+
+    /// The time step the run starts from: T−1 with DDIM steps, else the top of the DDPM tail.
+    pub fn start_step(&self) -> usize {
+        if self.cfg.ddim_steps > 0 { self.schedule.train_steps() - 1 } else { self.cfg.ddpm_steps - 1 }
+    }
+
+    /// The updates of one run, in order: DDIM on evenly spaced time steps from T−1 down to
+    /// `m − 1` (−1 when m = 0), then DDPM at `m − 1, …, 0`.
+    pub fn plan(&self) -> Vec<PlannedStep> {
+        let k = self.cfg.ddim_steps;
+        let m = self.cfg.ddpm_steps;
+        let top = self.schedule.train_steps() as f64 - 1.0;
+        let bottom = m as f64 - 1.0;
+        let mut steps = Vec::with_capacity(k + m);
+        for i in 0..k {
+            let t = (top - (top - bottom) * i as f64 / k as f64).round() as isize;
+            let to = (top - (top - bottom) * (i + 1) as f64 / k as f64).round() as isize;
+            let t = t.max(0) as usize;
+            steps.push(PlannedStep { t, to, coefficients: self.schedule.ddim_step(t, to, self.cfg.eta) });
+        }
+        for t in (0..m).rev() {
+            steps.push(PlannedStep { t, to: t as isize - 1, coefficients: self.schedule.ddpm_step(t) });
+        }
+        steps
+    }
+
+    /// Draws `n` samples of `[steps, channels]`: initial noise from `state`, then [`Self::plan`].
+    pub fn sample(
+        &self,
+        model: &dyn NoisePredictor,
+        n: usize,
+        steps: usize,
+        channels: usize,
+        device: &Device,
+        state: &mut SamplerState,
+    ) -> Result<Tensor> {
+        let shape = [n, steps, channels];
+        let x = state.normal(&shape, device)?;
+        self.run(model, x, state)
+    }
+
+    /// Runs the plan from a given start sample `x` (at [`Self::start_step`]).
+    pub fn run(&self, model: &dyn NoisePredictor, mut x: Tensor, state: &mut SamplerState) -> Result<Tensor> {
+        for step in self.plan() {
+            let eps = model.predict_noise(&x, step.t)?;
+            x = apply_step(&x, &eps, step.coefficients, state)?;
+        }
+        Ok(x)
+    }
+}
+
+/// `a·x + b·ε̂ + σ·z`, z drawn from `state` only when σ > 0.
+pub fn apply_step(x: &Tensor, eps: &Tensor, c: StepCoefficients, state: &mut SamplerState) -> Result<Tensor> {
+    let mut out = ((x * c.a)? + (eps * c.b)?)?;
+    if c.sigma > 0.0 {
+        let z = state.normal(x.dims(), x.device())?;
+        out = (out + (z * c.sigma)?)?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::ScheduleConfig;
+
+    /// A deterministic, non-trivial stand-in denoiser.
+    fn toy_model(x: &Tensor, t: usize) -> Result<Tensor> {
+        (x.tanh()? * (0.3 + t as f64 / 2000.0))? + 0.01
+    }
+
+    #[test]
+    fn plan_of_default_hybrid() {
+        let s =
+            HybridSampler::new(Schedule::new(&ScheduleConfig::default()), HybridConfig::default()).unwrap();
+        let plan = s.plan();
+        let ts: Vec<usize> = plan.iter().map(|p| p.t).collect();
+        assert_eq!(ts, vec![999, 800, 601, 402, 203, 4, 3, 2, 1, 0]);
+        assert_eq!(plan[4].to, 4);
+        assert_eq!(plan[9].to, -1);
+        assert!(plan[9].coefficients.sigma.abs() < 1e-15);
+    }
+
+    #[test]
+    fn hybrid_with_zero_ddim_steps_is_the_ddpm_tail() {
+        let schedule = Schedule::new(&ScheduleConfig::default());
+        let hybrid =
+            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 7, eta: 0.0 })
+                .unwrap();
+        assert_eq!(hybrid.start_step(), 6);
+        let dev = Device::Cpu;
+        let mut st = SamplerState::new(5);
+        let a = hybrid.sample(&toy_model, 3, 10, 9, &dev, &mut st).unwrap();
+        // The DDPM tail by hand: same noise stream, posterior steps t = 6 … 0.
+        let mut st = SamplerState::new(5);
+        let mut x = st.normal(&[3, 10, 9], &dev).unwrap();
+        for t in (0..7).rev() {
+            let eps = toy_model(&x, t).unwrap();
+            let (c0, ct, var) = schedule.posterior(t);
+            let ab = schedule.alpha_bar(t as isize);
+            let x0 = ((&x - (&eps * (1.0 - ab).sqrt()).unwrap()).unwrap() / ab.sqrt()).unwrap();
+            let mut next = ((x0 * c0).unwrap() + (&x * ct).unwrap()).unwrap();
+            if t > 0 {
+                next = (next + (st.normal(&[3, 10, 9], &dev).unwrap() * var.sqrt()).unwrap()).unwrap();
+            }
+            x = next;
+        }
+        let diff: f32 =
+            (a - x).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        assert!(diff < 1e-5, "{diff}");
+    }
+
+    #[test]
+    fn ddim_eta_one_consecutive_run_equals_ddpm_run() {
+        let schedule = Schedule::new(&ScheduleConfig { train_steps: 12, ..Default::default() });
+        let ddpm =
+            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 12, eta: 0.0 })
+                .unwrap();
+        let ddim =
+            HybridSampler::new(schedule, HybridConfig { ddim_steps: 12, ddpm_steps: 0, eta: 1.0 }).unwrap();
+        let dev = Device::Cpu;
+        let a = ddpm.sample(&toy_model, 2, 10, 9, &dev, &mut SamplerState::new(9)).unwrap();
+        let b = ddim.sample(&toy_model, 2, 10, 9, &dev, &mut SamplerState::new(9)).unwrap();
+        let diff: f32 =
+            (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        assert!(diff < 1e-4, "{diff}");
+    }
+
+    #[test]
+    fn same_seed_same_samples_other_seed_other_samples() {
+        let s =
+            HybridSampler::new(Schedule::new(&ScheduleConfig::default()), HybridConfig::default()).unwrap();
+        let dev = Device::Cpu;
+        let a = s.sample(&toy_model, 4, 10, 9, &dev, &mut SamplerState::new(1)).unwrap();
+        let b = s.sample(&toy_model, 4, 10, 9, &dev, &mut SamplerState::new(1)).unwrap();
+        let c = s.sample(&toy_model, 4, 10, 9, &dev, &mut SamplerState::new(2)).unwrap();
+        let va: Vec<f32> = a.flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(va, b.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+        assert_ne!(va, c.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+    }
+
+    #[test]
+    fn rejects_impossible_plans() {
+        let schedule = Schedule::new(&ScheduleConfig { train_steps: 10, ..Default::default() });
+        assert!(
+            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 0, eta: 0.0 })
+                .is_err()
+        );
+        assert!(
+            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 11, eta: 0.0 })
+                .is_err()
+        );
+        assert!(
+            HybridSampler::new(schedule, HybridConfig { ddim_steps: 8, ddpm_steps: 5, eta: 0.0 }).is_err()
+        );
+    }
+}

@@ -1,0 +1,191 @@
+//! Toy data with known answers: a T-junction where the walker turns left or right, with the
+//! choice set by a condition carried in the VM-latent slot. Used to show that the diffusion model
+//! learns a multi-modal conditional distribution, and for quick end-to-end runs.
+//!
+//! Layout: the walker comes along +x at ≈1.2 m/s and reaches the junction centre 1 m ahead of
+//! its position at t, then follows a quarter circle of radius 1 m to heading ±90° and walks on.
+//! Conditions: only the left branch open, only the right open, or both (left with probability
+//! `p_left_both`). The latent grid marks each branch open (+1) or closed (−1) in channel 0 at the
+//! latent column of its direction (left = VM column 90 → latent column 5, right = 270 → 15).
+
+use candle_core::{Device, Result, Tensor};
+use rand::{Rng as _, SeedableRng as _};
+use rand_chacha::ChaCha8Rng;
+
+use crate::train::{DiffusionCache, TRAJ_DIM, TRAJ_STEPS};
+
+/// Which branches of the junction are open.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Junction {
+    /// Only left.
+    LeftOnly,
+    /// Only right.
+    RightOnly,
+    /// Both.
+    Both,
+}
+
+impl Junction {
+    /// All kinds.
+    pub const ALL: [Self; 3] = [Self::LeftOnly, Self::RightOnly, Self::Both];
+
+    /// Probability of turning left.
+    pub fn p_left(self, p_left_both: f64) -> f64 {
+        match self {
+            Self::LeftOnly => 1.0,
+            Self::RightOnly => 0.0,
+            Self::Both => p_left_both,
+        }
+    }
+}
+
+/// One toy case.
+#[derive(Debug, Clone)]
+pub struct ToyCase {
+    /// Junction kind.
+    pub junction: Junction,
+    /// Whether this future turns left.
+    pub left: bool,
+    /// Past, 100 × 9.
+    pub past: Vec<f32>,
+    /// Future, 100 × 9.
+    pub future: Vec<f32>,
+    /// Latent grid 8 × 20 × 8 (rows, columns, channels).
+    pub latent: Vec<f32>,
+}
+
+fn push_step(out: &mut Vec<f32>, x: f32, y: f32, yaw: f32) {
+    let (s, c) = yaw.sin_cos();
+    out.extend_from_slice(&[x, y, 0.0, c, s, 0.0, -s, c, 0.0]);
+}
+
+/// Positions along the toy path at arc length `d` from the junction approach point (t = 0).
+fn path_point(d: f32, left: bool) -> (f32, f32, f32) {
+    let approach = 1.0;
+    let r = 1.0;
+    let sign = if left { 1.0 } else { -1.0 };
+    if d <= approach {
+        return (d, 0.0, 0.0);
+    }
+    let arc = std::f32::consts::FRAC_PI_2 * r;
+    if d <= approach + arc {
+        let a = (d - approach) / r;
+        return (approach + r * a.sin(), sign * r * (1.0 - a.cos()), sign * a);
+    }
+    let rest = d - approach - arc;
+    (approach + r, sign * (r + rest), sign * std::f32::consts::FRAC_PI_2)
+}
+
+/// Latent grid of a junction kind, with small seeded noise.
+pub fn junction_latent(j: Junction, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let (rows, cols, ch) = (8, 20, 8);
+    let mut g: Vec<f32> = (0..rows * cols * ch).map(|_| rng.random_range(-0.1..0.1)).collect();
+    let (left_open, right_open) = match j {
+        Junction::LeftOnly => (true, false),
+        Junction::RightOnly => (false, true),
+        Junction::Both => (true, true),
+    };
+    for r in 0..rows {
+        for (col, open) in [(4, left_open), (5, left_open), (14, right_open), (15, right_open)] {
+            g[(r * cols + col) * ch] = if open { 1.0 } else { -1.0 };
+        }
+    }
+    g
+}
+
+/// `n` cases with kinds cycling through [`Junction::ALL`], seeded.
+pub fn tjunction_cases(n: usize, p_left_both: f64, seed: u64) -> Vec<ToyCase> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let dt = 0.05f32;
+    (0..n)
+        .map(|i| {
+            let junction = Junction::ALL[i % 3];
+            let left = rng.random::<f64>() < junction.p_left(p_left_both);
+            let speed: f32 = rng.random_range(1.0..1.4);
+            let mut past = Vec::with_capacity(TRAJ_STEPS * TRAJ_DIM);
+            for k in 0..TRAJ_STEPS {
+                let back = (TRAJ_STEPS - 1 - k) as f32 * dt * speed;
+                push_step(&mut past, -back, 0.0, 0.0);
+            }
+            let mut future = Vec::with_capacity(TRAJ_STEPS * TRAJ_DIM);
+            for k in 1..=TRAJ_STEPS {
+                let (x, y, yaw) = path_point(k as f32 * dt * speed, left);
+                push_step(&mut future, x, y, yaw);
+            }
+            ToyCase { junction, left, past, future, latent: junction_latent(junction, &mut rng) }
+        })
+        .collect()
+}
+
+/// The diffusion cache of a set of cases (VM latent slot filled, no video tokens).
+pub fn cache_of(cases: &[ToyCase], device: &Device) -> Result<DiffusionCache> {
+    let n = cases.len();
+    let past: Vec<f32> = cases.iter().flat_map(|c| c.past.iter().copied()).collect();
+    let future: Vec<f32> = cases.iter().flat_map(|c| c.future.iter().copied()).collect();
+    let latent: Vec<f32> = cases.iter().flat_map(|c| c.latent.iter().copied()).collect();
+    Ok(DiffusionCache {
+        past: Tensor::from_vec(past, (n, TRAJ_STEPS, TRAJ_DIM), device)?,
+        future: Tensor::from_vec(future, (n, TRAJ_STEPS, TRAJ_DIM), device)?,
+        vm_latent: Some(Tensor::from_vec(latent, (n, 8, 20, 8), device)?),
+        video_tokens: None,
+    })
+}
+
+/// Average displacement error (over all steps) between two trajectories `[100 × 9]` (x, y only).
+pub fn ade(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len() / TRAJ_DIM;
+    (0..n)
+        .map(|k| {
+            let (dx, dy) = (a[k * TRAJ_DIM] - b[k * TRAJ_DIM], a[k * TRAJ_DIM + 1] - b[k * TRAJ_DIM + 1]);
+            (dx * dx + dy * dy).sqrt()
+        })
+        .sum::<f32>()
+        / n.max(1) as f32
+}
+
+/// Final displacement error (x, y).
+pub fn fde(a: &[f32], b: &[f32]) -> f32 {
+    let k = a.len() / TRAJ_DIM - 1;
+    let (dx, dy) = (a[k * TRAJ_DIM] - b[k * TRAJ_DIM], a[k * TRAJ_DIM + 1] - b[k * TRAJ_DIM + 1]);
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// Constant-velocity extrapolation of a past `[steps × 9]` for `steps` future steps (the
+/// trajectory-only baseline).
+pub fn constant_velocity(past: &[f32], steps: usize) -> Vec<f32> {
+    let n = past.len() / TRAJ_DIM;
+    let last = &past[(n - 1) * TRAJ_DIM..n * TRAJ_DIM];
+    let prev = &past[(n - 2) * TRAJ_DIM..(n - 1) * TRAJ_DIM];
+    let (vx, vy, vz) = (last[0] - prev[0], last[1] - prev[1], last[2] - prev[2]);
+    let mut out = Vec::with_capacity(steps * TRAJ_DIM);
+    for k in 1..=steps {
+        let f = k as f32;
+        out.extend_from_slice(&[last[0] + f * vx, last[1] + f * vy, last[2] + f * vz]);
+        out.extend_from_slice(&last[3..9]);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toy_paths_turn_the_right_way() {
+        let cases = tjunction_cases(30, 0.7, 1);
+        for c in &cases {
+            let end_y = c.future[(TRAJ_STEPS - 1) * TRAJ_DIM + 1];
+            assert_eq!(end_y > 1.0, c.left);
+            assert_eq!(end_y < -1.0, !c.left);
+            match c.junction {
+                Junction::LeftOnly => assert!(c.left),
+                Junction::RightOnly => assert!(!c.left),
+                Junction::Both => {}
+            }
+            // The past ends at the origin and the constant-velocity guess goes straight on.
+            assert!(c.past[(TRAJ_STEPS - 1) * TRAJ_DIM].abs() < 1e-6);
+            let cv = constant_velocity(&c.past, TRAJ_STEPS);
+            assert!(fde(&cv, &c.future) > 2.0);
+        }
+    }
+}

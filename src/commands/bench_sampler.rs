@@ -23,7 +23,7 @@ pub struct Args {
     /// Run the conditioned model alone (batch = samples).
     #[arg(long)]
     no_cfg: bool,
-    /// Timed calls per configuration (after one warm-up; the paper config gets at most 2).
+    /// Timed calls per configuration (after one warm-up; the paper config gets 1).
     #[arg(long, default_value_t = 5)]
     repeats: usize,
     /// Print JSON.
@@ -34,13 +34,13 @@ pub struct Args {
 /// Runs the benchmark.
 #[expect(clippy::print_stdout, reason = "CLI output")]
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let hybrid = HybridConfig { ddim_steps: args.ddim, ddpm_steps: args.ddpm, eta: 0.0 };
+    let hybrid = HybridConfig::steps(args.ddim, args.ddpm);
     let guidance = (!args.no_cfg).then_some(args.guidance);
     let mut results = Vec::new();
     for name in &args.configs {
         let cfg = super::model::resolve_config(name)?;
         let repeats = if cfg.unet.down_dims.iter().max().copied().unwrap_or(0) >= 512 {
-            args.repeats.min(2)
+            args.repeats.min(1)
         } else {
             args.repeats
         };

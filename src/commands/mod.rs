@@ -3,7 +3,9 @@
 
 mod bench;
 mod bench_sampler;
+mod eval_pedestrians;
 mod model;
+mod train;
 
 /// EgoNav: learned humanoid navigation from human data, and the bench that tests it.
 #[derive(Debug, clap::Parser)]
@@ -17,8 +19,12 @@ pub struct Cli {
 enum Command {
     /// Benchmarks (print figures).
     Bench(bench::Args),
+    /// Evaluations (pedestrian benchmark).
+    Eval(eval_pedestrians::Args),
     /// Model configurations.
     Model(model::Args),
+    /// Train the VAE, the video backbone or the diffusion model.
+    Train(train::Args),
 }
 
 impl Cli {
@@ -26,7 +32,9 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Bench(a) => bench::run(a),
+            Command::Eval(a) => eval_pedestrians::run(a),
             Command::Model(a) => model::run(a),
+            Command::Train(a) => train::run(a),
         }
     }
 }

@@ -23,12 +23,32 @@ pub struct PartParams {
 pub fn param_counts(cfg: &ModelConfig) -> Result<Vec<PartParams>> {
     let store = ParamStore::new(0, &Device::Cpu);
     let _model = TrajectoryModel::new(cfg, store.var_builder())?;
-    let parts = vec![
+    let mut parts = vec![
         PartParams { part: "unet".into(), params: store.count("unet.") },
         PartParams { part: "condition_adapter".into(), params: store.count("cond.") },
         PartParams { part: "vm_adapter".into(), params: store.count("vm_adapter.") },
         PartParams { part: "video_adapter".into(), params: store.count("video_adapter.") },
     ];
+    if cfg.vm_adapter.is_some() {
+        let vae_cfg =
+            if cfg.name == "paper" { crate::vae::VaeConfig::paper() } else { crate::vae::VaeConfig::bench() };
+        let vs = ParamStore::new(0, &Device::Cpu);
+        let _ = crate::vae::VmVae::new(&vae_cfg, vs.var_builder())?;
+        parts.push(PartParams { part: "vae (frozen)".into(), params: vs.count("") });
+    }
+    if let Some(video) = &cfg.video_adapter {
+        if video.in_dim == 384 {
+            let n = crate::vit::param_count(&crate::vit::DinoConfig::vit_small_patch16());
+            parts.push(PartParams { part: "dinov3_vits16 (frozen)".into(), params: n });
+        } else {
+            let bs = ParamStore::new(0, &Device::Cpu);
+            let _ = crate::video::ConvBackbone::new(
+                &crate::video::ConvBackboneConfig::bench(),
+                bs.var_builder(),
+            )?;
+            parts.push(PartParams { part: "conv_backbone (frozen)".into(), params: bs.count("") });
+        }
+    }
     Ok(parts)
 }
 

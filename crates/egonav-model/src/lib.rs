@@ -17,6 +17,7 @@ pub mod checkpoint;
 pub mod init;
 pub mod model;
 pub mod nn;
+pub mod pedestrians;
 pub mod sampler;
 pub mod schedule;
 pub mod toy;

@@ -31,6 +31,9 @@ pub struct ModelConfig {
     pub position_scale: f32,
     /// Probability of dropping each condition during training (classifier-free guidance).
     pub cond_drop_prob: f64,
+    /// What the UNet predicts (v by default).
+    #[serde(default)]
+    pub prediction: crate::sampler::Prediction,
 }
 
 impl ModelConfig {
@@ -59,6 +62,7 @@ impl ModelConfig {
             schedule: ScheduleConfig::default(),
             position_scale: 2.5,
             cond_drop_prob: 0.1,
+            prediction: crate::sampler::Prediction::V,
         }
     }
 
@@ -299,6 +303,10 @@ pub struct GuidedDenoiser<'a> {
 }
 
 impl NoisePredictor for GuidedDenoiser<'_> {
+    fn prediction(&self) -> crate::sampler::Prediction {
+        self.model.cfg.prediction
+    }
+
     fn predict_noise(&self, x: &Tensor, t: usize) -> Result<Tensor> {
         let n = x.dim(0)?;
         let g = self.cond.dim(0)?;

@@ -12,10 +12,50 @@ use serde::{Deserialize, Serialize};
 use crate::init::rand_distr_free::normal;
 use crate::schedule::{Schedule, StepCoefficients};
 
-/// Something that predicts the noise ε̂ in `x` `[n, steps, channels]` at time step `t`.
+/// What a denoiser's output is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Prediction {
+    /// The noise ε (Ho et al.).
+    Epsilon,
+    /// The clean sample x_0.
+    Sample,
+    /// v = sqrt(ᾱ)·ε − sqrt(1−ᾱ)·x_0 (Salimans & Ho 2022): bounded x̂_0 at high noise, precise
+    /// at low noise, which few-step DDIM from t = T−1 needs. The default.
+    #[default]
+    V,
+}
+
+impl Prediction {
+    /// x̂_0 from the model output at a step with ᾱ = `alpha_bar`.
+    pub fn clean_estimate(self, x: &Tensor, out: &Tensor, alpha_bar: f64) -> Result<Tensor> {
+        match self {
+            Self::Epsilon => (x - (out * (1.0 - alpha_bar).sqrt())?)? / alpha_bar.sqrt(),
+            Self::Sample => Ok(out.clone()),
+            Self::V => (x * alpha_bar.sqrt())? - (out * (1.0 - alpha_bar).sqrt())?,
+        }
+    }
+
+    /// The training target for (x_0, ε) at ᾱ — as per-row weights `(w_x0, w_eps)` of
+    /// `w_x0·x_0 + w_eps·ε`.
+    pub fn target_weights(self, alpha_bar: f64) -> (f64, f64) {
+        match self {
+            Self::Epsilon => (0.0, 1.0),
+            Self::Sample => (1.0, 0.0),
+            Self::V => (-(1.0 - alpha_bar).sqrt(), alpha_bar.sqrt()),
+        }
+    }
+}
+
+/// Something that denoises `x` `[n, steps, channels]` at time step `t`.
 pub trait NoisePredictor {
-    /// ε̂, same shape as `x`.
+    /// The model output (see [`Self::prediction`]), same shape as `x`.
     fn predict_noise(&self, x: &Tensor, t: usize) -> Result<Tensor>;
+
+    /// What the output is (ε unless said otherwise).
+    fn prediction(&self) -> Prediction {
+        Prediction::Epsilon
+    }
 }
 
 impl<F: Fn(&Tensor, usize) -> Result<Tensor>> NoisePredictor for F {
@@ -54,11 +94,22 @@ pub struct HybridConfig {
     pub ddpm_steps: usize,
     /// DDIM stochasticity η (0 = deterministic DDIM).
     pub eta: f64,
+    /// Clip x̂_0 to `[−c, c]` (normalised units) before each update, as Diffusion Policy's
+    /// `clip_sample`; `None` = no clipping.
+    #[serde(default)]
+    pub clip_sample: Option<f64>,
 }
 
 impl Default for HybridConfig {
     fn default() -> Self {
-        Self { ddim_steps: 5, ddpm_steps: 5, eta: 0.0 }
+        Self { ddim_steps: 5, ddpm_steps: 5, eta: 0.0, clip_sample: Some(4.0) }
+    }
+}
+
+impl HybridConfig {
+    /// k DDIM + m DDPM steps, η = 0, default clipping.
+    pub fn steps(ddim_steps: usize, ddpm_steps: usize) -> Self {
+        Self { ddim_steps, ddpm_steps, ..Self::default() }
     }
 }
 
@@ -145,16 +196,40 @@ impl HybridSampler {
     /// Runs the plan from a given start sample `x` (at [`Self::start_step`]).
     pub fn run(&self, model: &dyn NoisePredictor, mut x: Tensor, state: &mut SamplerState) -> Result<Tensor> {
         for step in self.plan() {
-            let eps = model.predict_noise(&x, step.t)?;
-            x = apply_step(&x, &eps, step.coefficients, state)?;
+            let out = model.predict_noise(&x, step.t)?;
+            let x0 = model.prediction().clean_estimate(&x, &out, step.coefficients.alpha_bar)?;
+            x = apply_update(&x, &x0, step.coefficients, self.cfg.clip_sample, state)?;
         }
         Ok(x)
     }
 }
 
-/// `a·x + b·ε̂ + σ·z`, z drawn from `state` only when σ > 0.
-pub fn apply_step(x: &Tensor, eps: &Tensor, c: StepCoefficients, state: &mut SamplerState) -> Result<Tensor> {
-    let mut out = ((x * c.a)? + (eps * c.b)?)?;
+/// `a·x + b·x̂_0 + σ·z` with `x̂_0` from ε̂ (clipped to ±`clip`), z drawn from `state` only
+/// when σ > 0.
+pub fn apply_step(
+    x: &Tensor,
+    eps: &Tensor,
+    c: StepCoefficients,
+    clip: Option<f64>,
+    state: &mut SamplerState,
+) -> Result<Tensor> {
+    let x0 = Prediction::Epsilon.clean_estimate(x, eps, c.alpha_bar)?;
+    apply_update(x, &x0, c, clip, state)
+}
+
+/// `a·x + b·x̂_0 + σ·z` (x̂_0 clipped to ±`clip`).
+pub fn apply_update(
+    x: &Tensor,
+    x0: &Tensor,
+    c: StepCoefficients,
+    clip: Option<f64>,
+    state: &mut SamplerState,
+) -> Result<Tensor> {
+    let mut x0 = x0.clone();
+    if let Some(limit) = clip {
+        x0 = x0.clamp(-limit, limit)?;
+    }
+    let mut out = ((x * c.a)? + (x0 * c.b)?)?;
     if c.sigma > 0.0 {
         let z = state.normal(x.dims(), x.device())?;
         out = (out + (z * c.sigma)?)?;
@@ -187,9 +262,11 @@ mod tests {
     #[test]
     fn hybrid_with_zero_ddim_steps_is_the_ddpm_tail() {
         let schedule = Schedule::new(&ScheduleConfig::default());
-        let hybrid =
-            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 7, eta: 0.0 })
-                .unwrap();
+        let hybrid = HybridSampler::new(
+            schedule.clone(),
+            HybridConfig { ddim_steps: 0, ddpm_steps: 7, eta: 0.0, clip_sample: None },
+        )
+        .unwrap();
         assert_eq!(hybrid.start_step(), 6);
         let dev = Device::Cpu;
         let mut st = SamplerState::new(5);
@@ -216,17 +293,82 @@ mod tests {
     #[test]
     fn ddim_eta_one_consecutive_run_equals_ddpm_run() {
         let schedule = Schedule::new(&ScheduleConfig { train_steps: 12, ..Default::default() });
-        let ddpm =
-            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 12, eta: 0.0 })
-                .unwrap();
-        let ddim =
-            HybridSampler::new(schedule, HybridConfig { ddim_steps: 12, ddpm_steps: 0, eta: 1.0 }).unwrap();
+        let ddpm = HybridSampler::new(
+            schedule.clone(),
+            HybridConfig { ddim_steps: 0, ddpm_steps: 12, eta: 0.0, clip_sample: None },
+        )
+        .unwrap();
+        let ddim = HybridSampler::new(
+            schedule,
+            HybridConfig { ddim_steps: 12, ddpm_steps: 0, eta: 1.0, clip_sample: None },
+        )
+        .unwrap();
         let dev = Device::Cpu;
         let a = ddpm.sample(&toy_model, 2, 10, 9, &dev, &mut SamplerState::new(9)).unwrap();
         let b = ddim.sample(&toy_model, 2, 10, 9, &dev, &mut SamplerState::new(9)).unwrap();
         let diff: f32 =
             (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
         assert!(diff < 1e-4, "{diff}");
+    }
+
+    #[test]
+    fn exact_denoisers_recover_a_point_mass_for_every_prediction_type() {
+        let schedule = Schedule::new(&ScheduleConfig::default());
+        let dev = Device::Cpu;
+        let target = Tensor::full(0.7f32, (1, 10, 9), &dev).unwrap();
+        struct Oracle {
+            s: Schedule,
+            x0: Tensor,
+            p: Prediction,
+        }
+        impl NoisePredictor for Oracle {
+            fn predict_noise(&self, x: &Tensor, t: usize) -> Result<Tensor> {
+                let ab = self.s.alpha_bar(t as isize);
+                let x0 = self.x0.broadcast_as(x.dims())?;
+                let eps = ((x - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
+                let (wx, we) = self.p.target_weights(ab);
+                (x0 * wx)? + (eps * we)?
+            }
+            fn prediction(&self) -> Prediction {
+                self.p
+            }
+        }
+        for p in [Prediction::Epsilon, Prediction::Sample, Prediction::V] {
+            for cfg in [HybridConfig::steps(5, 5), HybridConfig::steps(3, 0), HybridConfig::steps(0, 30)] {
+                let oracle = Oracle { s: schedule.clone(), x0: target.clone(), p };
+                let s = HybridSampler::new(schedule.clone(), cfg).unwrap();
+                let out = s.sample(&oracle, 4, 10, 9, &dev, &mut SamplerState::new(1)).unwrap();
+                let err: f32 = (out - 0.7)
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .max(0)
+                    .unwrap()
+                    .to_scalar()
+                    .unwrap();
+                // A point mass is recovered exactly by DDIM; the DDPM tail from t = 29 adds no
+                // error either because the posterior collapses onto x_0.
+                assert!(err < 2e-3, "{p:?} {cfg:?}: {err}");
+            }
+        }
+    }
+
+    #[test]
+    fn clipping_bounds_the_clean_estimate() {
+        // A denoiser that claims huge noise drives x̂_0 far out; with clipping one DDIM jump to
+        // clean data lands inside ±clip.
+        let schedule = Schedule::new(&ScheduleConfig::default());
+        let s = HybridSampler::new(
+            schedule,
+            HybridConfig { clip_sample: Some(1.5), ..HybridConfig::steps(1, 0) },
+        )
+        .unwrap();
+        let wild = |x: &Tensor, _t: usize| -> Result<Tensor> { x * -50.0 };
+        let out = s.sample(&wild, 3, 10, 9, &Device::Cpu, &mut SamplerState::new(4)).unwrap();
+        let m: f32 = out.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        assert!(m <= 1.5 + 1e-5, "{m}");
     }
 
     #[test]
@@ -245,16 +387,8 @@ mod tests {
     #[test]
     fn rejects_impossible_plans() {
         let schedule = Schedule::new(&ScheduleConfig { train_steps: 10, ..Default::default() });
-        assert!(
-            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 0, eta: 0.0 })
-                .is_err()
-        );
-        assert!(
-            HybridSampler::new(schedule.clone(), HybridConfig { ddim_steps: 0, ddpm_steps: 11, eta: 0.0 })
-                .is_err()
-        );
-        assert!(
-            HybridSampler::new(schedule, HybridConfig { ddim_steps: 8, ddpm_steps: 5, eta: 0.0 }).is_err()
-        );
+        assert!(HybridSampler::new(schedule.clone(), HybridConfig::steps(0, 0)).is_err());
+        assert!(HybridSampler::new(schedule.clone(), HybridConfig::steps(0, 11)).is_err());
+        assert!(HybridSampler::new(schedule, HybridConfig::steps(8, 5)).is_err());
     }
 }

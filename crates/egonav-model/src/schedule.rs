@@ -29,15 +29,26 @@ pub struct Schedule {
     alpha_bars: Vec<f64>,
 }
 
-/// Coefficients of one update `x_s = a·x_t + b·ε̂ + σ·z`.
+/// Coefficients of one update `x_s = a·x_t + b·x̂_0 + σ·z`, where
+/// `x̂_0 = (x_t − sqrt(1 − ᾱ_t)·ε̂) / sqrt(ᾱ_t)` (optionally clipped by the sampler).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepCoefficients {
     /// Weight of the current sample.
     pub a: f64,
-    /// Weight of the predicted noise.
+    /// Weight of the predicted clean sample.
     pub b: f64,
     /// Standard deviation of the fresh noise.
     pub sigma: f64,
+    /// ᾱ_t of the step's start, to turn ε̂ into x̂_0.
+    pub alpha_bar: f64,
+}
+
+impl StepCoefficients {
+    /// The update written on (x_t, ε̂) instead: `(weight of x_t, weight of ε̂)` (no clipping).
+    pub fn on_noise(&self) -> (f64, f64) {
+        let s = self.alpha_bar.sqrt();
+        (self.a + self.b / s, -self.b * (1.0 - self.alpha_bar).sqrt() / s)
+    }
 }
 
 impl Schedule {
@@ -91,27 +102,25 @@ impl Schedule {
         (c0, ct, var)
     }
 
-    /// One ancestral DDPM step t → t−1 from a noise prediction (the posterior with
-    /// x̂_0 = (x_t − sqrt(1−ᾱ_t)·ε̂)/sqrt(ᾱ_t); no noise at t = 0).
+    /// One ancestral DDPM step t → t−1: the posterior mean `c_t·x_t + c_0·x̂_0` plus its noise
+    /// (none at t = 0).
     pub fn ddpm_step(&self, t: usize) -> StepCoefficients {
         let (c0, ct, var) = self.posterior(t);
-        let ab = self.alpha_bar(t as isize);
-        // x0 = (x - sqrt(1-ab) eps) / sqrt(ab)
-        let a = c0 / ab.sqrt() + ct;
-        let b = -c0 * (1.0 - ab).sqrt() / ab.sqrt();
-        StepCoefficients { a, b, sigma: if t == 0 { 0.0 } else { var.sqrt() } }
+        let sigma = if t == 0 { 0.0 } else { var.sqrt() };
+        StepCoefficients { a: ct, b: c0, sigma, alpha_bar: self.alpha_bar(t as isize) }
     }
 
-    /// One DDIM step t → s (s < t, s = −1 for clean data) with stochasticity η.
+    /// One DDIM step t → s (s < t, s = −1 for clean data) with stochasticity η:
+    /// `x_s = sqrt(ᾱ_s)·x̂_0 + sqrt(1 − ᾱ_s − σ²)·ε' + σ·z` with `ε'` the noise implied by x̂_0.
     pub fn ddim_step(&self, t: usize, s: isize, eta: f64) -> StepCoefficients {
         let ab = self.alpha_bar(t as isize);
         let ab_s = self.alpha_bar(s);
         let sigma = eta * ((1.0 - ab_s) / (1.0 - ab)).sqrt() * (1.0 - ab / ab_s).max(0.0).sqrt();
         let dir = (1.0 - ab_s - sigma * sigma).max(0.0).sqrt();
-        // x_s = sqrt(ab_s) x0 + dir eps + sigma z, x0 = (x - sqrt(1-ab) eps)/sqrt(ab)
-        let a = (ab_s / ab).sqrt();
-        let b = dir - (ab_s / ab).sqrt() * (1.0 - ab).sqrt();
-        StepCoefficients { a, b, sigma }
+        // ε' = (x_t − sqrt(ᾱ_t)·x̂_0) / sqrt(1 − ᾱ_t)
+        let a = dir / (1.0 - ab).sqrt();
+        let b = ab_s.sqrt() - dir * ab.sqrt() / (1.0 - ab).sqrt();
+        StepCoefficients { a, b, sigma, alpha_bar: ab }
     }
 }
 
@@ -150,7 +159,9 @@ mod tests {
         let st = s.ddpm_step(1);
         let x0 = (1.0 - 0.28f64.sqrt() * 0.5) / 0.72f64.sqrt();
         let mean = 0.9f64.sqrt() * 0.2 / 0.28 * x0 + 0.8f64.sqrt() * 0.1 / 0.28;
-        assert!((st.a + st.b * 0.5 - mean).abs() < 1e-12);
+        assert!((st.a + st.b * x0 - mean).abs() < 1e-12);
+        let (wx, we) = st.on_noise();
+        assert!((wx + we * 0.5 - mean).abs() < 1e-12);
         assert!((st.sigma - (0.2f64 * 0.1 / 0.28).sqrt()).abs() < 1e-12);
     }
 
@@ -164,11 +175,9 @@ mod tests {
             assert!((p.b - d.b).abs() < 1e-9, "b at {t}: {} vs {}", p.b, d.b);
             assert!((p.sigma - d.sigma).abs() < 1e-9, "sigma at {t}");
         }
-        // η = 0 is deterministic; a jump to clean data recovers x̂_0.
+        // η = 0 is deterministic; a jump to clean data returns x̂_0.
         let d = s.ddim_step(400, -1, 0.0);
-        let ab = s.alpha_bar(400);
         assert!(d.sigma.abs() < 1e-15);
-        assert!((d.a - 1.0 / ab.sqrt()).abs() < 1e-9);
-        assert!((d.b + (1.0 - ab).sqrt() / ab.sqrt()).abs() < 1e-9);
+        assert!(d.a.abs() < 1e-12 && (d.b - 1.0).abs() < 1e-12);
     }
 }

@@ -131,6 +131,82 @@ pub fn cache_of(cases: &[ToyCase], device: &Device) -> Result<DiffusionCache> {
     })
 }
 
+/// Synthetic VMs `[N, 5, 180, 360]` of the cases' junctions: ground below the horizon (class 0,
+/// depth from a 1.2 m eye height), walls (class 3) 1 m to each side and 2 m ahead, with the open
+/// branches (left around column 90, right around 270) showing far space instead of wall.
+pub fn junction_vms(cases: &[ToyCase], device: &Device) -> Result<Tensor> {
+    let (h, w) = (180usize, 360usize);
+    let plane = h * w;
+    let mut data = vec![0f32; cases.len() * 5 * plane];
+    for (i, c) in cases.iter().enumerate() {
+        let (left_open, right_open) = match c.junction {
+            Junction::LeftOnly => (true, false),
+            Junction::RightOnly => (false, true),
+            Junction::Both => (true, true),
+        };
+        let base = i * 5 * plane;
+        for r in 0..h {
+            let elev = (90.0 - r as f32 - 0.5).to_radians();
+            for col in 0..w {
+                let az = (col as f32 + 0.5 - 180.0).to_radians(); // 0 = forward, +90° = right
+                let open = (left_open && (col as i32 - 90).abs() < 25)
+                    || (right_open && (col as i32 - 270).abs() < 25);
+                let (depth, class, rgb) = if elev < -0.05 {
+                    ((1.2 / (-elev).sin()).min(10.0), 0.0, [0.45, 0.42, 0.38])
+                } else if open {
+                    (0.0, 7.0, [0.6, 0.7, 0.9])
+                } else {
+                    // Distance to the corridor walls (|y| = 1) or the end wall (x = 2).
+                    let (s, cz) = az.sin_cos();
+                    let side = if s.abs() > 1e-3 { 1.0 / s.abs() } else { f32::INFINITY };
+                    let end = if cz > 1e-3 { 2.0 / cz } else { f32::INFINITY };
+                    let d = side.min(end) / elev.cos().max(0.05);
+                    (d.min(10.0), 3.0, [0.8, 0.8, 0.75])
+                };
+                let p = r * w + col;
+                data[base + p] = rgb[0];
+                data[base + plane + p] = rgb[1];
+                data[base + 2 * plane + p] = rgb[2];
+                data[base + 3 * plane + p] = depth;
+                data[base + 4 * plane + p] = class;
+            }
+        }
+    }
+    Tensor::from_vec(data, (cases.len(), 5, h, w), device)
+}
+
+/// Synthetic forward camera images `[N, 3, 240, 432]` of the cases: floor below the middle row,
+/// wall above, and a darker opening at the image edge on each open side.
+pub fn junction_images(cases: &[ToyCase], device: &Device) -> Result<Tensor> {
+    let (h, w) = (240usize, 432usize);
+    let plane = h * w;
+    let mut data = vec![0f32; cases.len() * 3 * plane];
+    for (i, c) in cases.iter().enumerate() {
+        let (left_open, right_open) = match c.junction {
+            Junction::LeftOnly => (true, false),
+            Junction::RightOnly => (false, true),
+            Junction::Both => (true, true),
+        };
+        for r in 0..h {
+            for col in 0..w {
+                let floor = r >= h / 2;
+                let opening = !floor && ((left_open && col < w / 6) || (right_open && col >= w - w / 6));
+                let rgb = if floor {
+                    [0.45, 0.42, 0.38]
+                } else if opening {
+                    [0.15, 0.15, 0.2]
+                } else {
+                    [0.8, 0.8, 0.75]
+                };
+                for (ch, v) in rgb.iter().enumerate() {
+                    data[i * 3 * plane + ch * plane + r * w + col] = *v;
+                }
+            }
+        }
+    }
+    Tensor::from_vec(data, (cases.len(), 3, h, w), device)
+}
+
 /// Average displacement error (over all steps) between two trajectories `[100 × 9]` (x, y only).
 pub fn ade(a: &[f32], b: &[f32]) -> f32 {
     let n = a.len() / TRAJ_DIM;
@@ -188,4 +264,61 @@ mod tests {
             assert!(fde(&cv, &c.future) > 2.0);
         }
     }
+}
+
+/// How a model does on toy cases.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ToyReport {
+    /// Per junction kind: (left samples, right samples, all samples).
+    pub modes: Vec<(String, usize, usize, usize)>,
+    /// Mean over cases of the best-of-20 ADE (m).
+    pub min_ade_20: f32,
+    /// Mean constant-velocity ADE (m).
+    pub cv_ade: f32,
+}
+
+impl ToyReport {
+    /// (left share, right share) of a kind.
+    pub fn shares(&self, kind: Junction) -> (f64, f64) {
+        let name = format!("{kind:?}");
+        self.modes
+            .iter()
+            .find(|m| m.0 == name)
+            .map_or((0.0, 0.0), |m| (m.1 as f64 / m.3.max(1) as f64, m.2 as f64 / m.3.max(1) as f64))
+    }
+}
+
+/// Samples `n` futures per case (`n ≥ 20`) and scores mode shares and minADE-20.
+pub fn evaluate(
+    model: &crate::TrajectoryModel,
+    cases: &[ToyCase],
+    n: usize,
+    guidance: Option<f64>,
+    seed: u64,
+) -> Result<ToyReport> {
+    let dev = Device::Cpu;
+    let sampler = model.sampler(crate::HybridConfig::default())?;
+    let mut modes: Vec<(String, usize, usize, usize)> =
+        Junction::ALL.iter().map(|j| (format!("{j:?}"), 0, 0, 0)).collect();
+    let (mut ade_sum, mut cv_sum) = (0.0f32, 0.0f32);
+    let per = TRAJ_STEPS * TRAJ_DIM;
+    for (i, case) in cases.iter().enumerate() {
+        let cond = crate::Conditions {
+            past: Tensor::from_vec(case.past.clone(), (1, TRAJ_STEPS, TRAJ_DIM), &dev)?,
+            vm_latent: Some(Tensor::from_vec(case.latent.clone(), (1, 8, 20, 8), &dev)?),
+            video_tokens: None,
+        };
+        let mut state = crate::SamplerState::new(seed.wrapping_add(i as u64));
+        let out: Vec<f32> =
+            model.sample(&cond, n, guidance, &sampler, &mut state)?.flatten_all()?.to_vec1()?;
+        let trajs: Vec<&[f32]> = out.chunks_exact(per).collect();
+        let k = Junction::ALL.iter().position(|j| *j == case.junction).unwrap_or(0);
+        modes[k].1 += trajs.iter().filter(|t| t[per - TRAJ_DIM + 1] > 0.5).count();
+        modes[k].2 += trajs.iter().filter(|t| t[per - TRAJ_DIM + 1] < -0.5).count();
+        modes[k].3 += n;
+        ade_sum += trajs.iter().take(20).map(|t| ade(t, &case.future)).fold(f32::INFINITY, f32::min);
+        cv_sum += ade(&constant_velocity(&case.past, TRAJ_STEPS), &case.future);
+    }
+    let m = cases.len().max(1) as f32;
+    Ok(ToyReport { modes, min_ade_20: ade_sum / m, cv_ade: cv_sum / m })
 }

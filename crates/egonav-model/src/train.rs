@@ -557,17 +557,19 @@ impl DiffusionTrainer {
         let x0 = self.model.normalize(&future)?;
         let t_steps = self.schedule.train_steps();
         let ts: Vec<usize> = (0..b).map(|_| rng.random_range(0..t_steps)).collect();
-        let (sa, sn): (Vec<f32>, Vec<f32>) = ts
-            .iter()
-            .map(|&t| {
-                let (a, n) = self.schedule.q_sample_coefficients(t);
-                (a as f32, n as f32)
-            })
-            .unzip();
-        let sa = Tensor::from_vec(sa, (b, 1, 1), &dev)?;
-        let sn = Tensor::from_vec(sn, (b, 1, 1), &dev)?;
-        let eps = normal_tensor(&mut rng, &[b, TRAJ_STEPS, TRAJ_DIM], &dev)?;
+        let mut coef: Vec<Vec<f32>> = (0..4).map(|_| Vec::with_capacity(b)).collect();
+        for &t in &ts {
+            let (a, n) = self.schedule.q_sample_coefficients(t);
+            let (wx, we) = self.model_cfg.prediction.target_weights(self.schedule.alpha_bar(t as isize));
+            for (v, c) in coef.iter_mut().zip([a, n, wx, we]) {
+                v.push(c as f32);
+            }
+        }
+        let col = |v: &Vec<f32>| Tensor::from_vec(v.clone(), (b, 1, 1), &dev);
+        let (sa, sn, wx, we) = (col(&coef[0])?, col(&coef[1])?, col(&coef[2])?, col(&coef[3])?);
+        let eps = normal_tensor(&mut rng, x0.dims(), &dev)?;
         let xt = (x0.broadcast_mul(&sa)? + eps.broadcast_mul(&sn)?)?;
+        let target = (x0.broadcast_mul(&wx)? + eps.broadcast_mul(&we)?)?;
         let p = self.model_cfg.cond_drop_prob;
         let mut mask = |_: ()| -> Result<Tensor> {
             let m: Vec<f32> = (0..b).map(|_| if rng.random::<f64>() < p { 0.0 } else { 1.0 }).collect();
@@ -577,7 +579,7 @@ impl DiffusionTrainer {
         let c = self.model.encode_conditions(&cond, Some(&keep))?;
         let t = Tensor::from_vec(ts.iter().map(|&t| t as f32).collect::<Vec<_>>(), b, &dev)?;
         let pred = self.model.predict_noise(&xt, &t, &c)?;
-        let loss = (pred - eps)?.sqr()?.mean_all()?;
+        let loss = (pred - target)?.sqr()?.mean_all()?;
         self.state.apply(&loss, &self.cfg)
     }
 
@@ -726,4 +728,73 @@ pub fn stack_images(source: &dyn SampleSource, device: &Device) -> Result<(Optio
     let vm = (with_vm > 0).then(|| Tensor::from_vec(vms, (with_vm, 5, 180, 360), device)).transpose()?;
     let rgb = (with_rgb > 0).then(|| Tensor::from_vec(rgbs, (with_rgb, 3, 240, 432), device)).transpose()?;
     Ok((vm, rgb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pedestrians;
+
+    fn setup() -> (ModelConfig, TrainConfig, DiffusionCache) {
+        let windows =
+            pedestrians::windows(&pedestrians::parse(&pedestrians::synthetic_file(10, 3)).unwrap(), 1);
+        let cache = pedestrians::cache_of(&windows, &Device::Cpu).unwrap();
+        let train =
+            TrainConfig { steps: 4, batch_size: 8, seed: 11, checkpoint_every: 2, ..TrainConfig::default() };
+        (pedestrians::model_config(), train, cache)
+    }
+
+    #[test]
+    fn same_seed_same_run_and_resume_continues_exactly() {
+        let (model_cfg, train, cache) = setup();
+        let mut a = DiffusionTrainer::new(&model_cfg, &train).unwrap();
+        let la: Vec<f32> = (0..4).map(|_| a.step(&cache).unwrap().loss).collect();
+        let mut b = DiffusionTrainer::new(&model_cfg, &train).unwrap();
+        let lb: Vec<f32> = (0..4).map(|_| b.step(&cache).unwrap().loss).collect();
+        assert_eq!(la, lb, "same seed, different losses");
+
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = DiffusionTrainer::new(&model_cfg, &train).unwrap();
+        let _ = (0..2).map(|_| c.step(&cache).unwrap().loss).collect::<Vec<_>>();
+        c.save(dir.path()).unwrap();
+        let mut d = DiffusionTrainer::new(&model_cfg, &TrainConfig { seed: 11, ..train.clone() }).unwrap();
+        assert_eq!(d.resume(dir.path()).unwrap(), Some(2));
+        let ld: Vec<f32> = (0..2).map(|_| d.step(&cache).unwrap().loss).collect();
+        assert_eq!(&la[2..], &ld[..], "resumed run diverged");
+        let wa = a.state.inference_weights().unwrap();
+        let wd = d.state.inference_weights().unwrap();
+        for (k, v) in &wa {
+            let diff: f32 = (v - &wd[k])
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(diff == 0.0, "{k} differs by {diff}");
+        }
+
+        // A truncated checkpoint is refused, naming the file.
+        let (tpath, _) = checkpoint::paths(dir.path(), "diffusion-00000002");
+        let bytes = std::fs::read(&tpath).unwrap();
+        std::fs::write(&tpath, &bytes[..bytes.len() / 2]).unwrap();
+        let mut e = DiffusionTrainer::new(&model_cfg, &train).unwrap();
+        let err = e.resume(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("diffusion-00000002.safetensors"), "{err}");
+    }
+
+    #[test]
+    fn dataset_cache_round_trip_and_key() {
+        let (_, _, cache) = setup();
+        let dir = tempfile::tempdir().unwrap();
+        let key = serde_json::json!({"source": "test"});
+        cache.save(dir.path(), "cache", key.clone()).unwrap();
+        let back = DiffusionCache::load(dir.path(), "cache", &key, &Device::Cpu).unwrap().unwrap();
+        assert_eq!(back.len(), cache.len());
+        let other = serde_json::json!({"source": "other"});
+        assert!(DiffusionCache::load(dir.path(), "cache", &other, &Device::Cpu).unwrap().is_none());
+    }
 }

@@ -849,10 +849,11 @@ impl candle_core::CustomOp3 for FusedNormOp {
                 }
             }
             match self.epilogue {
+                // Iterator zips (no indexing, so no bounds checks) so the loops vectorise.
                 Epilogue::Plain => {
                     for (orow, xrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                        for ci in 0..c {
-                            orow[ci] = mish(xrow[ci] * scale[ci] + shift[ci]);
+                        for (((o, &x), &a), &s) in orow.iter_mut().zip(xrow).zip(&scale).zip(&shift) {
+                            *o = mish(x * a + s);
                         }
                     }
                 }
@@ -860,9 +861,12 @@ impl candle_core::CustomOp3 for FusedNormOp {
                     let g = bi / per_group;
                     let film = &extra[g * 2 * c..(g + 1) * 2 * c];
                     let (fs, ft) = film.split_at(c);
+                    let fs1: Vec<f32> = fs.iter().map(|v| 1.0 + v).collect();
                     for (orow, xrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                        for ci in 0..c {
-                            orow[ci] = mish(xrow[ci] * scale[ci] + shift[ci]) * (1.0 + fs[ci]) + ft[ci];
+                        for (((((o, &x), &a), &s), &m), &t) in
+                            orow.iter_mut().zip(xrow).zip(&scale).zip(&shift).zip(&fs1).zip(ft)
+                        {
+                            *o = mish(x * a + s) * m + t;
                         }
                     }
                 }
@@ -871,8 +875,10 @@ impl candle_core::CustomOp3 for FusedNormOp {
                     for ((orow, xrow), rrow) in
                         ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)).zip(rb.chunks_exact(c))
                     {
-                        for ci in 0..c {
-                            orow[ci] = mish(xrow[ci] * scale[ci] + shift[ci]) + rrow[ci] + res_bias[ci];
+                        for (((((o, &x), &a), &s), &r), &rbias) in
+                            orow.iter_mut().zip(xrow).zip(&scale).zip(&shift).zip(rrow).zip(res_bias)
+                        {
+                            *o = mish(x * a + s) + r + rbias;
                         }
                     }
                 }

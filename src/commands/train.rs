@@ -104,6 +104,7 @@ struct Log {
 
 impl Log {
     fn open(dir: &Path, resumed_at: u64, total: u64, batch: usize, quiet: bool) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join("loss.csv");
         let kept: Vec<String> = std::fs::read_to_string(&path)
             .unwrap_or_default()

@@ -16,6 +16,8 @@ pub enum Command {
     Vm(VmArgs),
     /// Simulated camera rendering speed (frames/s at 424x240 by default).
     Render(super::bench_render::Args),
+    /// Diffusion sampler throughput (64 samples, 5 DDIM + 5 DDPM steps, batched CFG).
+    Sampler(super::bench_sampler::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -41,6 +43,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
     match cmd {
         Command::Vm(args) => vm(args),
         Command::Render(args) => super::bench_render::run(args),
+        Command::Sampler(args) => super::bench_sampler::run(args),
     }
 }
 

@@ -3,11 +3,15 @@
 
 mod bench;
 mod bench_render;
+mod bench_sampler;
+mod eval_pedestrians;
+mod model;
 mod recording;
 mod robot;
 mod scene;
 mod score;
 mod sim;
+mod train;
 mod vm;
 
 /// EgoNav: learned humanoid navigation from human data, and the bench that tests it.
@@ -33,6 +37,12 @@ enum Command {
     Scene(scene::Args),
     /// Run the bench world with a simple pilot and look at the camera.
     Sim(sim::Args),
+    /// Model configurations: parameter counts per part.
+    Model(model::Args),
+    /// Train the VAE, the video backbone or the diffusion model.
+    Train(train::Args),
+    /// Evaluations (pedestrian benchmark).
+    Eval(eval_pedestrians::Args),
     /// Benchmarks that print their figures.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -48,6 +58,9 @@ impl Cli {
             Command::Robot(args) => robot::run(args),
             Command::Scene(args) => scene::run(args),
             Command::Sim(args) => sim::run(args),
+            Command::Model(a) => model::run(a),
+            Command::Train(a) => train::run(a),
+            Command::Eval(a) => eval_pedestrians::run(a),
             Command::Bench(cmd) => bench::run(cmd),
         }
     }

@@ -58,7 +58,7 @@ impl Config {
         Self {
             horizon: 100,
             traj_dim: 9,
-            down_dims: vec![24, 48, 96],
+            down_dims: vec![24, 48, 64],
             kernel: 3,
             groups: 8,
             time_dim: 32,

@@ -235,6 +235,7 @@ impl ConditionAdapter {
 mod tests {
     use super::*;
     use crate::init::ParamStore;
+    use crate::testing::MaxAbs as _;
     use candle_core::{DType, Device};
 
     #[test]
@@ -269,16 +270,7 @@ mod tests {
         let keep = KeepMasks { past: zeros.clone(), vm: zeros.clone(), video: zeros };
         let dropped = ca.forward(&past, Some(&e), Some(&e), Some(&keep)).unwrap();
         let uncond = ca.unconditional().unwrap().broadcast_as((3, 48)).unwrap();
-        let diff: f32 = (dropped - uncond)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let diff: f32 = (dropped - uncond).unwrap().max_abs();
         assert!(diff < 1e-6);
     }
 }

@@ -30,6 +30,24 @@ pub mod vit;
 pub use self::model::{Conditions, ModelConfig, TrajectoryModel};
 pub use self::sampler::{HybridConfig, HybridSampler, SamplerState};
 
+#[cfg(test)]
+pub(crate) mod testing {
+    /// Tests compare tensors by their largest absolute value.
+    pub(crate) trait MaxAbs {
+        fn max_abs(&self) -> f32;
+    }
+
+    impl MaxAbs for candle_core::Tensor {
+        fn max_abs(&self) -> f32 {
+            self.abs()
+                .and_then(|t| t.flatten_all())
+                .and_then(|t| t.max(0))
+                .and_then(|t| t.to_scalar::<f32>())
+                .expect("an f32 tensor")
+        }
+    }
+}
+
 /// Third-party crates whose types appear in this crate's API.
 pub mod external {
     pub use candle_core;

@@ -329,6 +329,7 @@ mod tests {
     use super::*;
     use crate::init::{ParamStore, frozen_var_builder, seeded_normal};
     use crate::sampler::HybridConfig;
+    use crate::testing::MaxAbs as _;
 
     fn tiny() -> ModelConfig {
         let mut cfg = ModelConfig::bench();
@@ -357,9 +358,7 @@ mod tests {
         let a = model.sample(&c, 6, Some(1.0), &sampler, &mut SamplerState::new(3)).unwrap();
         let b = model.sample(&c, 6, None, &sampler, &mut SamplerState::new(3)).unwrap();
         let d = model.sample(&c, 6, Some(3.0), &sampler, &mut SamplerState::new(3)).unwrap();
-        let diff = |x: &Tensor, y: &Tensor| -> f32 {
-            (x - y).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap()
-        };
+        let diff = |x: &Tensor, y: &Tensor| -> f32 { (x - y).unwrap().max_abs() };
         assert!(diff(&a, &b) < 1e-3, "{}", diff(&a, &b));
         // A different scale does change the samples (so the test above can fail).
         assert!(diff(&a, &d) > 1e-2);

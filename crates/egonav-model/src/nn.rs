@@ -1018,6 +1018,7 @@ pub fn count_params<'a>(tensors: impl IntoIterator<Item = &'a Tensor>) -> usize 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::MaxAbs as _;
     use candle_core::{Device, Var};
 
     fn rand(shape: &[usize], seed: u64) -> Tensor {
@@ -1029,7 +1030,7 @@ mod tests {
     }
 
     fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap()
+        (a - b).unwrap().max_abs()
     }
 
     #[test]

@@ -241,6 +241,7 @@ pub fn apply_update(
 mod tests {
     use super::*;
     use crate::schedule::ScheduleConfig;
+    use crate::testing::MaxAbs as _;
 
     /// A deterministic, non-trivial stand-in denoiser.
     fn toy_model(x: &Tensor, t: usize) -> Result<Tensor> {
@@ -285,8 +286,7 @@ mod tests {
             }
             x = next;
         }
-        let diff: f32 =
-            (a - x).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        let diff: f32 = (a - x).unwrap().max_abs();
         assert!(diff < 1e-5, "{diff}");
     }
 
@@ -306,8 +306,7 @@ mod tests {
         let dev = Device::Cpu;
         let a = ddpm.sample(&toy_model, 2, 10, 9, &dev, &mut SamplerState::new(9)).unwrap();
         let b = ddim.sample(&toy_model, 2, 10, 9, &dev, &mut SamplerState::new(9)).unwrap();
-        let diff: f32 =
-            (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        let diff: f32 = (a - b).unwrap().max_abs();
         assert!(diff < 1e-4, "{diff}");
     }
 
@@ -338,16 +337,7 @@ mod tests {
                 let oracle = Oracle { s: schedule.clone(), x0: target.clone(), p };
                 let s = HybridSampler::new(schedule.clone(), cfg).unwrap();
                 let out = s.sample(&oracle, 4, 10, 9, &dev, &mut SamplerState::new(1)).unwrap();
-                let err: f32 = (out - 0.7)
-                    .unwrap()
-                    .abs()
-                    .unwrap()
-                    .flatten_all()
-                    .unwrap()
-                    .max(0)
-                    .unwrap()
-                    .to_scalar()
-                    .unwrap();
+                let err: f32 = (out - 0.7).unwrap().max_abs();
                 // A point mass is recovered exactly by DDIM; the DDPM tail from t = 29 adds no
                 // error either because the posterior collapses onto x_0.
                 assert!(err < 2e-3, "{p:?} {cfg:?}: {err}");

@@ -734,6 +734,7 @@ pub fn stack_images(source: &dyn SampleSource, device: &Device) -> Result<(Optio
 mod tests {
     use super::*;
     use crate::pedestrians;
+    use crate::testing::MaxAbs as _;
 
     fn setup() -> (ModelConfig, TrainConfig, DiffusionCache) {
         let windows =
@@ -764,16 +765,7 @@ mod tests {
         let wa = a.state.inference_weights().unwrap();
         let wd = d.state.inference_weights().unwrap();
         for (k, v) in &wa {
-            let diff: f32 = (v - &wd[k])
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let diff: f32 = (v - &wd[k]).unwrap().max_abs();
             assert!(diff == 0.0, "{k} differs by {diff}");
         }
 

@@ -376,6 +376,7 @@ impl ConditionalUnet1d {
 mod tests {
     use super::*;
     use crate::init::{ParamStore, seeded_normal};
+    use crate::testing::MaxAbs as _;
     use candle_core::{DType, Device};
 
     fn tiny() -> Config {
@@ -417,8 +418,7 @@ mod tests {
         let cond = seeded_normal(&[2, 8], 2, &dev).unwrap();
         let a = unet.forward(&x, &t, &cond).unwrap();
         let b = frozen.forward(&x, &t, &cond).unwrap();
-        let diff: f32 =
-            (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+        let diff: f32 = (a - b).unwrap().max_abs();
         assert!(diff < 1e-4, "paths differ by {diff}");
     }
 
@@ -439,16 +439,7 @@ mod tests {
         let one = unet
             .forward(&x.narrow(0, 3, 1).unwrap(), &t.narrow(0, 1, 1).unwrap(), &cond.narrow(0, 1, 1).unwrap())
             .unwrap();
-        let diff: f32 = (all.narrow(0, 3, 1).unwrap() - one)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let diff: f32 = (all.narrow(0, 3, 1).unwrap() - one).unwrap().max_abs();
         assert!(diff < 1e-4);
     }
 }

@@ -35,6 +35,7 @@ fn every_subcommand_has_help() {
         &["bench", "vm", "--help"],
         &["score", "--help"],
         &["sim", "frames", "--help"],
+        &["run", "--help"],
         &["robot", "info", "--help"],
         &["scene", "render", "--help"],
         &["bench", "render", "--help"],
@@ -179,4 +180,19 @@ fn a_bench_walk_becomes_a_recording_and_a_vm() {
             "{name}"
         );
     }
+}
+
+#[test]
+fn a_closed_loop_episode_runs_on_the_bench_and_repeats_exactly() {
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office.toml");
+    let args = ["run", scene, "--seed", "3", "--seconds", "4", "--json"];
+    let first = ok(&args);
+    let v: serde_json::Value = serde_json::from_str(first.trim()).unwrap();
+    assert_eq!(v["ticks"], 80, "20 Hz for 4 s");
+    assert!((v["seconds"].as_f64().unwrap() - 4.0).abs() < 1e-6);
+    assert!(v["batches"].as_u64().unwrap() >= 1, "{v}");
+    assert_eq!(v["contact_ticks"], 0, "the collision filter keeps the baseline off the furniture: {v}");
+    assert_eq!(ok(&args), first, "same scene and seed, same episode");
+    let e = fails(&["run", scene, "--seconds=-1"]);
+    assert!(e.contains("--seconds -1"), "{e}");
 }

@@ -8,6 +8,7 @@ mod eval_pedestrians;
 mod model;
 mod recording;
 mod robot;
+mod run;
 mod scene;
 mod score;
 mod sim;
@@ -31,6 +32,8 @@ enum Command {
     Vm(vm::Args),
     /// Score field-trial logs as the paper's Table II (the same code scores bench runs).
     Score(score::Args),
+    /// One closed-loop bench episode: the stack drives the simulated G1 through a scene.
+    Run(run::Args),
     /// Inspect robot descriptions (URDF): links, joints, mass.
     Robot(robot::Args),
     /// Generate bench scenes from scenes/*.toml and draw top-down maps.
@@ -55,6 +58,7 @@ impl Cli {
             Command::Recording(cmd) => recording::run(cmd),
             Command::Vm(args) => vm::run(args),
             Command::Score(args) => score::run(args),
+            Command::Run(args) => run::run_episode(args),
             Command::Robot(args) => robot::run(args),
             Command::Scene(args) => scene::run(args),
             Command::Sim(args) => sim::run(args),

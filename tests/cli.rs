@@ -196,3 +196,24 @@ fn a_closed_loop_episode_runs_on_the_bench_and_repeats_exactly() {
     let e = fails(&["run", scene, "--seconds=-1"]);
     assert!(e.contains("--seconds -1"), "{e}");
 }
+
+#[test]
+fn the_vae_trains_on_a_bench_recording() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("office");
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office.toml");
+    // 11 s of walking: 5 windows of 5 s past + 5 s future.
+    ok(&["sim", "frames", scene, "--seed", "3", "--frames", "220", "--out", rec.to_str().unwrap()]);
+    let out = tmp.path().join("vae");
+    let args = ["train", "vae", "--out", out.to_str().unwrap(), "--recordings", rec.to_str().unwrap()];
+    let mut run = args.to_vec();
+    run.extend(["--steps", "2", "--batch", "2", "--checkpoint-every", "0", "--quiet"]);
+    assert!(ok(&run).contains("vae: 2 steps"));
+    assert!(out.join("vae-00000002.safetensors").exists() && out.join("loss.csv").exists());
+    let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
+    assert_eq!(log.lines().count(), 3, "header and two steps:\n{log}");
+    // Diffusion training from recordings says plainly that it is not wired yet.
+    let e =
+        fails(&["train", "diffusion", "--out", out.to_str().unwrap(), "--recordings", rec.to_str().unwrap()]);
+    assert!(e.contains("not wired yet"), "{e}");
+}

@@ -1,14 +1,16 @@
 //! `egonav train vae|video|diffusion`: training runs with checkpoints, resume and a loss log.
 //!
-//! Data: until the recording → samples step is wired in (egonav-recording / egonav-vm), runs
-//! train on generated data (`--toy N`: the T-junction toy with a matching synthetic VM per case).
+//! Data: `train vae` and `train video` take recordings (`--recordings DIR...`: every window of
+//! `egonav-data` with its VM and video frame); otherwise, and for `train diffusion` until the
+//! frozen encoders are loaded from their checkpoints here, runs use generated data (`--toy N`:
+//! the T-junction toy with a matching synthetic VM per case).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context as _;
-use egonav_model::external::candle_core::Device;
+use egonav_model::external::candle_core::{Device, Tensor};
 use egonav_model::train::{DiffusionCache, DiffusionTrainer, TrainConfig, VaeTrainer, VideoTrainer};
 use egonav_model::vae::VaeConfig;
 use egonav_model::video::ConvBackboneConfig;
@@ -35,9 +37,12 @@ struct CommonArgs {
     /// Output folder: checkpoints, loss.csv, dataset cache.
     #[arg(long)]
     out: PathBuf,
-    /// Generated T-junction toy data with this many samples.
+    /// Generated T-junction toy data with this many samples (used when no `--recordings`).
     #[arg(long, default_value_t = 600)]
     toy: usize,
+    /// Recording directories to train on (vae and video): every sample window of each.
+    #[arg(long, num_args = 1..)]
+    recordings: Vec<PathBuf>,
     /// Optimiser steps.
     #[arg(long, default_value_t = 2000)]
     steps: u64,
@@ -145,6 +150,34 @@ impl Log {
     }
 }
 
+/// Every sample window of the recordings, as the trainers take them.
+fn recording_samples(dirs: &[PathBuf]) -> anyhow::Result<Vec<egonav_model::train::Sample>> {
+    let mut samples = Vec::new();
+    for dir in dirs {
+        let rec = egonav_recording::RecordingReader::open(dir)?;
+        let index = egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?;
+        index.for_each(|s| {
+            samples.push(egonav_model::train::Sample {
+                past: s.past.into_tensor(),
+                future: s.future.into_tensor(),
+                vm: Some(s.vm.as_tensor().to_vec()),
+                rgb: Some(s.rgb),
+            });
+            Ok(())
+        })?;
+    }
+    anyhow::ensure!(!samples.is_empty(), "the recordings hold no complete 10 s window");
+    eprintln!("{} samples from {} recordings", samples.len(), dirs.len());
+    Ok(samples)
+}
+
+/// VMs and RGB frames of the recordings, stacked.
+fn recording_images(dirs: &[PathBuf]) -> anyhow::Result<(Tensor, Tensor)> {
+    let samples = recording_samples(dirs)?;
+    let (vms, rgb) = egonav_model::train::stack_images(&samples, &Device::Cpu)?;
+    Ok((vms.context("no VM in the samples")?, rgb.context("no RGB in the samples")?))
+}
+
 fn toy_vms(
     n: usize,
     seed: u64,
@@ -161,7 +194,8 @@ fn train_vae(a: &CommonArgs) -> anyhow::Result<()> {
     if a.resume {
         t.resume(&a.out)?;
     }
-    let (_, vms) = toy_vms(a.toy, a.seed)?;
+    let vms =
+        if a.recordings.is_empty() { toy_vms(a.toy, a.seed)?.1 } else { recording_images(&a.recordings)?.0 };
     let mut log = Log::open(&a.out, t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
     while t.state.step < cfg.steps {
         let (stats, _) = t.step(&vms)?;
@@ -183,8 +217,13 @@ fn train_video(a: &CommonArgs) -> anyhow::Result<()> {
     if a.resume {
         t.resume(&a.out)?;
     }
-    let (cases, vms) = toy_vms(a.toy, a.seed)?;
-    let rgb = egonav_model::toy::junction_images(&cases, &Device::Cpu)?;
+    let (rgb, vms) = if a.recordings.is_empty() {
+        let (cases, vms) = toy_vms(a.toy, a.seed)?;
+        (egonav_model::toy::junction_images(&cases, &Device::Cpu)?, vms)
+    } else {
+        let (vms, rgb) = recording_images(&a.recordings)?;
+        (rgb, vms)
+    };
     let mut log = Log::open(&a.out, t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
     while t.state.step < cfg.steps {
         let stats = t.step(&rgb, &vms)?;
@@ -202,6 +241,11 @@ fn train_video(a: &CommonArgs) -> anyhow::Result<()> {
 #[expect(clippy::print_stdout, reason = "CLI output")]
 fn train_diffusion(a: &DiffusionArgs) -> anyhow::Result<()> {
     let c = &a.common;
+    anyhow::ensure!(
+        c.recordings.is_empty(),
+        "train diffusion --recordings is not wired yet: it needs the frozen VAE and video backbone loaded \
+         from their checkpoints; train on --toy data for now"
+    );
     let mut model_cfg = super::model::resolve_config(&a.config)?;
     // Toy data carries the junction in the VM-latent slot and no images.
     model_cfg.video_adapter = None;

@@ -4,9 +4,8 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 use anyhow::Context as _;
-use egonav_core::math::Isometry3;
 use egonav_recording::RecordingReader;
-use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, PreparedFrame, VisualMemory, VmConfig};
+use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, VisualMemory, VmConfig};
 
 use crate::figures;
 
@@ -92,7 +91,6 @@ impl FromStr for Policy {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let rec = RecordingReader::open(&args.recording)?;
     let cleaning = DepthCleaning { edge_filter: !args.no_edge_filter, ..Default::default() };
-    let mut buffer = FrameBuffer::new(args.buffer, args.keyframes.0, cleaning)?;
     let present = rec.pose_at(args.at).with_context(|| {
         let span = rec.poses().span().map_or("no poses".into(), |(a, b)| format!("{a} s .. {b} s"));
         format!("--at {} s is outside the recording's pose table ({span})", args.at)
@@ -100,21 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let last =
         rec.frame_index_at(args.at).with_context(|| format!("no frame at or before --at {} s", args.at))?;
 
-    // Decide keyframes from stamps and poses alone, then decode only the ones the buffer keeps.
-    let mut keyframes: Vec<(usize, f64, Isometry3)> = Vec::new();
-    for index in 0..=last {
-        let Some(stamp) = rec.frame_stamp(index) else { continue };
-        let Some(pose) = rec.pose_at(stamp) else { continue };
-        let previous = keyframes.last().map(|(_, t, p)| (*t, p));
-        if args.keyframes.0.selects(previous, stamp, &pose) {
-            keyframes.push((index, stamp, pose));
-        }
-    }
-    let keep_from = keyframes.len().saturating_sub(args.buffer);
-    for (index, _, pose) in &keyframes[keep_from..] {
-        let frame = rec.frame(*index)?;
-        buffer.push_prepared(PreparedFrame::new(&frame, pose, rec.camera_mount(), &cleaning)?);
-    }
+    let buffer = egonav_data::buffer_up_to(&rec, last, args.buffer, args.keyframes.0, cleaning)?;
     let vm = VisualMemory::build(&buffer, &present, &VmConfig::default())?;
     let png = figures::vm_png(&vm, args.scale);
     figures::save_png_atomic(&png, &args.out)?;

@@ -16,4 +16,6 @@
 
 mod samples;
 
-pub use self::samples::{DataError, Sample, SampleConfig, SampleIndex, mirror_sample, resize_rgb};
+pub use self::samples::{
+    DataError, Sample, SampleConfig, SampleIndex, buffer_up_to, mirror_sample, resize_rgb,
+};

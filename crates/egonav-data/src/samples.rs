@@ -183,12 +183,6 @@ impl<'a> SampleIndex<'a> {
         Ok(Sample { t, past, future, vm, rgb, mirrored: false })
     }
 
-    fn prepare(&self, index: usize) -> Result<Option<PreparedFrame>, DataError> {
-        let frame = self.recording.frame(index)?;
-        let Some(pose) = self.recording.pose_at(frame.stamp()) else { return Ok(None) };
-        Ok(Some(PreparedFrame::new(&frame, &pose, self.recording.camera_mount(), &self.config.cleaning)?))
-    }
-
     /// Streams every window in time order, decoding each keyframe once; returns how many were
     /// handed to `f`. An error from `f` stops the stream and is returned.
     pub fn for_each(&self, mut f: impl FnMut(Sample) -> Result<(), DataError>) -> Result<usize, DataError> {
@@ -235,26 +229,36 @@ impl<'a> SampleIndex<'a> {
             .recording
             .frame_index_at(t + 1e-9)
             .ok_or(DataError::OutOfRange { index, len: self.len() })?;
-        // Which frames the policy keeps up to the present, from stamps and poses alone.
-        let mut keys: Vec<usize> = Vec::new();
-        let mut previous: Option<(f64, Isometry3)> = None;
-        for i in 0..=last {
-            let Some(stamp) = self.recording.frame_stamp(i) else { continue };
-            let Some(pose) = self.recording.pose_at(stamp) else { continue };
-            if c.keyframes.selects(previous.as_ref().map(|(s, p)| (*s, p)), stamp, &pose) {
-                keys.push(i);
-                previous = Some((stamp, pose));
-            }
-        }
-        let mut buffer = FrameBuffer::new(c.buffer_capacity, c.keyframes, c.cleaning)?;
-        for &i in &keys[keys.len().saturating_sub(c.buffer_capacity)..] {
-            if let Some(prepared) = self.prepare(i)? {
-                buffer.push_prepared(prepared);
-            }
-        }
+        let buffer = buffer_up_to(self.recording, last, c.buffer_capacity, c.keyframes, c.cleaning)?;
         let latest = self.recording.frame(last)?;
         self.make(t, &buffer, &latest)
     }
+}
+
+/// The frame buffer as it stands after frame `last` of `recording`: which frames the policy keeps
+/// is decided from stamps and poses alone, and only the last `capacity` keyframes are decoded,
+/// cleaned and lifted. Frames outside the pose table are skipped.
+pub fn buffer_up_to(
+    recording: &RecordingReader,
+    last: usize,
+    capacity: usize,
+    policy: KeyframePolicy,
+    cleaning: DepthCleaning,
+) -> Result<FrameBuffer, DataError> {
+    let mut keys: Vec<(usize, f64, Isometry3)> = Vec::new();
+    for i in 0..=last {
+        let Some(stamp) = recording.frame_stamp(i) else { continue };
+        let Some(pose) = recording.pose_at(stamp) else { continue };
+        if policy.selects(keys.last().map(|(_, s, p)| (*s, p)), stamp, &pose) {
+            keys.push((i, stamp, pose));
+        }
+    }
+    let mut buffer = FrameBuffer::new(capacity, policy, cleaning)?;
+    for (i, _, pose) in &keys[keys.len().saturating_sub(capacity)..] {
+        let frame = recording.frame(*i)?;
+        buffer.push_prepared(PreparedFrame::new(&frame, pose, recording.camera_mount(), &cleaning)?);
+    }
+    Ok(buffer)
 }
 
 /// Bilinear resize of a frame's colour to `height` × `width`, channels first, in [0, 1].

@@ -28,9 +28,24 @@ pub fn yaw_rotation(yaw: Real) -> UnitQuaternion {
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
 }
 
+/// An angle wrapped into (−π, π].
+pub fn wrap_angle(a: Real) -> Real {
+    use std::f32::consts::{PI, TAU};
+    let a = (a + PI).rem_euclid(TAU) - PI;
+    if a <= -PI { a + TAU } else { a }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wraps_into_the_half_open_interval() {
+        use std::f32::consts::PI;
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-6);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-6);
+        assert!((wrap_angle(0.25) - 0.25).abs() < 1e-7);
+    }
 
     #[test]
     fn yaw_ignores_roll_and_pitch() {

@@ -1,9 +1,8 @@
 //! The path follower: from the plan's waypoint a little ahead to a velocity command.
 
 use egonav_core::VelocityCommand;
-use egonav_core::math::{Isometry3, yaw_of};
+use egonav_core::math::{Isometry3, wrap_angle, yaw_of};
 
-use crate::plan::wrap;
 use crate::{FollowerParams, PlanPoint};
 
 /// The command that brings the robot at `world_from_rig` to `target`, `lead_s` seconds ahead, in
@@ -23,7 +22,8 @@ pub fn follow(
     let lead = lead_s.max(0.05) as f32;
     let vx = (dx / lead).clamp(-params.max_backward, params.max_forward);
     let vy = (dy / lead).clamp(-params.max_lateral, params.max_lateral);
-    let wz = (params.heading_gain * wrap(target.yaw - yaw)).clamp(-params.max_yaw_rate, params.max_yaw_rate);
+    let wz =
+        (params.heading_gain * wrap_angle(target.yaw - yaw)).clamp(-params.max_yaw_rate, params.max_yaw_rate);
     VelocityCommand::new(vx, vy, wz)
 }
 

@@ -1,10 +1,8 @@
 //! A plan: the chosen future as time-stamped planar waypoints in the world frame, so it stays valid
 //! while the robot moves and the next batch is being computed.
 
-use std::f32::consts::{PI, TAU};
-
 use egonav_core::Trajectory;
-use egonav_core::math::{Isometry3, Point3, yaw_of};
+use egonav_core::math::{Isometry3, Point3, wrap_angle, yaw_of};
 
 /// One waypoint of a plan.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,12 +24,6 @@ pub struct Plan {
     pub points: Vec<PlanPoint>,
 }
 
-/// Wraps an angle into (−π, π].
-pub(crate) fn wrap(a: f32) -> f32 {
-    let a = (a + PI).rem_euclid(TAU) - PI;
-    if a <= -PI { a + TAU } else { a }
-}
-
 impl PlanPoint {
     /// The point a fraction `s` of the way from `self` to `other` (time, position, shortest-way
     /// heading).
@@ -40,7 +32,7 @@ impl PlanPoint {
             t: self.t + (other.t - self.t) * f64::from(s),
             x: self.x + (other.x - self.x) * s,
             y: self.y + (other.y - self.y) * s,
-            yaw: wrap(self.yaw + wrap(other.yaw - self.yaw) * s),
+            yaw: wrap_angle(self.yaw + wrap_angle(other.yaw - self.yaw) * s),
         }
     }
 }
@@ -133,6 +125,6 @@ mod tests {
         let a = PlanPoint { t: 0.0, x: 0.0, y: 0.0, yaw: 3.0 };
         let b = PlanPoint { t: 1.0, x: 0.0, y: 0.0, yaw: -3.0 };
         let m = a.lerp(&b, 0.5);
-        assert!((m.yaw.abs() - PI).abs() < 1e-5, "{}", m.yaw);
+        assert!((m.yaw.abs() - std::f32::consts::PI).abs() < 1e-5, "{}", m.yaw);
     }
 }

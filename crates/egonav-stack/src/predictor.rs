@@ -1,6 +1,6 @@
 //! What the stack asks of a trajectory predictor, and the constant-velocity baseline.
 
-use egonav_core::math::{Isometry3, Translation3, UnitQuaternion, Vector3, yaw_of};
+use egonav_core::math::{Isometry3, Translation3, UnitQuaternion, Vector3, wrap_angle, yaw_of};
 use egonav_core::{RgbdFrame, Trajectory};
 use egonav_vm::VisualMemory;
 use rand::{Rng as _, SeedableRng as _};
@@ -71,9 +71,7 @@ impl Predictor for ConstantVelocity {
         let velocity = (now.translation.vector - before.translation.vector) / dt;
         let speed = velocity.xy().norm().max(self.min_speed);
         let turned = yaw_of(&now.rotation) - yaw_of(&before.rotation);
-        let yaw_rate =
-            (turned + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
-        let yaw_rate = yaw_rate / dt;
+        let yaw_rate = wrap_angle(turned) / dt;
         let heading =
             if velocity.xy().norm() > 0.1 { velocity.y.atan2(velocity.x) } else { yaw_of(&now.rotation) };
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ self.cycle.wrapping_mul(0x9e37_79b9_7f4a_7c15));

@@ -9,6 +9,14 @@ pub enum SensorEvent {
     Frame(RgbdFrame),
     /// A pose of the rig from odometry.
     Pose(StampedPose),
+    /// A human operator took over (`active: true`: the wireless remote's override on the G1, the
+    /// safety operator on the bench) or handed back (`false`). While active the stack sends stops
+    /// and starts no predictions; at either edge it forgets its plan, since the robot may have
+    /// been moved.
+    OperatorOverride {
+        /// Whether the operator holds the robot now.
+        active: bool,
+    },
 }
 
 /// A robot failure the stack cannot fix by itself.

@@ -93,6 +93,9 @@ pub enum StopCause {
     /// The visual memory could not be built.
     #[error("visual memory: {0}")]
     Vm(String),
+    /// A human operator holds the robot.
+    #[error("operator override")]
+    OperatorOverride,
 }
 
 /// What one tick decided.
@@ -131,6 +134,7 @@ pub struct Stack {
     timing: Box<dyn PlanTiming>,
     pending: Option<Pending>,
     vm: VisualMemory,
+    overridden: bool,
 }
 
 impl std::fmt::Debug for Stack {
@@ -188,6 +192,7 @@ impl Stack {
             timing,
             pending: None,
             vm: VisualMemory::new(),
+            overridden: false,
         })
     }
 
@@ -222,6 +227,12 @@ impl Stack {
                 SensorEvent::Pose(p) => {
                     if self.poses.back().is_none_or(|last| p.t > last.t) {
                         self.poses.push_back(p);
+                    }
+                }
+                SensorEvent::OperatorOverride { active } => {
+                    if active != self.overridden {
+                        self.overridden = active;
+                        self.reset_plan();
                     }
                 }
                 SensorEvent::Frame(f) => {
@@ -307,6 +318,9 @@ impl Stack {
             tick.command = VelocityCommand::STOP;
             tick
         };
+        if self.overridden {
+            return stop(tick, StopCause::OperatorOverride);
+        }
         let Some(world_from_rig) = self.poses.back().map(|p| p.world_from_rig) else {
             return stop(tick, StopCause::NoPose);
         };

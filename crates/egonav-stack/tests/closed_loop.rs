@@ -203,3 +203,41 @@ fn a_failing_predictor_stops_the_robot_once_and_the_loop_recovers() {
     assert_eq!(failures.len(), 1, "{failures:?}");
     assert!(log.iter().any(|(t, tick)| *t > failures[0] + 1.0 && tick.stop.is_none()));
 }
+
+#[test]
+fn an_operator_override_stops_the_robot_and_the_loop_resumes_after_hand_back() {
+    let w = world(None);
+    let mount = w.borrow().mount;
+    let mut stack = Stack::new(
+        StackConfig::default(),
+        mount,
+        Box::new(ConstantVelocity::new(5)),
+        Box::new(LatencyModel::Fixed { seconds: 0.4 }),
+    )
+    .unwrap();
+    let mut log = Vec::new();
+    let (mut robot, mut clock) = (RobotHandle(w.clone()), ClockHandle(w.clone()));
+    let mut t = 0.0;
+    for k in 0..120u32 {
+        let mut events = robot.poll().unwrap();
+        match k {
+            40 => events.push(SensorEvent::OperatorOverride { active: true }),
+            60 => events.push(SensorEvent::OperatorOverride { active: false }),
+            _ => {}
+        }
+        let tick = stack.tick(t, events);
+        robot.send(tick.command).unwrap();
+        log.push((k, tick));
+        t = f64::from(k + 1) * 0.05;
+        clock.wait_until(t).unwrap();
+    }
+    assert!(log[..40].iter().any(|(_, tick)| tick.command.vx > 0.1), "walking before");
+    for (k, tick) in &log[40..60] {
+        assert_eq!(tick.command, VelocityCommand::STOP, "tick {k}");
+        assert_eq!(tick.stop, Some(StopCause::OperatorOverride), "tick {k}");
+        assert!(!tick.started_prediction, "tick {k}: no prediction while held");
+    }
+    // Handed back: a fresh prediction starts at once and, 0.4 s later, the robot walks again.
+    assert!(log[60].1.started_prediction);
+    assert!(log[70..].iter().any(|(_, tick)| tick.command.vx > 0.1), "walks again");
+}

@@ -140,9 +140,140 @@ pub fn save_png_atomic(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A named line of a plot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Legend text.
+    pub name: String,
+    /// `(x, y)` points, drawn in x order.
+    pub points: Vec<(f64, f64)>,
+}
+
+const PLOT_INK: Rgb<u8> = Rgb([30, 30, 30]);
+
+const SERIES_COLORS: [[u8; 3]; 6] =
+    [[31, 119, 180], [214, 39, 40], [44, 160, 44], [148, 103, 189], [255, 127, 14], [23, 190, 207]];
+
+fn draw_line(img: &mut RgbImage, a: (i64, i64), b: (i64, i64), color: Rgb<u8>) {
+    let (dx, dy) = ((b.0 - a.0).abs(), -(b.1 - a.1).abs());
+    let (sx, sy) = (if a.0 < b.0 { 1 } else { -1 }, if a.1 < b.1 { 1 } else { -1 });
+    let (mut x, mut y, mut err) = (a.0, a.1, dx + dy);
+    loop {
+        for (ox, oy) in [(0, 0), (1, 0), (0, 1)] {
+            let (px, py) = (x + ox, y + oy);
+            if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height() {
+                img.put_pixel(px as u32, py as u32, color);
+            }
+        }
+        if x == b.0 && y == b.1 {
+            break;
+        }
+        let e2 = 2 * err;
+        if e2 >= dy {
+            err += dy;
+            x += sx;
+        }
+        if e2 <= dx {
+            err += dx;
+            y += sy;
+        }
+    }
+}
+
+fn tick_label(v: f64) -> String {
+    if v.abs() >= 100.0 || v == v.round() { format!("{v:.0}") } else { format!("{v:.2}") }
+}
+
+/// A line plot (title, x-axis label, one line per series with a legend), 640×420, with ticks at
+/// the x values of the data and five on y. Non-finite points are skipped.
+pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
+    let (w, h) = (640u32, 420u32);
+    let (left, right, top, bottom) = (70i64, 20i64, 40i64, 60i64);
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    draw_text(&mut img, left as u32, 12, title, 2, PLOT_INK);
+    let finite: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    let (mut x0, mut x1) =
+        finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (mut y0, mut y1) =
+        finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    if finite.is_empty() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if x1 - x0 < 1e-12 {
+        (x0, x1) = (x0 - 0.5, x1 + 0.5);
+    }
+    let pad = ((y1 - y0) * 0.1).max(1e-3 * y1.abs().max(1.0));
+    (y0, y1) = (y0 - pad, y1 + pad);
+    let (pw, ph) = ((i64::from(w) - left - right) as f64, (i64::from(h) - top - bottom) as f64);
+    let px = |x: f64| left + ((x - x0) / (x1 - x0) * pw).round() as i64;
+    let py = |y: f64| top + ((y1 - y) / (y1 - y0) * ph).round() as i64;
+    let axis = Rgb([90, 90, 90]);
+    let grid = Rgb([225, 225, 225]);
+    for k in 0..=4 {
+        let y = y0 + (y1 - y0) * f64::from(k) / 4.0;
+        draw_line(&mut img, (left, py(y)), (i64::from(w) - right, py(y)), grid);
+        draw_text(&mut img, 4, (py(y) - 4).max(0) as u32, &tick_label(y), 1, PLOT_INK);
+    }
+    let mut xs: Vec<f64> = finite.iter().map(|p| p.0).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    for x in &xs {
+        draw_line(&mut img, (px(*x), top), (px(*x), i64::from(h) - bottom), grid);
+        let text = tick_label(*x);
+        draw_text(
+            &mut img,
+            (px(*x) - 4 * text.len() as i64).max(0) as u32,
+            (i64::from(h) - bottom + 6) as u32,
+            &text,
+            1,
+            PLOT_INK,
+        );
+    }
+    draw_line(&mut img, (left, i64::from(h) - bottom), (i64::from(w) - right, i64::from(h) - bottom), axis);
+    draw_line(&mut img, (left, top), (left, i64::from(h) - bottom), axis);
+    draw_text(&mut img, left as u32, (i64::from(h) - bottom + 22) as u32, x_label, 1, PLOT_INK);
+    for (i, s) in series.iter().enumerate() {
+        let color = Rgb(SERIES_COLORS[i % SERIES_COLORS.len()]);
+        let mut pts: Vec<(f64, f64)> =
+            s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for pair in pts.windows(2) {
+            draw_line(&mut img, (px(pair[0].0), py(pair[0].1)), (px(pair[1].0), py(pair[1].1)), color);
+        }
+        for (x, y) in &pts {
+            fill_rect(&mut img, (px(*x) - 3).max(0) as u32, (py(*y) - 3).max(0) as u32, 7, 7, color);
+        }
+        let ly = (i64::from(h) - bottom + 36) as u32;
+        let lx = left as u32 + 200 * (i as u32 % 3);
+        let ly = ly + 12 * (i as u32 / 3);
+        fill_rect(&mut img, lx, ly, 10, 8, color);
+        let name = if s.name.is_empty() { "total" } else { s.name.as_str() };
+        draw_text(&mut img, lx + 14, ly, name, 1, PLOT_INK);
+    }
+    img
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_line_plot_draws_each_series_in_its_colour() {
+        let series = vec![
+            Series { name: "a".into(), points: vec![(0.0, 1.0), (1.0, 2.0), (2.0, f64::NAN)] },
+            Series { name: "b".into(), points: vec![(0.0, 2.0), (1.0, 1.0)] },
+        ];
+        let img = line_plot("t", "x", &series);
+        assert_eq!((img.width(), img.height()), (640, 420));
+        for c in &SERIES_COLORS[..2] {
+            assert!(img.pixels().filter(|p| p.0 == *c).count() > 100, "{c:?} drawn");
+        }
+        assert!(!img.pixels().any(|p| p.0 == SERIES_COLORS[2]));
+    }
 
     #[test]
     fn turbo_runs_from_blue_to_red() {

@@ -6,12 +6,14 @@ mod bench_render;
 mod bench_sampler;
 mod eval_pedestrians;
 mod model;
+mod predictors;
 mod recording;
 mod robot;
 mod run;
 mod scene;
 mod score;
 mod sim;
+mod suite;
 mod train;
 mod vm;
 
@@ -32,8 +34,15 @@ enum Command {
     Vm(vm::Args),
     /// Score field-trial logs as the paper's Table II (the same code scores bench runs).
     Score(score::Args),
-    /// One closed-loop bench episode: the stack drives the simulated G1 through a scene.
+    /// One closed-loop bench episode of a scenario, scored by the safety operator (Table II).
     Run(run::Args),
+    /// Run a scenario suite on the bench: report.json, report.md (Table II), junit.xml.
+    Suite(suite::SuiteArgs),
+    /// Suite reports: merge shards.
+    #[command(subcommand)]
+    Report(suite::ReportCommand),
+    /// Run a suite over a grid of parameters (tuning): a table and a PNG plot per metric.
+    Sweep(suite::SweepArgs),
     /// Inspect robot descriptions (URDF): links, joints, mass.
     Robot(robot::Args),
     /// Generate bench scenes from scenes/*.toml and draw top-down maps.
@@ -58,7 +67,10 @@ impl Cli {
             Command::Recording(cmd) => recording::run(cmd),
             Command::Vm(args) => vm::run(args),
             Command::Score(args) => score::run(args),
-            Command::Run(args) => run::run_episode(args),
+            Command::Run(args) => run::run(args),
+            Command::Suite(args) => suite::suite(args),
+            Command::Report(cmd) => suite::report(cmd),
+            Command::Sweep(args) => suite::sweep(args),
             Command::Robot(args) => robot::run(args),
             Command::Scene(args) => scene::run(args),
             Command::Sim(args) => sim::run(args),

@@ -358,7 +358,11 @@ impl World {
     /// The static solids the robot collides with (walls, furniture, glass, risers), with their
     /// index in `scene().solids`: not the floor, ceilings or rough ground it walks over.
     pub fn robot_blocking_solids(&self) -> impl Iterator<Item = (usize, &Solid)> {
-        self.scene.solids.iter().enumerate().filter(|(i, _)| self.robot_blocking.get(*i).copied().unwrap_or(true))
+        self.scene
+            .solids
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| self.robot_blocking.get(*i).copied().unwrap_or(true))
     }
 
     /// Door openness in [0, 1], one per door.

@@ -1,0 +1,330 @@
+//! One episode: a scenario's world, the stack driving the simulated G1 through the `Robot` and
+//! `Clock` seam, the safety operator watching every physics step, and the episode's score.
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+use egonav_core::math::Real;
+use egonav_core::{CameraMount, Trajectory, VelocityCommand};
+use egonav_score::{Category, EpisodeScore};
+use egonav_sim::sequence::{SequenceConfig, Simulation};
+use egonav_stack::{
+    Clock, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent, Stack, StackConfig,
+    StopCause,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::operator::{OperatorAction, SafetyOperator};
+use crate::scenario::Scenario;
+use crate::{BenchError, Result};
+
+/// Makes the predictor of an episode. The bench knows no model: the binary supplies this.
+pub trait PredictorFactory: Sync {
+    /// A predictor for `scenario`'s stack settings, seeded with `seed`.
+    fn predictor(&self, scenario: &Scenario, seed: u64) -> std::result::Result<Box<dyn Predictor>, String>;
+}
+
+/// A factory that builds only the constant-velocity baseline (tests, and builds without a model).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BaselineFactory;
+
+impl PredictorFactory for BaselineFactory {
+    fn predictor(&self, scenario: &Scenario, seed: u64) -> std::result::Result<Box<dyn Predictor>, String> {
+        match scenario.stack.predictor {
+            crate::PredictorKind::ConstantVelocity => {
+                let mut p = egonav_stack::ConstantVelocity::new(seed);
+                if let Some(n) = scenario.stack.samples {
+                    p.samples = n;
+                }
+                Ok(Box::new(p))
+            }
+            crate::PredictorKind::Model => Err("this build has no learned predictor".into()),
+        }
+    }
+}
+
+/// Which episode of a suite: the scenario, its seed and the repeat.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeId {
+    /// Position in the suite's episode list.
+    pub index: usize,
+    /// Scenario name.
+    pub scenario: String,
+    /// Scene layout seed.
+    pub seed: u64,
+    /// Repeat number (feeds sensor, pedestrian, latency and predictor streams).
+    pub repeat: u32,
+}
+
+impl EpisodeId {
+    /// The seed of one of the episode's own streams.
+    pub fn stream_seed(&self, stream: &str) -> u64 {
+        egonav_sim::rng::fnv1a(
+            format!("{}/seed{}/repeat{}/{stream}", self.scenario, self.seed, self.repeat).as_bytes(),
+        )
+    }
+
+    /// `name/seed/repeat`, for logs and test names.
+    pub fn label(&self) -> String {
+        format!("{}/seed{}/repeat{}", self.scenario, self.seed, self.repeat)
+    }
+}
+
+/// What happened in one episode. Contains nothing machine-dependent: the same scenario, seed and
+/// repeat give the same result bit for bit (in lockstep mode).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeResult {
+    /// Which episode.
+    pub id: EpisodeId,
+    /// The predictor's name.
+    pub predictor: String,
+    /// Duration, distance and takeovers (with time, cause, what was hit, where).
+    pub score: EpisodeScore,
+    /// Control ticks.
+    pub ticks: u64,
+    /// Prediction batches delivered to the controller.
+    pub batches: u64,
+    /// Ticks the stack itself commanded a stop, by cause.
+    pub stops: BTreeMap<String, u64>,
+    /// The robot's ground-truth path, `(t, x, y)` every second.
+    pub path: Vec<[f64; 3]>,
+}
+
+/// Wall-clock figures of one episode (kept out of reports: they depend on the machine).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeTiming {
+    /// Wall time of the whole episode, s.
+    pub wall_s: f64,
+    /// Of which in the predictor, s.
+    pub predictor_s: f64,
+    /// Simulated seconds.
+    pub sim_s: f64,
+    /// Predictions made.
+    pub predictions: u64,
+}
+
+impl EpisodeTiming {
+    /// Simulated seconds per wall second.
+    pub fn realtime_factor(&self) -> f64 {
+        if self.wall_s > 0.0 { self.sim_s / self.wall_s } else { 0.0 }
+    }
+}
+
+/// The name of a stop cause in reports.
+pub fn stop_name(cause: &StopCause) -> &'static str {
+    use egonav_rhc::StopReason;
+    match cause {
+        StopCause::StaleSensors { .. } => "stale_sensors",
+        StopCause::NoPose => "no_pose",
+        StopCause::Controller(reason) => match reason {
+            StopReason::EmptyBatch => "empty_batch",
+            StopReason::NonFinitePrediction { .. } => "non_finite_prediction",
+            StopReason::NoCollisionFreeCandidate { .. } => "no_collision_free_candidate",
+            StopReason::NoPlan => "no_plan",
+            StopReason::PlanExhausted { .. } => "plan_exhausted",
+        },
+        StopCause::Predictor(_) => "predictor_failed",
+        StopCause::Vm(_) => "vm_failed",
+        StopCause::OperatorOverride => "operator_override",
+    }
+}
+
+struct Bench {
+    sim: Simulation,
+    operator: SafetyOperator,
+    command: VelocityCommand,
+    outbox: Vec<SensorEvent>,
+    distance_m: f64,
+    last_xy: [Real; 2],
+    path: Vec<[f64; 3]>,
+}
+
+impl Bench {
+    fn sense(&mut self) -> std::result::Result<(), RobotError> {
+        let obs = self.sim.observe().map_err(|e| RobotError(e.to_string()))?;
+        // The stack sees what a real robot has: T265-like odometry, not the ground truth.
+        self.outbox.push(SensorEvent::Pose(obs.odometry));
+        self.outbox.push(SensorEvent::Frame(obs.frame));
+        Ok(())
+    }
+
+    /// One 20 Hz tick of the world: physics steps with the operator in the loop, then what the
+    /// operator decided, then the sensors.
+    fn advance(&mut self) -> std::result::Result<(), RobotError> {
+        let Self { sim, operator, command, .. } = self;
+        let stack_command = *command;
+        sim.advance(|world| operator.on_step(world, stack_command));
+        let mut moved_by_operator = false;
+        for action in self.operator.take_actions() {
+            match action {
+                OperatorAction::TakeOver { reset: [x, y, yaw] } => {
+                    self.sim.world.teleport_robot(x, y, yaw);
+                    self.outbox.push(SensorEvent::OperatorOverride { active: true });
+                    moved_by_operator = true;
+                }
+                OperatorAction::HandBack => self.outbox.push(SensorEvent::OperatorOverride { active: false }),
+            }
+        }
+        let [x, y, _] = self.sim.world.robot_planar();
+        if !moved_by_operator && !self.operator.holding() {
+            self.distance_m += f64::from((x - self.last_xy[0]).hypot(y - self.last_xy[1]));
+        }
+        self.last_xy = [x, y];
+        let t = self.sim.world.time();
+        if self.path.last().is_none_or(|p| t - p[0] >= 1.0 - 1e-9) {
+            self.path.push([t, f64::from(x), f64::from(y)]);
+        }
+        self.sense()
+    }
+}
+
+struct BenchRobot(Rc<RefCell<Bench>>);
+struct BenchClock(Rc<RefCell<Bench>>);
+
+impl Robot for BenchRobot {
+    fn poll(&mut self) -> std::result::Result<Vec<SensorEvent>, RobotError> {
+        Ok(std::mem::take(&mut self.0.borrow_mut().outbox))
+    }
+    fn send(&mut self, command: VelocityCommand) -> std::result::Result<(), RobotError> {
+        self.0.borrow_mut().command = command;
+        Ok(())
+    }
+    fn camera_mount(&self) -> CameraMount {
+        self.0.borrow().sim.mount()
+    }
+}
+
+impl Clock for BenchClock {
+    fn now(&self) -> f64 {
+        self.0.borrow().sim.world.time()
+    }
+    fn wait_until(&mut self, t: f64) -> std::result::Result<(), RobotError> {
+        let mut bench = self.0.borrow_mut();
+        while bench.sim.world.time() < t - 1e-9 {
+            bench.advance()?;
+        }
+        Ok(())
+    }
+}
+
+/// Counts the time spent in the wrapped predictor.
+struct Timed {
+    inner: Box<dyn Predictor>,
+    spent: Rc<RefCell<(Duration, u64)>>,
+}
+
+impl Predictor for Timed {
+    fn predict(
+        &mut self,
+        input: &PredictionInput<'_>,
+    ) -> std::result::Result<Vec<Trajectory>, PredictorError> {
+        let start = Instant::now();
+        let out = self.inner.predict(input);
+        let mut spent = self.spent.borrow_mut();
+        spent.0 += start.elapsed();
+        spent.1 += 1;
+        out
+    }
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+}
+
+/// The world's settings for a scenario's sensor switches and repeat.
+pub fn sequence_config(scenario: &Scenario, repeat: u32) -> SequenceConfig {
+    let mut cfg = SequenceConfig::default();
+    cfg.world.episode = u64::from(repeat);
+    cfg.camera.noise.enabled = scenario.sensors.depth_noise;
+    cfg.odometry.enabled = scenario.sensors.odometry_drift;
+    cfg.world.locomotion.noise = scenario.sensors.tracking_noise;
+    cfg.world.locomotion.gait_motion = scenario.sensors.gait_motion;
+    cfg
+}
+
+/// The stack's configuration with a scenario's overrides.
+pub fn stack_config(scenario: &Scenario) -> StackConfig {
+    let mut cfg = StackConfig::default();
+    cfg.rhc = scenario.stack.rhc.apply(cfg.rhc);
+    if let Some(s) = scenario.stack.stale_after_s {
+        cfg.stale_after_s = s;
+    }
+    cfg
+}
+
+/// Runs one episode of `scenario` with layout seed `id.seed` and repeat `id.repeat`.
+pub fn run_episode(
+    scenario: &Scenario,
+    id: EpisodeId,
+    factory: &dyn PredictorFactory,
+) -> Result<(EpisodeResult, EpisodeTiming)> {
+    let wall = Instant::now();
+    let scene = scenario.scene(id.seed)?;
+    let area = scenario.allowed_area.unwrap_or(scene.bounds);
+    let start = scene.start;
+    let sim = Simulation::new(scene, id.seed, &sequence_config(scenario, id.repeat))
+        .map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
+    let mount = sim.mount();
+    let bench = Rc::new(RefCell::new(Bench {
+        sim,
+        operator: SafetyOperator::new(scenario.operator, area, start),
+        command: VelocityCommand::STOP,
+        outbox: Vec::new(),
+        distance_m: 0.0,
+        last_xy: [start[0], start[1]],
+        path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
+    }));
+    let episode_error = |message: String| BenchError::Episode { episode: id.label(), message };
+    bench.borrow_mut().sense().map_err(|e| episode_error(e.to_string()))?;
+    let inner = factory.predictor(scenario, id.stream_seed("predictor")).map_err(episode_error)?;
+    let predictor_name = inner.name().to_string();
+    let spent = Rc::new(RefCell::new((Duration::ZERO, 0u64)));
+    let predictor = Box::new(Timed { inner, spent: spent.clone() });
+    let timing = Box::new(scenario.latency_model(id.stream_seed("latency")));
+    let mut stack = Stack::new(stack_config(scenario), mount, predictor, timing)
+        .map_err(|e| episode_error(e.to_string()))?;
+    let (mut batches, mut stops) = (0u64, BTreeMap::<String, u64>::new());
+    let ticks = egonav_stack::run(
+        &mut stack,
+        &mut BenchRobot(bench.clone()),
+        &mut BenchClock(bench.clone()),
+        scenario.duration_s,
+        &mut |_, tick| {
+            batches += u64::from(tick.selection.is_some());
+            if let Some(cause) = &tick.stop {
+                *stops.entry(stop_name(cause).to_string()).or_default() += 1;
+            }
+        },
+    )
+    .map_err(|e| episode_error(e.to_string()))?;
+    drop(stack);
+    let bench =
+        Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
+    let duration_s = bench.sim.world.time();
+    let mut takeovers = bench.operator.takeovers().to_vec();
+    // A takeover still running at the end counts only up to the end.
+    for t in &mut takeovers {
+        t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
+    }
+    let category: Category = scenario.category;
+    let result = EpisodeResult {
+        predictor: predictor_name,
+        score: EpisodeScore { category, duration_s, distance_m: bench.distance_m, takeovers },
+        ticks,
+        batches,
+        stops,
+        path: bench.path,
+        id,
+    };
+    let (spent, predictions) = *spent.borrow();
+    let timing = EpisodeTiming {
+        wall_s: wall.elapsed().as_secs_f64(),
+        predictor_s: spent.as_secs_f64(),
+        sim_s: duration_s,
+        predictions,
+    };
+    Ok((result, timing))
+}

@@ -1,0 +1,670 @@
+//! Scenario files (`scenarios/*.toml`): one episode's world, sensors, latency, operator and stack
+//! overrides. Loading goes through a `toml::Value` so that overrides (a suite's, a sweep's
+//! `--param KEY=V`) apply to the same tree before it is checked; every error names the file, the
+//! key path and the value.
+//!
+//! ```toml
+//! name = "office"                 # also feeds the RNG streams
+//! scene = "../scenes/office.toml" # relative to this file
+//! seed = 0                        # scene layout seed (a suite may give several)
+//! duration_s = 60.0
+//! # category = "static"           # Table II column; the scene's by default
+//! # start = [1.0, 2.0, 90.0]      # x, y, yaw (degrees); the scene's by default
+//! # allowed_area = [x0, y0, x1, y1]  # leaving it is an intervention; the scene's bounds by default
+//! [pedestrians]  # enabled, speed_scale, oblivious, [[pedestrians.add]] (scene-file syntax)
+//! [doors]        # mode = "open" | "closed" | …, closed_until_s, [[doors.add]] (scene-file syntax)
+//! [sensors]      # depth_noise, odometry_drift, tracking_noise, gait_motion, glass_label
+//! [latency]      # model = "fixed" (seconds) | "normal" (mean, std, min, max) | "replay" (file) | "budgeted"
+//! [operator]     # see `OperatorParams`
+//! [stack]        # predictor, model, samples, ddim_steps, ddpm_steps, guidance, video, stale_after_s, [stack.rhc]
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use egonav_core::math::Real;
+use egonav_rhc::RhcParams;
+use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, PedestrianSpec, Scene, SceneSpec};
+use egonav_stack::LatencyModel;
+use serde::{Deserialize, Serialize};
+
+use crate::operator::OperatorParams;
+use crate::{BenchError, Result};
+
+/// Which predictor drives the stack.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PredictorKind {
+    /// The learned model (the shipped default model unless `stack.model` names one).
+    #[default]
+    Model,
+    /// The constant-velocity baseline (named as a baseline in every report).
+    ConstantVelocity,
+}
+
+impl PredictorKind {
+    /// The name used in files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Model => "model",
+            Self::ConstantVelocity => "constant-velocity",
+        }
+    }
+}
+
+/// `[pedestrians]`: changes to the scene's pedestrians.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PedestrianOverrides {
+    /// Keep the scene's pedestrians (`true`).
+    pub enabled: bool,
+    /// Multiplies every preferred speed (`1.0`).
+    pub speed_scale: Real,
+    /// Make every pedestrian ignore (or notice) the robot; the scene's choice when unset.
+    pub oblivious: Option<bool>,
+    /// Extra pedestrian entries, in the scene file's syntax.
+    pub add: Vec<PedestrianSpec>,
+}
+
+impl Default for PedestrianOverrides {
+    fn default() -> Self {
+        Self { enabled: true, speed_scale: 1.0, oblivious: None, add: Vec::new() }
+    }
+}
+
+/// `[doors]`: changes to the scene's doors.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DoorOverrides {
+    /// Every door's mode; the scene's when unset.
+    pub mode: Option<DoorMode>,
+    /// Every door's `closed_until_s` (mode `closed_for`).
+    pub closed_until_s: Option<Real>,
+    /// Extra doors, in the scene file's syntax.
+    pub add: Vec<DoorSpec>,
+}
+
+/// `[sensors]`: which noise sources are on (all by default) and how glass is labelled.
+#[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorSettings {
+    /// D455-like depth noise, holes and flying pixels.
+    pub depth_noise: bool,
+    /// T265-like odometry drift.
+    pub odometry_drift: bool,
+    /// Locomotion tracking noise.
+    pub tracking_noise: bool,
+    /// Gait bob and sway of the camera.
+    pub gait_motion: bool,
+    /// The label the segmenter gives glass (a class name or "none"); the scene's when unset.
+    pub glass_label: Option<String>,
+}
+
+impl Default for SensorSettings {
+    fn default() -> Self {
+        Self {
+            depth_noise: true,
+            odometry_drift: true,
+            tracking_noise: true,
+            gait_motion: true,
+            glass_label: None,
+        }
+    }
+}
+
+/// `[latency]`: when a prediction's plan reaches the controller.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(tag = "model", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LatencySpec {
+    /// Lockstep, every plan `seconds` after its observation (`0.5`: the paper's 2 Hz loop).
+    Fixed {
+        /// Seconds.
+        seconds: f64,
+    },
+    /// Lockstep, drawn per plan from a normal distribution clamped to `[min, max]`.
+    Normal {
+        /// Mean, s.
+        mean: f64,
+        /// Standard deviation, s.
+        std: f64,
+        /// Lower clamp, s (`0`).
+        #[serde(default)]
+        min: Option<f64>,
+        /// Upper clamp, s (mean + 6 std).
+        #[serde(default)]
+        max: Option<f64>,
+    },
+    /// Lockstep, replaying measured latencies (one number per line, seconds), cycling.
+    Replay {
+        /// The timings file, relative to the scenario file.
+        file: PathBuf,
+    },
+    /// Budgeted: the measured compute time of each prediction advances sim time.
+    Budgeted,
+}
+
+impl Default for LatencySpec {
+    fn default() -> Self {
+        Self::Fixed { seconds: 0.5 }
+    }
+}
+
+/// `[stack.rhc]`: controller knobs; the paper's defaults (`RhcParams::default`) when unset.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RhcOverrides {
+    /// Momentum weight per metre.
+    pub momentum_weight: Option<f32>,
+    /// Whether the estimated latency's segment of each plan is discarded.
+    pub latency_compensation: Option<bool>,
+    /// Initial latency estimate, s.
+    pub latency_initial_s: Option<f64>,
+    /// Blend time between plans, s.
+    pub blend_s: Option<f64>,
+    /// k of k-means.
+    pub clusters: Option<usize>,
+    /// The clustered future step (39 = 2 s).
+    pub cluster_step: Option<usize>,
+    /// Future steps checked for collisions.
+    pub collision_steps: Option<usize>,
+    /// Path follower lookahead, s.
+    pub lookahead_s: Option<f64>,
+    /// Forward speed limit of the follower, m/s.
+    pub max_forward: Option<f32>,
+    /// Yaw-rate limit of the follower, rad/s.
+    pub max_yaw_rate: Option<f32>,
+}
+
+impl RhcOverrides {
+    /// The paper's defaults with these overrides applied.
+    pub fn apply(&self, mut p: RhcParams) -> RhcParams {
+        macro_rules! set {
+            ($($field:ident => $target:expr),* $(,)?) => {$( if let Some(v) = self.$field { $target = v; } )*};
+        }
+        set!(
+            momentum_weight => p.momentum_weight,
+            latency_compensation => p.latency.compensate,
+            latency_initial_s => p.latency.initial_s,
+            blend_s => p.blend_s,
+            clusters => p.clusters,
+            cluster_step => p.cluster_step,
+            collision_steps => p.collision_steps,
+            lookahead_s => p.follower.lookahead_s,
+            max_forward => p.follower.max_forward,
+            max_yaw_rate => p.follower.max_yaw_rate,
+        );
+        p
+    }
+}
+
+/// `[stack]`: what drives the robot.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StackOverrides {
+    /// The predictor (`model`).
+    pub predictor: PredictorKind,
+    /// The model directory (relative to the scenario file); the shipped default when unset.
+    pub model: Option<PathBuf>,
+    /// Candidates per cycle (the model's default, 64, when unset).
+    pub samples: Option<usize>,
+    /// DDIM skip steps of the hybrid sampler.
+    pub ddim_steps: Option<usize>,
+    /// DDPM tail steps of the hybrid sampler.
+    pub ddpm_steps: Option<usize>,
+    /// Classifier-free guidance scale.
+    pub guidance: Option<f64>,
+    /// Whether the video branch is used (`true`; `false` is the paper's "w/o DINOv3").
+    pub video: Option<bool>,
+    /// Sensors are stale after this long without a frame, s (`0.5`).
+    pub stale_after_s: Option<f64>,
+    /// Controller knobs.
+    pub rhc: RhcOverrides,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    scene: PathBuf,
+    #[serde(default)]
+    seed: u64,
+    duration_s: f64,
+    #[serde(default)]
+    category: Option<String>,
+    #[serde(default)]
+    start: Option<[Real; 3]>,
+    #[serde(default)]
+    allowed_area: Option<[Real; 4]>,
+    #[serde(default)]
+    pedestrians: PedestrianOverrides,
+    #[serde(default)]
+    doors: DoorOverrides,
+    #[serde(default)]
+    sensors: SensorSettings,
+    #[serde(default)]
+    latency: LatencySpec,
+    #[serde(default)]
+    operator: OperatorParams,
+    #[serde(default)]
+    stack: StackOverrides,
+}
+
+/// A validated scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// The file it came from (for errors and reports).
+    pub file: PathBuf,
+    /// Its name.
+    pub name: String,
+    /// The scene file, resolved.
+    pub scene_file: PathBuf,
+    /// The scene spec with the scenario's changes applied.
+    pub scene_spec: SceneSpec,
+    /// Scene layout seed.
+    pub seed: u64,
+    /// Episode length, simulated seconds.
+    pub duration_s: f64,
+    /// Table II column.
+    pub category: egonav_score::Category,
+    /// Start override `(x, y, yaw_deg)`.
+    pub start: Option<[Real; 3]>,
+    /// Allowed area override.
+    pub allowed_area: Option<[Real; 4]>,
+    /// Sensor settings.
+    pub sensors: SensorSettings,
+    /// Latency.
+    pub latency: LatencySpec,
+    /// Replayed timings when `latency` is `replay`.
+    pub replay_timings: Vec<f64>,
+    /// The safety operator.
+    pub operator: OperatorParams,
+    /// Stack overrides (paths resolved against the scenario file).
+    pub stack: StackOverrides,
+}
+
+/// Reads a TOML file into a value tree.
+pub fn read_toml(path: &Path) -> Result<toml::Value> {
+    let text = std::fs::read_to_string(path).map_err(|e| BenchError::io(path, e))?;
+    let table: toml::Table = toml::from_str(&text)
+        .map_err(|e| BenchError::Parse { file: path.to_path_buf(), message: e.to_string() })?;
+    Ok(toml::Value::Table(table))
+}
+
+/// Sets `key` (dotted path) in `tree` to `value`, creating tables on the way.
+pub fn set_key(tree: &mut toml::Value, key: &str, value: toml::Value, file: &Path) -> Result<()> {
+    let mut node = tree;
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(BenchError::invalid(file, key, value.to_string(), "an empty part in a dotted key"));
+    }
+    for (i, part) in parts.iter().enumerate() {
+        let toml::Value::Table(table) = node else {
+            return Err(BenchError::invalid(file, key, value.to_string(), "a parent key is not a table"));
+        };
+        if i + 1 == parts.len() {
+            table.insert((*part).to_string(), value);
+            return Ok(());
+        }
+        node = table.entry((*part).to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    Ok(())
+}
+
+/// Merges `over` into `base` recursively (tables merge, everything else replaces).
+pub fn merge(base: &mut toml::Value, over: &toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(existing) => merge(existing, v),
+                    None => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+/// Parses a command-line value: TOML syntax (`0.5`, `true`, `"fixed"`, `[1, 2]`), or a bare
+/// string when it is not valid TOML (`fixed`).
+pub fn parse_value(text: &str) -> toml::Value {
+    let doc = format!("v = {text}");
+    toml::from_str::<toml::Table>(&doc)
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_string()))
+}
+
+impl Scenario {
+    /// Loads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::from_value(read_toml(path)?, path)
+    }
+
+    /// Validates a value tree read from `file` (with any overrides already applied).
+    pub fn from_value(tree: toml::Value, file: &Path) -> Result<Self> {
+        let raw: ScenarioFile = serde_path_to_error::deserialize(tree).map_err(|e| {
+            let path = e.path().to_string();
+            BenchError::Schema { file: file.to_path_buf(), key: path, message: e.into_inner().to_string() }
+        })?;
+        let dir = file.parent().unwrap_or(Path::new("."));
+        let invalid = |key: &str, value: String, reason: &str| BenchError::invalid(file, key, value, reason);
+        if raw.name.trim().is_empty() {
+            return Err(invalid("name", raw.name.clone(), "a non-empty name"));
+        }
+        if !(raw.duration_s.is_finite() && raw.duration_s > 0.0 && raw.duration_s <= 86_400.0) {
+            return Err(invalid("duration_s", raw.duration_s.to_string(), "seconds in (0, 86400]"));
+        }
+        let scene_file = dir.join(&raw.scene);
+        if !scene_file.is_file() {
+            return Err(invalid("scene", raw.scene.display().to_string(), "an existing scene file"));
+        }
+        let mut spec = SceneSpec::load(&scene_file)
+            .map_err(|e| BenchError::Scene { file: file.to_path_buf(), message: e.to_string() })?;
+        apply_scene_overrides(&mut spec, &raw, file)?;
+        let category = match &raw.category {
+            Some(name) => egonav_score::Category::from_name(name).ok_or_else(|| {
+                invalid("category", name.clone(), "one of static, corridor, glass, dynamic")
+            })?,
+            None => table_category(spec.category),
+        };
+        if let Some(start) = raw.start
+            && start.iter().any(|v| !v.is_finite())
+        {
+            return Err(invalid("start", format!("{start:?}"), "finite [x, y, yaw_deg]"));
+        }
+        if let Some(a) = raw.allowed_area
+            && !(a.iter().all(|v| v.is_finite()) && a[0] < a[2] && a[1] < a[3])
+        {
+            return Err(invalid(
+                "allowed_area",
+                format!("{a:?}"),
+                "[min_x, min_y, max_x, max_y] with min < max",
+            ));
+        }
+        if !(raw.pedestrians.speed_scale.is_finite() && raw.pedestrians.speed_scale > 0.0) {
+            return Err(invalid(
+                "pedestrians.speed_scale",
+                raw.pedestrians.speed_scale.to_string(),
+                "a positive factor",
+            ));
+        }
+        let replay_timings = validate_latency(&raw.latency, dir, file)?;
+        raw.operator.validate(file)?;
+        let mut stack = raw.stack.clone();
+        validate_stack(&stack, file)?;
+        stack.model = stack.model.map(|m| dir.join(m));
+        let scenario = Self {
+            file: file.to_path_buf(),
+            name: raw.name,
+            scene_file,
+            scene_spec: spec,
+            seed: raw.seed,
+            duration_s: raw.duration_s,
+            category,
+            start: raw.start,
+            allowed_area: raw.allowed_area,
+            sensors: raw.sensors,
+            latency: raw.latency,
+            replay_timings,
+            operator: raw.operator,
+            stack,
+        };
+        // Generate once: a scene that does not build is this file's error, not a run's.
+        scenario.scene(scenario.seed)?;
+        Ok(scenario)
+    }
+
+    /// The scene generated with `seed`, start override applied.
+    pub fn scene(&self, seed: u64) -> Result<Scene> {
+        let mut scene = egonav_sim::scene::generate(&self.scene_spec, seed)
+            .map_err(|e| BenchError::Scene { file: self.file.clone(), message: e.to_string() })?;
+        if let Some([x, y, yaw_deg]) = self.start {
+            scene.start = [x, y, yaw_deg.to_radians()];
+        }
+        Ok(scene)
+    }
+
+    /// The latency model of one episode, seeded with `seed`.
+    pub fn latency_model(&self, seed: u64) -> LatencyModel {
+        match &self.latency {
+            LatencySpec::Fixed { seconds } => LatencyModel::Fixed { seconds: *seconds },
+            LatencySpec::Normal { mean, std, min, max } => {
+                let mut m = LatencyModel::normal(*mean, *std, seed);
+                if let LatencyModel::Normal { min: lo, max: hi, .. } = &mut m {
+                    *lo = min.unwrap_or(*lo);
+                    *hi = max.unwrap_or(*hi);
+                }
+                m
+            }
+            LatencySpec::Replay { .. } => {
+                LatencyModel::Replay { timings: self.replay_timings.clone(), next: 0 }
+            }
+            LatencySpec::Budgeted => LatencyModel::Measured,
+        }
+    }
+}
+
+/// The Table II column of a scene category (terrain scenes count as static).
+pub fn table_category(c: SceneCategory) -> egonav_score::Category {
+    match c {
+        SceneCategory::Static | SceneCategory::Terrain => egonav_score::Category::Static,
+        SceneCategory::Corridor => egonav_score::Category::Corridor,
+        SceneCategory::Glass => egonav_score::Category::Glass,
+        SceneCategory::Dynamic => egonav_score::Category::Dynamic,
+    }
+}
+
+fn apply_scene_overrides(spec: &mut SceneSpec, raw: &ScenarioFile, file: &Path) -> Result<()> {
+    let p = &raw.pedestrians;
+    if !p.enabled {
+        spec.pedestrians.clear();
+    }
+    spec.pedestrians.extend(p.add.iter().cloned());
+    for ped in &mut spec.pedestrians {
+        ped.speed *= p.speed_scale;
+        if let Some(o) = p.oblivious {
+            ped.oblivious = o;
+        }
+    }
+    let d = &raw.doors;
+    spec.doors.extend(d.add.iter().cloned());
+    for door in &mut spec.doors {
+        if let Some(mode) = d.mode {
+            door.mode = mode;
+        }
+        if let Some(t) = d.closed_until_s {
+            door.closed_until_s = t;
+        }
+    }
+    if let Some(label) = &raw.sensors.glass_label {
+        spec.glass_label = label.clone();
+    }
+    spec.validate().map_err(|e| BenchError::Scene { file: file.to_path_buf(), message: e.to_string() })
+}
+
+fn validate_latency(latency: &LatencySpec, dir: &Path, file: &Path) -> Result<Vec<f64>> {
+    let bad = |key: &str, v: f64| {
+        BenchError::invalid(file, &format!("latency.{key}"), v.to_string(), "finite seconds >= 0")
+    };
+    let ok = |v: f64| v.is_finite() && v >= 0.0;
+    match latency {
+        LatencySpec::Fixed { seconds } if !ok(*seconds) => Err(bad("seconds", *seconds)),
+        LatencySpec::Normal { mean, std, min, max } => {
+            for (k, v) in [("mean", Some(*mean)), ("std", Some(*std)), ("min", *min), ("max", *max)] {
+                if let Some(v) = v
+                    && !ok(v)
+                {
+                    return Err(bad(k, v));
+                }
+            }
+            Ok(Vec::new())
+        }
+        LatencySpec::Replay { file: timings } => {
+            let path = dir.join(timings);
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                BenchError::invalid(
+                    file,
+                    "latency.file",
+                    path.display().to_string(),
+                    &format!("a readable timings file ({e})"),
+                )
+            })?;
+            let mut out = Vec::new();
+            for (i, line) in text.lines().enumerate() {
+                let line = line.trim();
+                if line.is_empty() || line.starts_with('#') {
+                    continue;
+                }
+                let v: f64 = line.parse().ok().filter(|v: &f64| ok(*v)).ok_or_else(|| {
+                    BenchError::invalid(&path, &format!("line {}", i + 1), line.to_string(), "seconds >= 0")
+                })?;
+                out.push(v);
+            }
+            if out.is_empty() {
+                return Err(BenchError::invalid(&path, "timings", "none".into(), "at least one timing"));
+            }
+            Ok(out)
+        }
+        _ => Ok(Vec::new()),
+    }
+}
+
+fn validate_stack(s: &StackOverrides, file: &Path) -> Result<()> {
+    let bad = |key: &str, value: String, reason: &str| BenchError::invalid(file, key, value, reason);
+    if let Some(n) = s.samples
+        && !(1..=1024).contains(&n)
+    {
+        return Err(bad("stack.samples", n.to_string(), "1..=1024 candidates"));
+    }
+    match (s.ddim_steps, s.ddpm_steps) {
+        (Some(0), Some(0)) => return Err(bad("stack.ddim_steps", "0".into(), "at least one step in all")),
+        (Some(n), _) | (_, Some(n)) if n > 1000 => {
+            return Err(bad("stack.ddim_steps", n.to_string(), "at most 1000 steps"));
+        }
+        _ => {}
+    }
+    if let Some(g) = s.guidance
+        && !(g.is_finite() && g >= 0.0)
+    {
+        return Err(bad("stack.guidance", g.to_string(), "a finite scale >= 0"));
+    }
+    if let Some(t) = s.stale_after_s
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(bad("stack.stale_after_s", t.to_string(), "seconds > 0"));
+    }
+    let p = s.rhc.apply(RhcParams::default());
+    p.validate().map_err(|e| bad("stack.rhc", format!("{:?}", s.rhc), &e.to_string()))?;
+    if s.predictor == PredictorKind::ConstantVelocity
+        && (s.model.is_some() || s.ddim_steps.is_some() || s.ddpm_steps.is_some() || s.guidance.is_some())
+    {
+        return Err(bad(
+            "stack.predictor",
+            "constant-velocity".into(),
+            "no model, sampler steps or guidance with the constant-velocity baseline",
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+
+    fn scenes() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes")
+    }
+
+    fn write(dir: &Path, text: &str) -> PathBuf {
+        let path = dir.join("s.toml");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn base() -> String {
+        format!("name = \"t\"\nscene = \"{}\"\nduration_s = 10.0\n", scenes().join("office.toml").display())
+    }
+
+    #[test]
+    fn a_minimal_scenario_takes_the_scene_category_and_defaults() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Scenario::load(&write(dir.path(), &base())).unwrap();
+        assert_eq!(s.category, egonav_score::Category::Static);
+        assert_eq!(s.latency, LatencySpec::Fixed { seconds: 0.5 });
+        assert_eq!(s.operator, OperatorParams::default());
+        assert_eq!(s.stack.predictor, PredictorKind::Model);
+    }
+
+    #[test]
+    fn a_misspelt_key_is_named_with_its_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = format!("{}[stack.rhc]\nmomentum_wieght = 0.3\n", base());
+        let err = Scenario::load(&write(dir.path(), &text)).unwrap_err().to_string();
+        assert!(err.contains("s.toml"), "{err}");
+        assert!(err.contains("stack.rhc"), "{err}");
+        assert!(err.contains("momentum_wieght"), "{err}");
+    }
+
+    #[test]
+    fn bad_values_and_missing_files_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases = [
+            (base().replace("10.0", "-1.0"), "duration_s"),
+            (format!("{}category = \"hallway\"\n", base()), "hallway"),
+            (format!("{}[latency]\nmodel = \"fixed\"\nseconds = -0.1\n", base()), "latency.seconds"),
+            (format!("{}[latency]\nmodel = \"replay\"\nfile = \"nope.txt\"\n", base()), "nope.txt"),
+            (format!("{}[operator]\ntakeover_s = 0.0\n", base()), "operator.takeover_s"),
+            (format!("{}[stack]\nsamples = 0\n", base()), "stack.samples"),
+            (format!("{}[stack.rhc]\nclusters = 0\n", base()), "stack.rhc"),
+            ("name = \"t\"\nscene = \"missing.toml\"\nduration_s = 5.0\n".to_string(), "missing.toml"),
+            (format!("{}[doors]\nmode = \"ajar\"\n", base()), "doors.mode"),
+        ];
+        for (text, needle) in cases {
+            let err = Scenario::load(&write(dir.path(), &text)).unwrap_err().to_string();
+            assert!(err.contains(needle) && err.contains("s.toml"), "{needle}: {err}");
+        }
+    }
+
+    #[test]
+    fn overrides_apply_before_validation() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &base());
+        let mut tree = read_toml(&path).unwrap();
+        set_key(&mut tree, "stack.rhc.momentum_weight", parse_value("1.5"), &path).unwrap();
+        set_key(&mut tree, "latency.model", parse_value("budgeted"), &path).unwrap();
+        let s = Scenario::from_value(tree.clone(), &path).unwrap();
+        assert_eq!(s.stack.rhc.momentum_weight, Some(1.5));
+        assert_eq!(s.latency, LatencySpec::Budgeted);
+        set_key(&mut tree, "stack.rhc.momentum", parse_value("1.5"), &path).unwrap();
+        let err = Scenario::from_value(tree, &path).unwrap_err().to_string();
+        assert!(err.contains("stack.rhc.momentum"), "{err}");
+    }
+
+    #[test]
+    fn scene_overrides_reach_the_generated_scene() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = format!(
+            "name = \"t\"\nscene = \"{}\"\nduration_s = 10.0\nstart = [2.0, 0.5, 90.0]\n\
+             [pedestrians]\nenabled = false\n[doors]\nmode = \"open\"\n",
+            scenes().join("dynamic_doors.toml").display()
+        );
+        let s = Scenario::load(&write(dir.path(), &text)).unwrap();
+        let scene = s.scene(3).unwrap();
+        assert!(scene.pedestrians.is_empty());
+        assert!(scene.doors.iter().all(|d| d.spec.mode == DoorMode::Open));
+        assert!((scene.start[2] - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert_eq!(s.category, egonav_score::Category::Dynamic);
+    }
+
+    #[test]
+    fn command_line_values_parse_as_toml_or_strings() {
+        assert_eq!(parse_value("0.5"), toml::Value::Float(0.5));
+        assert_eq!(parse_value("3"), toml::Value::Integer(3));
+        assert_eq!(parse_value("true"), toml::Value::Boolean(true));
+        assert_eq!(parse_value("fixed"), toml::Value::String("fixed".into()));
+    }
+}

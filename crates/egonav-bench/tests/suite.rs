@@ -1,0 +1,122 @@
+//! Suites end to end with the constant-velocity baseline: determinism across `--jobs` and shards,
+//! the baseline check, and the report formats.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+
+use egonav_bench::suite::{Tolerance, compare, junit, markdown};
+use egonav_bench::{BaselineFactory, Shard, Suite, SuiteReport, run_suite};
+
+fn scenes() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes").canonicalize().unwrap()
+}
+
+/// A suite of two short scenarios (a room and a corridor with people), two seeds each.
+fn suite_dir() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, scene) in [("room", "office"), ("people", "dynamic_pedestrians")] {
+        let text = format!(
+            "name = \"{name}\"\nscene = \"{}\"\nduration_s = 3.0\n[stack]\npredictor = \"constant-velocity\"\nsamples = 24\n",
+            scenes().join(format!("{scene}.toml")).display()
+        );
+        std::fs::write(dir.path().join(format!("{name}.toml")), text).unwrap();
+    }
+    std::fs::write(
+        dir.path().join("suite.toml"),
+        "name = \"tiny\"\n[[episodes]]\nscenario = \"room.toml\"\nseeds = [0, 1]\n\
+         [[episodes]]\nscenario = \"people.toml\"\nseeds = [2]\n",
+    )
+    .unwrap();
+    dir
+}
+
+fn run(suite: &Suite, shard: Option<Shard>, jobs: usize) -> SuiteReport {
+    run_suite(suite, shard, jobs, &BaselineFactory, &|_, _| {}).unwrap().0
+}
+
+#[test]
+fn the_same_suite_gives_byte_identical_reports_across_jobs_and_merged_shards() {
+    let dir = suite_dir();
+    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    assert_eq!(suite.episodes().len(), 3);
+    let one = run(&suite, None, 1).to_json();
+    let two = run(&suite, None, 2).to_json();
+    assert_eq!(one, two, "--jobs 1 and --jobs 2");
+    let parts: Vec<(PathBuf, SuiteReport)> = (0..2)
+        .map(|i| (PathBuf::from(format!("shard{i}")), run(&suite, Some(Shard { index: i, count: 2 }), 1)))
+        .collect();
+    assert_eq!(parts[0].1.episodes.len(), 2);
+    assert!(parts[0].1.to_json().contains("\"shard\""));
+    let merged = SuiteReport::merge(parts.clone()).unwrap().to_json();
+    assert_eq!(one, merged, "shards merged");
+    // A report read back is the same report.
+    let path = dir.path().join("report.json");
+    std::fs::write(&path, &one).unwrap();
+    assert_eq!(SuiteReport::read(&path).unwrap().to_json(), one);
+    // Merging refuses a missing shard and a duplicated one.
+    assert!(SuiteReport::merge(parts[..1].to_vec()).unwrap_err().to_string().contains("missing"));
+    let dup = vec![parts[0].clone(), parts[0].clone(), parts[1].clone()];
+    assert!(SuiteReport::merge(dup).is_err());
+}
+
+#[test]
+fn a_regression_against_the_baseline_fails_its_check_and_junit_says_so() {
+    let dir = suite_dir();
+    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    let report = run(&suite, None, 2);
+    let same = compare(&report, &report, &Tolerance::default());
+    assert!(!same.is_empty() && same.iter().all(|c| c.passed));
+    // A baseline that was much better: zero interventions, fully autonomous.
+    let mut better = report.clone();
+    for row in &mut better.table.rows {
+        row.interventions_per_min = 0.0;
+        row.autonomous_pct = 100.0;
+    }
+    let worse = report.table.row("total").unwrap().interventions_per_min > 0.5
+        || report.table.row("total").unwrap().autonomous_pct < 98.0;
+    let checks = compare(&report, &better, &Tolerance::default());
+    assert_eq!(checks.iter().any(|c| !c.passed), worse);
+    // Force a regression to see the JUnit failure.
+    let mut worse_report = report.clone();
+    for row in &mut worse_report.table.rows {
+        row.interventions_per_min += 1.0;
+    }
+    let checks = compare(&worse_report, &report, &Tolerance::default());
+    assert!(checks.iter().filter(|c| c.metric == "interventions_per_min").all(|c| !c.passed));
+    let xml = junit(&worse_report, &checks);
+    assert!(xml.contains("<failure message=\"total interventions_per_min"), "{xml}");
+    assert!(xml.contains("classname=\"episode.static\" name=\"room/seed0/repeat0\""));
+    let md = markdown(&worse_report, &checks, &[]);
+    assert!(md.contains("**regressed**") && md.contains("| Interventions/min |"));
+}
+
+#[test]
+fn params_override_every_scenario_and_bad_ones_name_the_key() {
+    let dir = suite_dir();
+    let path = dir.path().join("suite.toml");
+    let p = [("duration_s".to_string(), "2.0".to_string())];
+    let suite = Suite::load(&path, &p).unwrap();
+    assert!(suite.entries.iter().all(|e| (e.scenario.duration_s - 2.0).abs() < 1e-12));
+    assert_ne!(suite.identity(), Suite::load(&path, &[]).unwrap().identity());
+    let bad = [("stack.rhc.momentum_wait".to_string(), "1".to_string())];
+    let err = Suite::load(&path, &bad).unwrap_err().to_string();
+    assert!(err.contains("stack.rhc.momentum_wait"), "{err}");
+}
+
+#[test]
+fn shards_come_from_the_arguments_or_the_batch_scheduler() {
+    let none = |_: &str| None;
+    assert_eq!(Shard::parse("1/3", &none).unwrap(), Shard { index: 1, count: 3 });
+    assert!(Shard::parse("3/3", &none).is_err());
+    assert!(Shard::parse("4", &none).unwrap_err().contains("JOB_COMPLETION_INDEX"));
+    let k8s = |k: &str| (k == "JOB_COMPLETION_INDEX").then(|| "2".to_string());
+    assert_eq!(Shard::parse("4", &k8s).unwrap(), Shard { index: 2, count: 4 });
+    let slurm = |k: &str| match k {
+        "SLURM_ARRAY_TASK_ID" => Some("7".to_string()),
+        "SLURM_ARRAY_TASK_MIN" => Some("5".to_string()),
+        "SLURM_ARRAY_TASK_COUNT" => Some("3".to_string()),
+        _ => None,
+    };
+    assert_eq!(Shard::parse("auto", &slurm).unwrap(), Shard { index: 2, count: 3 });
+}

@@ -1,0 +1,324 @@
+//! `egonav suite`, `egonav report merge` and `egonav sweep`: scenario suites on the bench, their
+//! reports (`report.json`, `report.md`, `junit.xml`), shards and parameter grids.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context as _;
+use egonav_bench::suite::{Check, compare, junit, markdown, write_atomic};
+use egonav_bench::sweep::{Axis, grid, label};
+use egonav_bench::{Shard, Suite, SuiteReport, run_suite};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::predictors::Factory;
+use super::run::key_values;
+
+#[derive(Debug, clap::Args)]
+pub struct SuiteArgs {
+    /// The suite file (scenarios/ci.toml, scenarios/field-trials.toml, …).
+    suite: PathBuf,
+    /// Output folder for report.json, report.md, junit.xml and timing.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Episodes run at once (each on its own thread; the stack's own work shares the pool).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    jobs: u32,
+    /// Repeats of every (scenario, seed), overriding the suite's.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    repeat: Option<u32>,
+    /// Run one shard: `I/N` (0-based), `N` with the index from JOB_COMPLETION_INDEX (Kubernetes
+    /// Indexed Jobs) or SLURM_ARRAY_TASK_ID (Slurm arrays), or `auto` for both from the
+    /// environment (count: EGONAV_SHARD_COUNT or SLURM_ARRAY_TASK_COUNT).
+    #[arg(long)]
+    shard: Option<String>,
+    /// A baseline report.json: exit non-zero when a metric regresses past the suite's tolerance.
+    #[arg(long)]
+    baseline: Option<PathBuf>,
+    /// Override a scenario key in every scenario, e.g. `--param stack.samples=32` (repeatable).
+    #[arg(long = "param", value_name = "KEY=VALUE")]
+    params: Vec<String>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum ReportCommand {
+    /// Join the report.json files of a suite's shards into the whole suite's report.
+    Merge(MergeArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct MergeArgs {
+    /// The shards' report.json files.
+    #[arg(required = true, num_args = 1..)]
+    reports: Vec<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// A baseline report.json to check against (as `egonav suite --baseline`).
+    #[arg(long)]
+    baseline: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// The suite file.
+    suite: PathBuf,
+    /// An axis of the grid: `KEY=V1,V2,…` (repeatable), e.g.
+    /// `--param stack.rhc.momentum_weight=0,0.5,1,2 --param stack.rhc.latency_compensation=true,false`.
+    #[arg(long = "param", value_name = "KEY=V1,V2,…", required = true)]
+    params: Vec<String>,
+    /// Output folder: one report folder per point, sweep.json, sweep.md, a PNG per metric.
+    #[arg(long)]
+    out: PathBuf,
+    /// Episodes run at once.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    jobs: u32,
+    /// Repeats of every (scenario, seed), overriding the suite's.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    repeat: Option<u32>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn progress(total: usize, quiet: bool, what: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
+
+/// Writes report.json, report.md and junit.xml of `report` (with its baseline checks).
+fn write_report(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(&out.join("report.json"), &report.to_json())?;
+    write_atomic(&out.join("report.md"), &markdown(report, checks, &[]))?;
+    write_atomic(&out.join("junit.xml"), &junit(report, checks))?;
+    Ok(())
+}
+
+/// Prints the table and the verdict; an error when episodes failed or metrics regressed.
+fn verdict(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::Result<()> {
+    println!("{}", report.table.to_markdown());
+    println!("report: {}", out.join("report.md").display());
+    for f in &report.failures {
+        eprintln!("episode {} failed: {}", f.id.label(), f.error);
+    }
+    let regressed: Vec<&Check> = checks.iter().filter(|c| !c.passed).collect();
+    for c in &regressed {
+        eprintln!(
+            "regression: {} {} = {:.3}, beyond the limit {:.3} (baseline {:.3})",
+            c.row, c.metric, c.current, c.limit, c.baseline
+        );
+    }
+    anyhow::ensure!(report.failures.is_empty(), "{} episode(s) failed to run", report.failures.len());
+    anyhow::ensure!(regressed.is_empty(), "{} metric(s) regressed against the baseline", regressed.len());
+    Ok(())
+}
+
+fn checks_against(report: &SuiteReport, baseline: Option<&Path>) -> anyhow::Result<Vec<Check>> {
+    match baseline {
+        Some(path) => {
+            let base = SuiteReport::read(path)?;
+            Ok(compare(report, &base, &report.tolerance))
+        }
+        None => Ok(Vec::new()),
+    }
+}
+
+fn load_suite(path: &Path, params: &[(String, String)], repeat: Option<u32>) -> anyhow::Result<Suite> {
+    let mut suite = Suite::load(path, params)?;
+    if let Some(r) = repeat {
+        suite.repeats = r;
+    }
+    Ok(suite)
+}
+
+fn run_with_progress(
+    suite: &Suite,
+    shard: Option<Shard>,
+    jobs: u32,
+    quiet: bool,
+    what: &str,
+) -> anyhow::Result<(SuiteReport, serde_json::Value)> {
+    let total = suite.episodes().iter().filter(|(_, id)| shard.is_none_or(|s| s.contains(id.index))).count();
+    let bar = progress(total, quiet, what);
+    let wall = Instant::now();
+    let (report, timings) = run_suite(suite, shard, jobs as usize, &Factory, &|id, outcome| {
+        if let Err(e) = outcome {
+            bar.println(format!("episode {} failed: {e}", id.label()));
+        }
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let sim_s: f64 = timings.iter().map(|(_, t)| t.sim_s).sum();
+    let wall_s = wall.elapsed().as_secs_f64();
+    let timing = serde_json::json!({
+        "jobs": jobs,
+        "wall_s": wall_s,
+        "sim_s": sim_s,
+        "realtime_factor": if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        "episodes": timings.iter().map(|(id, t)| serde_json::json!({
+            "episode": id.label(), "wall_s": t.wall_s, "predictor_s": t.predictor_s,
+            "sim_s": t.sim_s, "predictions": t.predictions, "realtime_factor": t.realtime_factor(),
+        })).collect::<Vec<_>>(),
+    });
+    Ok((report, timing))
+}
+
+pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
+    let params = key_values(&args.params)?;
+    let suite = load_suite(&args.suite, &params, args.repeat)?;
+    let shard = args
+        .shard
+        .as_deref()
+        .map(|s| Shard::parse(s, &|name| std::env::var(name).ok()))
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--shard: {e}"))?;
+    let (report, timing) = run_with_progress(&suite, shard, args.jobs, args.quiet, &suite.name)?;
+    let checks = checks_against(&report, args.baseline.as_deref())?;
+    write_report(&args.out, &report, &checks)?;
+    write_atomic(&args.out.join("timing.json"), &format!("{timing:#}\n"))?;
+    if let Some(s) = shard {
+        println!(
+            "shard {}/{}: {} of {} episodes",
+            s.index,
+            s.count,
+            report.episodes.len(),
+            report.episodes_total
+        );
+    }
+    println!(
+        "{} episodes, {:.1} simulated min in {:.1} s wall (real-time factor {:.2}, --jobs {})",
+        report.episodes.len(),
+        timing["sim_s"].as_f64().unwrap_or(0.0) / 60.0,
+        timing["wall_s"].as_f64().unwrap_or(0.0),
+        timing["realtime_factor"].as_f64().unwrap_or(0.0),
+        args.jobs
+    );
+    verdict(&args.out, &report, &checks)
+}
+
+pub fn report(cmd: ReportCommand) -> anyhow::Result<()> {
+    match cmd {
+        ReportCommand::Merge(args) => {
+            let parts = args
+                .reports
+                .iter()
+                .map(|p| SuiteReport::read(p).map(|r| (p.clone(), r)))
+                .collect::<Result<Vec<_>, _>>()?;
+            let report = SuiteReport::merge(parts)?;
+            let checks = checks_against(&report, args.baseline.as_deref())?;
+            write_report(&args.out, &report, &checks)?;
+            verdict(&args.out, &report, &checks)
+        }
+    }
+}
+
+#[derive(Debug, serde::Serialize)]
+struct SweepPoint {
+    point: Vec<(String, String)>,
+    folder: String,
+    table: egonav_score::TableII,
+    failures: usize,
+}
+
+pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
+    let axes = args
+        .params
+        .iter()
+        .map(|p| Axis::parse(p))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(anyhow::Error::msg)?;
+    let points = grid(&axes);
+    // Validate every point before running any.
+    let suites =
+        points.iter().map(|p| load_suite(&args.suite, p, args.repeat)).collect::<anyhow::Result<Vec<_>>>()?;
+    let mut results = Vec::with_capacity(points.len());
+    for (i, (point, suite)) in points.iter().zip(&suites).enumerate() {
+        let folder = label(point);
+        let what = format!("point {}/{} {folder}", i + 1, points.len());
+        let (report, timing) = run_with_progress(suite, None, args.jobs, args.quiet, &what)?;
+        let dir = args.out.join(&folder);
+        write_report(&dir, &report, &[])?;
+        write_atomic(&dir.join("timing.json"), &format!("{timing:#}\n"))?;
+        results.push(SweepPoint {
+            point: point.clone(),
+            folder,
+            table: report.table,
+            failures: report.failures.len(),
+        });
+    }
+    write_atomic(&args.out.join("sweep.json"), &format!("{}\n", serde_json::to_string_pretty(&results)?))?;
+    let mut md = format!("# Sweep of `{}`\n\n", args.suite.display());
+    let keys: Vec<&str> = axes.iter().map(|a| a.key.as_str()).collect();
+    md += &format!("| {} | Interventions/min | Autonomous % | Distance (m) | Failed |\n", keys.join(" | "));
+    md += &format!("|{}---|---|---|---|\n", "---|".repeat(keys.len()));
+    for r in &results {
+        let total = r.table.row("total");
+        let vals: Vec<&str> = r.point.iter().map(|(_, v)| v.as_str()).collect();
+        md += &format!(
+            "| {} | {:.2} | {:.1} | {:.0} | {} |\n",
+            vals.join(" | "),
+            total.map_or(f64::NAN, |t| t.interventions_per_min),
+            total.map_or(f64::NAN, |t| t.autonomous_pct),
+            total.map_or(f64::NAN, |t| t.distance_m),
+            r.failures
+        );
+    }
+    let mut figures = Vec::new();
+    for (metric, title) in [
+        ("interventions_per_min", "Interventions/min"),
+        ("autonomous_pct", "Autonomous time %"),
+        ("distance_m", "Distance (m)"),
+    ] {
+        let file = format!("sweep-{metric}.png");
+        let series = sweep_series(&axes, &results, metric);
+        let img = crate::figures::line_plot(title, &axes[0].key, &series);
+        crate::figures::save_png_atomic(&img, &args.out.join(&file))?;
+        figures.push(file);
+    }
+    for f in &figures {
+        md += &format!("\n![{f}]({f})\n");
+    }
+    write_atomic(&args.out.join("sweep.md"), &md)?;
+    print!("{md}");
+    println!("sweep: {}", args.out.join("sweep.md").display());
+    Ok(())
+}
+
+/// One line per combination of the other axes, x = the first axis's value (its position when
+/// not a number), y = the metric of the total row.
+fn sweep_series(axes: &[Axis], results: &[SweepPoint], metric: &str) -> Vec<crate::figures::Series> {
+    let mut series: Vec<crate::figures::Series> = Vec::new();
+    for r in results {
+        let name = r.point[1..]
+            .iter()
+            .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let first = &r.point[0].1;
+        let x = first
+            .parse::<f64>()
+            .unwrap_or_else(|_| axes[0].values.iter().position(|v| v == first).unwrap_or(0) as f64);
+        let y = r.table.row("total").map_or(f64::NAN, |t| match metric {
+            "interventions_per_min" => t.interventions_per_min,
+            "autonomous_pct" => t.autonomous_pct,
+            _ => t.distance_m,
+        });
+        match series.iter_mut().find(|s| s.name == name) {
+            Some(s) => s.points.push((x, y)),
+            None => series.push(crate::figures::Series { name, points: vec![(x, y)] }),
+        }
+    }
+    series
+}

@@ -18,6 +18,8 @@ pub enum Command {
     Render(super::bench_render::Args),
     /// Diffusion sampler throughput (64 samples, 5 DDIM + 5 DDPM steps, batched CFG).
     Sampler(super::bench_sampler::Args),
+    /// Real-time factor of the closed loop (bench world + stack + predictor) in lockstep.
+    Loop(super::bench_loop::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -44,6 +46,7 @@ pub fn run(cmd: Command) -> anyhow::Result<()> {
         Command::Vm(args) => vm(args),
         Command::Render(args) => super::bench_render::run(args),
         Command::Sampler(args) => super::bench_sampler::run(args),
+        Command::Loop(args) => super::bench_loop::run(args),
     }
 }
 

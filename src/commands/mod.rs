@@ -2,6 +2,7 @@
 //! variant in [`Command`], and its arm in [`Cli::run`].
 
 mod bench;
+mod bench_loop;
 mod bench_render;
 mod bench_sampler;
 mod eval_pedestrians;

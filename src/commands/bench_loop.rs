@@ -1,0 +1,73 @@
+//! `egonav bench loop`: the closed loop's real-time factor (simulated seconds per wall second) on
+//! this machine, with the shipped default model and the paper's sampling unless told otherwise.
+
+use std::path::PathBuf;
+
+use egonav_bench::{EpisodeId, Scenario, run_episode};
+
+use super::predictors::Factory;
+use super::run::key_values;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The scenario to run.
+    #[arg(long, default_value = "scenarios/office.toml")]
+    scenario: PathBuf,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Override a scenario key (repeatable), e.g. `--param stack.predictor=constant-velocity`.
+    #[arg(long = "param", value_name = "KEY=VALUE")]
+    params: Vec<String>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.seconds.is_finite() && args.seconds > 0.0, "--seconds {} must be positive", args.seconds);
+    let mut tree = egonav_bench::scenario::read_toml(&args.scenario)?;
+    let mut params = key_values(&args.params)?;
+    params.insert(0, ("duration_s".into(), args.seconds.to_string()));
+    for (k, v) in params {
+        egonav_bench::scenario::set_key(&mut tree, &k, egonav_bench::scenario::parse_value(&v), "--param".as_ref())?;
+    }
+    let scenario = Scenario::from_value(tree, &args.scenario)?;
+    let id = EpisodeId { index: 0, scenario: scenario.name.clone(), seed: scenario.seed, repeat: 0 };
+    let (result, timing) = run_episode(&scenario, id, &Factory)?;
+    let per_prediction_ms =
+        if timing.predictions > 0 { 1e3 * timing.predictor_s / timing.predictions as f64 } else { 0.0 };
+    let rest_s = timing.wall_s - timing.predictor_s;
+    let out = serde_json::json!({
+        "scenario": scenario.name,
+        "predictor": result.predictor,
+        "threads": rayon::current_num_threads(),
+        "sim_s": timing.sim_s,
+        "wall_s": timing.wall_s,
+        "realtime_factor": timing.realtime_factor(),
+        "predictions": timing.predictions,
+        "predictor_s": timing.predictor_s,
+        "per_prediction_ms": per_prediction_ms,
+        "world_and_stack_s": rest_s,
+        "world_and_stack_per_sim_s": if timing.sim_s > 0.0 { rest_s / timing.sim_s } else { 0.0 },
+    });
+    if args.json {
+        println!("{out}");
+    } else {
+        println!(
+            "closed loop  {} with {}: {:.1} s simulated in {:.1} s wall, real-time factor {:.2} ({} threads)",
+            scenario.name,
+            result.predictor,
+            timing.sim_s,
+            timing.wall_s,
+            timing.realtime_factor(),
+            rayon::current_num_threads()
+        );
+        println!(
+            "predictor    {} predictions, {:.0} ms each ({:.1} s in all)",
+            timing.predictions, per_prediction_ms, timing.predictor_s
+        );
+        println!("world+stack  {:.1} s (rendering, physics, operator, VM, controller)", rest_s);
+    }
+    Ok(())
+}

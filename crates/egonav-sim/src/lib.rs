@@ -2,7 +2,8 @@
 //! its sensor rig ([`robot`]), a G1-like locomotion model ([`locomotion`]), scene generators driven
 //! by `scenes/*.toml` ([`scene`]), a deterministic rapier3d world with doors, carts and
 //! social-force pedestrians ([`world`], [`agents`]), and simulated D455/T265-like sensors
-//! ([`render`], [`odometry`]). [`sequence`] yields camera sequences for the recording writer.
+//! ([`render`], [`odometry`]). [`sequence`] yields camera sequences for the recording writer;
+//! [`walker`] is the human-like walker that wears the chest rig for training data.
 //!
 //! Invariant: this crate depends on `egonav-core` and on no other egonav crate: it knows nothing of
 //! the stack (VM, model, controller), the recording format or the CLI. Every random draw comes from
@@ -36,6 +37,7 @@ pub mod rng;
 pub mod robot;
 pub mod scene;
 pub mod sequence;
+pub mod walker;
 pub mod world;
 
 mod error;

@@ -1,0 +1,1205 @@
+//! A human-like walker: the person who wears the chest rig in the bench's generated worlds, so
+//! that `egonav record` can make training data like the paper's human walks.
+//!
+//! Three layers, each seeded from (scene, episode, seed):
+//!
+//! - **Goals and routes.** An occupancy grid of the scene's static geometry (every solid the body
+//!   collides with, plus the leaves of hinged doors where they rest when open; a door the walker
+//!   gave up on is blocked by its closed leaf) holds the distance to the nearest obstacle. The
+//!   walker picks goals at random among reachable, comfortable cells, preferring those ahead of
+//!   it, and plans to each with A* (the `pathfinding` crate) on costs that add a comfort penalty
+//!   near obstacles, a penalty around pedestrians, and a smooth random field drawn once per goal:
+//!   so walkers of different seeds take different branches at junctions and different sides around
+//!   islands, and the futures in the data are multi-modal.
+//! - **Local steering.** At 20 Hz a pursuit point on the smoothed route gives the desired
+//!   velocity; candidate velocities (headings ±90° around it, four speeds, and standing) are scored
+//!   by their distance to the desired one and their time to collision with pedestrians (constant
+//!   velocity), carts, door leaves and static geometry, in the spirit of velocity obstacles. The
+//!   walker slows in turns, decelerates before a door that is not open and waits at a distance
+//!   outside its swing until it opens, and sometimes pauses at a goal.
+//! - **Body and rig.** The chosen velocity drives the world's kinematic character (the same body
+//!   collisions as the robot's, with human speed, acceleration and turn-rate limits from
+//!   [`human_world_config`]), so the walker can never pass through walls, glass, closed doors or
+//!   people whatever it decides. The chest rig rides on it at the person's chest height and tilt
+//!   and moves with a human gait: vertical bob at the step frequency, lateral sway and thorax yaw
+//!   at the stride frequency, cadence rising with speed.
+//!
+//! [`Walk`] bundles a [`Simulation`] with a [`Walker`] and gives 20 Hz observations (rig pose,
+//! odometry, and a rendered frame when asked).
+
+use std::collections::VecDeque;
+
+use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, wrap_angle, yaw_rotation};
+use egonav_core::{RgbdFrame, SemanticClass, StampedPose};
+use rand::Rng as _;
+use rand_chacha::ChaCha8Rng;
+
+use crate::Result;
+use crate::geometry::{ShapeKind, Solid};
+use crate::locomotion::{LocomotionParams, VelocityCommand};
+use crate::rng::{fnv1a, normal, rng_for};
+use crate::scene::{DoorKind, DoorMode, Scene};
+use crate::sequence::{FRAME_RATE_HZ, SequenceConfig, Simulation};
+use crate::world::{World, WorldConfig};
+
+/// Everything that shapes a walker, with human defaults (walking-speed and gait figures from the
+/// gait literature: preferred speed 1.2–1.4 m/s, cadence ≈ 1.9 steps/s at 1.3 m/s, vertical
+/// excursion of the upper body ≈ 4 cm peak to peak, lateral ≈ 4 cm).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WalkerParams {
+    /// Mean preferred walking speed over people, m/s (1.33).
+    pub speed_mean: Real,
+    /// Spread of the preferred speed between people, m/s (0.09).
+    pub speed_sd: Real,
+    /// Preferred speeds are clamped to `[speed_min, speed_max]`, m/s (1.05, 1.65).
+    pub speed_min: Real,
+    /// See `speed_min`.
+    pub speed_max: Real,
+    /// Slow fluctuation of one person's preferred speed (Ornstein–Uhlenbeck), m/s (0.04).
+    pub speed_wander: Real,
+    /// Correlation time of that fluctuation, s (6.0).
+    pub speed_wander_tau: Real,
+    /// Mean height of the rig (odometry sensor) above the floor, m (1.33: a chest strap on a
+    /// 1.75 m person).
+    pub chest_height_mean: Real,
+    /// Spread of the chest height between people, m (0.04).
+    pub chest_height_sd: Real,
+    /// Rig ahead of the body's vertical axis, m (0.12).
+    pub chest_forward: Real,
+    /// Mean downward tilt of the rig on the chest, degrees (4.0; the camera adds its bracket's).
+    pub tilt_deg_mean: Real,
+    /// Spread of the tilt between people, degrees (2.5).
+    pub tilt_deg_sd: Real,
+    /// Step frequency at rest speed, steps/s (0.95); cadence = base + per_speed · speed.
+    pub cadence_base: Real,
+    /// Step frequency gain with speed, steps/s per m/s (0.72).
+    pub cadence_per_speed: Real,
+    /// Vertical bob amplitude at 1.3 m/s, m (0.02: twice per stride).
+    pub bob_amplitude: Real,
+    /// Lateral sway amplitude, m (0.02: once per stride, towards the stance foot).
+    pub sway_amplitude: Real,
+    /// Thorax yaw oscillation amplitude, rad (0.05).
+    pub chest_yaw_amplitude: Real,
+    /// Whether the chest moves with the gait (true).
+    pub gait_motion: bool,
+    /// Occupancy grid resolution, m (0.1).
+    pub grid_resolution: Real,
+    /// Hard margin kept beyond the body radius on the grid, m (0.05).
+    pub hard_margin: Real,
+    /// Distance beyond the body radius below which routes pay a comfort penalty, m (0.6).
+    pub comfort_distance: Real,
+    /// Weight of the comfort penalty (3.0).
+    pub comfort_weight: Real,
+    /// Amplitude of the random route-preference field, as a cost multiplier (0.8).
+    pub route_noise: Real,
+    /// Cell size of that field, m (1.5).
+    pub route_noise_cell: Real,
+    /// Route cost around pedestrians, as a multiplier at their centre (4.0, fading over 1 m).
+    pub pedestrian_cost: Real,
+    /// Goals nearer than this are not chosen, m (3.0).
+    pub min_goal_distance: Real,
+    /// Goals farther than this weigh no more than at it, m (14.0).
+    pub max_goal_distance: Real,
+    /// Spread of the preference for goals ahead, degrees (70).
+    pub heading_sigma_deg: Real,
+    /// Chance of a pause at a goal (0.25).
+    pub pause_probability: Real,
+    /// Longest pause, s (2.5).
+    pub pause_max_s: Real,
+    /// Pursuit lookahead at rest, m (0.9), growing by `lookahead_per_speed` · speed.
+    pub lookahead: Real,
+    /// Lookahead gain, s (0.4).
+    pub lookahead_per_speed: Real,
+    /// Replanning period, s (1.0).
+    pub replan_s: f64,
+    /// Comfortable deceleration before doors and pauses, m/s² (0.8).
+    pub decel: Real,
+    /// Speed kept in a 90° turn, as a fraction of the preferred speed (0.65).
+    pub turn_speed_factor: Real,
+    /// After waiting this long at a door that stays closed, the walker turns away, s (40).
+    pub max_door_wait_s: f64,
+    /// Time horizon of the local collision checks, s (2.5).
+    pub horizon_s: Real,
+    /// Extra space kept from pedestrians, beyond both radii, m (0.25).
+    pub personal_space: Real,
+    /// Weight of the inverse time to collision in the steering cost, m (1.2).
+    pub ttc_weight: Real,
+}
+
+impl Default for WalkerParams {
+    fn default() -> Self {
+        Self {
+            speed_mean: 1.33,
+            speed_sd: 0.09,
+            speed_min: 1.05,
+            speed_max: 1.65,
+            speed_wander: 0.04,
+            speed_wander_tau: 6.0,
+            chest_height_mean: 1.33,
+            chest_height_sd: 0.04,
+            chest_forward: 0.12,
+            tilt_deg_mean: 4.0,
+            tilt_deg_sd: 2.5,
+            cadence_base: 0.95,
+            cadence_per_speed: 0.72,
+            bob_amplitude: 0.02,
+            sway_amplitude: 0.02,
+            chest_yaw_amplitude: 0.05,
+            gait_motion: true,
+            grid_resolution: 0.1,
+            hard_margin: 0.05,
+            comfort_distance: 0.6,
+            comfort_weight: 3.0,
+            route_noise: 0.8,
+            route_noise_cell: 1.5,
+            pedestrian_cost: 4.0,
+            min_goal_distance: 3.0,
+            max_goal_distance: 14.0,
+            heading_sigma_deg: 70.0,
+            pause_probability: 0.25,
+            pause_max_s: 2.5,
+            lookahead: 0.9,
+            lookahead_per_speed: 0.4,
+            replan_s: 1.0,
+            decel: 0.8,
+            turn_speed_factor: 0.65,
+            max_door_wait_s: 40.0,
+            horizon_s: 2.5,
+            personal_space: 0.25,
+            ttc_weight: 1.2,
+        }
+    }
+}
+
+/// The world settings for a person instead of the G1: human speed, acceleration and turn-rate
+/// limits and a small tracking wobble; the G1's gait motion is off (the walker moves its own
+/// chest). The body stays the world's collision cylinder (r = 0.25 m, 0.1–1.4 m).
+pub fn human_world_config(base: WorldConfig) -> WorldConfig {
+    WorldConfig {
+        locomotion: LocomotionParams {
+            max_forward: 2.0,
+            max_backward: 0.6,
+            max_lateral: 0.5,
+            max_yaw_rate: 2.5,
+            max_accel: 1.2,
+            max_yaw_accel: 8.0,
+            lag_tau: 0.15,
+            noise_linear: 0.015,
+            noise_yaw: 0.02,
+            gait_motion: false,
+            ..base.locomotion
+        },
+        ..base
+    }
+}
+
+/// One person, drawn per walk.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Person {
+    /// Preferred walking speed, m/s.
+    pub preferred_speed: Real,
+    /// Rig height above the floor, m.
+    pub chest_height: Real,
+    /// Downward tilt of the rig, rad.
+    pub rig_pitch: Real,
+    /// This person's cadence relative to the mean (≈ 1 ± 0.04).
+    pub cadence_scale: Real,
+    /// This person's sway relative to the mean (≈ 1 ± 0.2).
+    pub sway_scale: Real,
+}
+
+impl Person {
+    /// Draws a person.
+    pub fn draw(p: &WalkerParams, rng: &mut ChaCha8Rng) -> Self {
+        let speed = (p.speed_mean + p.speed_sd * normal(rng)).clamp(p.speed_min, p.speed_max);
+        let chest = p.chest_height_mean + p.chest_height_sd * normal(rng).clamp(-2.5, 2.5);
+        let tilt = (p.tilt_deg_mean + p.tilt_deg_sd * normal(rng).clamp(-2.5, 2.5)).to_radians();
+        let cadence = 1.0 + 0.04 * normal(rng).clamp(-2.5, 2.5);
+        let sway = (1.0 + 0.2 * normal(rng)).clamp(0.6, 1.4);
+        Self {
+            preferred_speed: speed,
+            chest_height: chest,
+            rig_pitch: tilt,
+            cadence_scale: cadence,
+            sway_scale: sway,
+        }
+    }
+}
+
+/// What a walker did so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WalkerStats {
+    /// Goals chosen.
+    pub goals: u32,
+    /// Goals reached.
+    pub goals_reached: u32,
+    /// A* plans made.
+    pub plans: u32,
+    /// Times it stopped to wait at a door.
+    pub door_waits: u32,
+    /// Doors it gave up on.
+    pub doors_given_up: u32,
+    /// Times it made no progress for 4 s and chose another goal.
+    pub stuck: u32,
+}
+
+/// Distance to the nearest obstacle per cell, capped.
+#[derive(Clone, Debug)]
+struct Grid {
+    x0: Real,
+    y0: Real,
+    res: Real,
+    w: usize,
+    h: usize,
+    dist: Vec<Real>,
+}
+
+const DIST_CAP: Real = 1.5;
+
+impl Grid {
+    fn new(bounds: [Real; 4], res: Real) -> Self {
+        let (x0, y0) = (bounds[0] - 0.5, bounds[1] - 0.5);
+        let w = (((bounds[2] + 0.5 - x0) / res).ceil() as usize).max(1);
+        let h = (((bounds[3] + 0.5 - y0) / res).ceil() as usize).max(1);
+        Self { x0, y0, res, w, h, dist: vec![DIST_CAP; w * h] }
+    }
+
+    fn index(&self, p: [Real; 2]) -> Option<usize> {
+        let (i, j) = (((p[0] - self.x0) / self.res).floor(), ((p[1] - self.y0) / self.res).floor());
+        (i >= 0.0 && j >= 0.0 && (i as usize) < self.w && (j as usize) < self.h)
+            .then(|| j as usize * self.w + i as usize)
+    }
+
+    fn center(&self, idx: usize) -> [Real; 2] {
+        let (i, j) = (idx % self.w, idx / self.w);
+        [self.x0 + (i as Real + 0.5) * self.res, self.y0 + (j as Real + 0.5) * self.res]
+    }
+
+    /// Clearance at `p` (nearest cell); outside the grid there is none.
+    fn at(&self, p: [Real; 2]) -> Real {
+        self.index(p).map_or(-1.0, |i| self.dist[i])
+    }
+
+    fn stamp(&mut self, s: &Solid) {
+        let reach = match s.shape {
+            ShapeKind::Box { half } => half.x.hypot(half.y),
+            ShapeKind::Cylinder { radius, .. } => radius,
+        } + DIST_CAP;
+        let cell = |v: Real, v0: Real, n: usize| (((v - v0) / self.res).floor().max(0.0) as usize).min(n);
+        let (i0, i1) = (cell(s.center.x - reach, self.x0, self.w), cell(s.center.x + reach, self.x0, self.w));
+        let (j0, j1) = (cell(s.center.y - reach, self.y0, self.h), cell(s.center.y + reach, self.y0, self.h));
+        for j in j0..(j1 + 1).min(self.h) {
+            for i in i0..(i1 + 1).min(self.w) {
+                let idx = j * self.w + i;
+                let d = s.distance_2d(self.center(idx));
+                if d < self.dist[idx] {
+                    self.dist[idx] = d;
+                }
+            }
+        }
+    }
+
+    fn neighbours(&self, idx: usize) -> impl Iterator<Item = (usize, bool)> + '_ {
+        let (i, j) = ((idx % self.w) as i64, (idx / self.w) as i64);
+        [
+            (-1, 0, false),
+            (1, 0, false),
+            (0, -1, false),
+            (0, 1, false),
+            (-1, -1, true),
+            (1, -1, true),
+            (-1, 1, true),
+            (1, 1, true),
+        ]
+        .into_iter()
+        .filter_map(move |(di, dj, diag)| {
+            let (a, b) = (i + di, j + dj);
+            (a >= 0 && b >= 0 && (a as usize) < self.w && (b as usize) < self.h)
+                .then(|| (b as usize * self.w + a as usize, diag))
+        })
+    }
+}
+
+/// Whether the walker's body (the world's collision cylinder) collides with `s`, as the world
+/// decides it: not floor or rough ground, not overhead, higher than the clearance.
+fn blocks_body(s: &Solid, config: &WorldConfig) -> bool {
+    let (z0, z1) = s.z_range();
+    let walkable = matches!(s.class, SemanticClass::Ground | SemanticClass::RoughGround);
+    let overhead = z0 >= config.robot_clearance + 2.0 * (config.robot_half_height + config.robot_radius);
+    !walkable && !overhead && z1 > config.robot_clearance
+}
+
+#[derive(Clone, Debug)]
+struct DoorInfo {
+    /// Ends of the opening.
+    a: [Real; 2],
+    b: [Real; 2],
+    /// Where to wait, as a distance before the opening along the route.
+    stop: Real,
+    closed_leaf: Solid,
+}
+
+/// A smooth random field over the grid (bilinear over coarse cells), drawn per goal.
+#[derive(Clone, Debug, Default)]
+struct RouteNoise {
+    cell: Real,
+    w: usize,
+    values: Vec<Real>,
+}
+
+impl RouteNoise {
+    fn draw(grid: &Grid, cell: Real, amplitude: Real, rng: &mut ChaCha8Rng) -> Self {
+        let w = ((grid.w as Real * grid.res / cell).ceil() as usize) + 2;
+        let h = ((grid.h as Real * grid.res / cell).ceil() as usize) + 2;
+        let values = (0..w * h).map(|_| amplitude * rng.random::<Real>()).collect();
+        Self { cell, w, values }
+    }
+
+    fn at(&self, grid: &Grid, p: [Real; 2]) -> Real {
+        if self.values.is_empty() {
+            return 0.0;
+        }
+        let (u, v) = (((p[0] - grid.x0) / self.cell).max(0.0), ((p[1] - grid.y0) / self.cell).max(0.0));
+        let (i, j) = (u.floor() as usize, v.floor() as usize);
+        let (fu, fv) = (u - i as Real, v - j as Real);
+        let get = |a: usize, b: usize| self.values.get(b * self.w + a).copied().unwrap_or(0.0);
+        let top = get(i, j) * (1.0 - fu) + get(i + 1, j) * fu;
+        let bottom = get(i, j + 1) * (1.0 - fu) + get(i + 1, j + 1) * fu;
+        top * (1.0 - fv) + bottom * fv
+    }
+}
+
+fn sub(a: [Real; 2], b: [Real; 2]) -> [Real; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn norm(a: [Real; 2]) -> Real {
+    a[0].hypot(a[1])
+}
+
+fn dot(a: [Real; 2], b: [Real; 2]) -> Real {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// Parameter along `p0 → p1` where it crosses the segment `a → b`, if it does.
+fn segment_crossing(p0: [Real; 2], p1: [Real; 2], a: [Real; 2], b: [Real; 2]) -> Option<Real> {
+    let r = sub(p1, p0);
+    let s = sub(b, a);
+    let denom = r[0] * s[1] - r[1] * s[0];
+    if denom.abs() < 1e-9 {
+        return None;
+    }
+    let q = sub(a, p0);
+    let t = (q[0] * s[1] - q[1] * s[0]) / denom;
+    let u = (q[0] * r[1] - q[1] * r[0]) / denom;
+    ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
+/// The person walking with the chest rig: goals, routes, local steering and gait.
+#[derive(Clone, Debug)]
+pub struct Walker {
+    params: WalkerParams,
+    person: Person,
+    rng: ChaCha8Rng,
+    radius: Real,
+    static_grid: Grid,
+    grid: Grid,
+    doors: Vec<DoorInfo>,
+    blocked_doors: Vec<bool>,
+    itinerary: VecDeque<[Real; 2]>,
+    goal: Option<[Real; 2]>,
+    pause_at_goal: Option<f64>,
+    pause_until: Option<f64>,
+    noise: RouteNoise,
+    path: Vec<[Real; 2]>,
+    arc: Vec<Real>,
+    progress: usize,
+    last_plan: f64,
+    velocity: [Real; 2],
+    speed_offset: Real,
+    gait_phase: Real,
+    gait_amp: Real,
+    door_wait: Option<(usize, f64)>,
+    progress_mark: ([Real; 2], f64),
+    stats: WalkerStats,
+}
+
+impl Walker {
+    /// A walker standing at the world's start pose; `rng` drives the person, goals, routes and
+    /// pauses (derive it from scene, episode and seed, as [`Walk`] does).
+    pub fn new(world: &World, params: WalkerParams, mut rng: ChaCha8Rng) -> Self {
+        let config = world.config();
+        let scene = world.scene();
+        let person = Person::draw(&params, &mut rng);
+        let mut static_grid = Grid::new(scene.bounds, params.grid_resolution);
+        for s in scene.solids.iter().filter(|s| blocks_body(s, config)) {
+            static_grid.stamp(s);
+        }
+        let radius = config.robot_radius;
+        let mut doors = Vec::new();
+        for d in &scene.doors {
+            let s = &d.spec;
+            let (uy, ux) = s.wall_deg.to_radians().sin_cos();
+            let half = s.width / 2.0;
+            let a = [s.at[0] - ux * half, s.at[1] - uy * half];
+            let b = [s.at[0] + ux * half, s.at[1] + uy * half];
+            let mut stop = match s.kind {
+                // Outside the leaf's swing.
+                DoorKind::Hinged => s.width + radius + 0.15,
+                DoorKind::Sliding => radius + 0.45,
+            };
+            if s.mode == DoorMode::Approach {
+                // Close enough to be seen by the door's sensor.
+                stop = stop.min(s.radius - 0.15).max(radius + 0.1);
+            }
+            if s.kind == DoorKind::Hinged {
+                static_grid.stamp(&d.leaf(1.0));
+            }
+            doors.push(DoorInfo { a, b, stop, closed_leaf: d.leaf(0.0) });
+        }
+        let start = [scene.start[0], scene.start[1]];
+        let blocked_doors = vec![false; doors.len()];
+        Self {
+            params,
+            person,
+            rng,
+            radius,
+            grid: static_grid.clone(),
+            static_grid,
+            doors,
+            blocked_doors,
+            itinerary: VecDeque::new(),
+            goal: None,
+            pause_at_goal: None,
+            pause_until: None,
+            noise: RouteNoise::default(),
+            path: Vec::new(),
+            arc: Vec::new(),
+            progress: 0,
+            last_plan: f64::NEG_INFINITY,
+            velocity: [0.0, 0.0],
+            speed_offset: 0.0,
+            gait_phase: 0.0,
+            gait_amp: 0.0,
+            door_wait: None,
+            progress_mark: (start, 0.0),
+            stats: WalkerStats::default(),
+        }
+    }
+
+    /// The same walker visiting `goals` in order first (then wandering as usual).
+    #[must_use]
+    pub fn with_itinerary(mut self, goals: impl IntoIterator<Item = [Real; 2]>) -> Self {
+        self.itinerary = goals.into_iter().collect();
+        self
+    }
+
+    /// The person.
+    pub fn person(&self) -> &Person {
+        &self.person
+    }
+
+    /// The current goal.
+    pub fn goal(&self) -> Option<[Real; 2]> {
+        self.goal
+    }
+
+    /// The current route (smoothed grid path, world frame).
+    pub fn route(&self) -> &[[Real; 2]] {
+        &self.path
+    }
+
+    /// What it did so far.
+    pub fn stats(&self) -> WalkerStats {
+        self.stats
+    }
+
+    /// Whether it is standing at a door that is not open.
+    pub fn waiting_at_door(&self) -> bool {
+        self.door_wait.is_some()
+    }
+
+    fn hard(&self) -> Real {
+        self.radius + self.params.hard_margin
+    }
+
+    /// The command for the next physics step (call before every `World::step`): decisions at
+    /// 20 Hz, heading control and gait every step.
+    pub fn command(&mut self, world: &World) -> VelocityCommand {
+        let dt = world.config().dt;
+        self.update_gait(world, dt);
+        let substeps = (world.steps_per_second() / FRAME_RATE_HZ).round().max(1.0) as u64;
+        if world.steps().is_multiple_of(substeps) {
+            self.decide(world, 1.0 / FRAME_RATE_HZ as Real);
+        }
+        self.body_command(world)
+    }
+
+    fn update_gait(&mut self, world: &World, dt: Real) {
+        let v = world.locomotion().velocity();
+        let speed = v[0].hypot(v[1]);
+        let target = (speed / 1.3).min(1.3);
+        self.gait_amp += (target - self.gait_amp) * (dt / 0.3).min(1.0);
+        if speed > 0.05 {
+            let cadence = self.person.cadence_scale
+                * (self.params.cadence_base + self.params.cadence_per_speed * speed);
+            self.gait_phase = (self.gait_phase + dt * cadence / 2.0).rem_euclid(1.0);
+        }
+    }
+
+    /// `world_from_rig` of the chest rig now: the body's planar pose, the chest's height, lean
+    /// and tilt, and the gait's bob, sway and thorax yaw.
+    pub fn world_from_rig(&self, world: &World) -> Isometry3 {
+        let [x, y, yaw] = world.robot_planar();
+        let p = &self.params;
+        let a = if p.gait_motion { self.gait_amp } else { 0.0 };
+        let phase = std::f32::consts::TAU * self.gait_phase;
+        let (s1, c2) = (phase.sin(), (2.0 * phase).cos());
+        let bob = -p.bob_amplitude * a * c2;
+        let sway = p.sway_amplitude * a.sqrt() * s1 * self.person.sway_scale;
+        let chest_yaw = p.chest_yaw_amplitude * a * s1;
+        let roll = -0.025 * a.sqrt() * s1;
+        let pitch = self.person.rig_pitch + 0.03 * a + 0.01 * a * c2;
+        Isometry3::from_parts(Translation3::new(x, y, 0.0), yaw_rotation(yaw + chest_yaw))
+            * Isometry3::from_parts(
+                Translation3::new(p.chest_forward, sway, self.person.chest_height + bob),
+                UnitQuaternion::from_euler_angles(roll, pitch, 0.0),
+            )
+    }
+
+    fn body_command(&self, world: &World) -> VelocityCommand {
+        let [_, _, yaw] = world.robot_planar();
+        let u = self.velocity;
+        let s = norm(u);
+        if s < 0.05 {
+            // Standing: face the way on (a door, the route), slowly.
+            let face = self.direction_on(world).map_or(0.0, |d| wrap_angle(d[1].atan2(d[0]) - yaw));
+            return VelocityCommand::new(0.0, 0.0, (1.5 * face).clamp(-1.0, 1.0));
+        }
+        let e = wrap_angle(u[1].atan2(u[0]) - yaw);
+        VelocityCommand::new(
+            s * e.cos().max(0.0),
+            (s * e.sin()).clamp(-0.25, 0.25),
+            (3.0 * e).clamp(-2.5, 2.5),
+        )
+    }
+
+    fn direction_on(&self, world: &World) -> Option<[Real; 2]> {
+        let [x, y, _] = world.robot_planar();
+        let target = self.point_at(self.walker_arc([x, y]) + 1.0)?;
+        let d = sub(target, [x, y]);
+        let n = norm(d);
+        (n > 1e-3).then(|| [d[0] / n, d[1] / n])
+    }
+
+    fn decide(&mut self, world: &World, dt: Real) {
+        let t = world.time();
+        let [x, y, yaw] = world.robot_planar();
+        let p = [x, y];
+        // Preferred speed drifts slowly.
+        let tau = self.params.speed_wander_tau.max(dt);
+        self.speed_offset += -self.speed_offset * dt / tau
+            + self.params.speed_wander * (2.0 * dt / tau).sqrt() * normal(&mut self.rng);
+        if let Some(until) = self.pause_until {
+            if t < until {
+                self.velocity = [0.0, 0.0];
+                return;
+            }
+            self.pause_until = None;
+            self.progress_mark = (p, t);
+        }
+        if self.goal.is_none() && !self.new_goal(p, yaw) {
+            self.velocity = [0.0, 0.0];
+            return;
+        }
+        let Some(goal) = self.goal else { return };
+        let remaining = self.arc.last().copied().unwrap_or(0.0) - self.walker_arc(p);
+        let arrived = norm(sub(goal, p)) < 0.5 || (remaining < 0.4 && !self.path.is_empty());
+        if arrived {
+            self.stats.goals_reached += 1;
+            if let Some(pause) = self.pause_at_goal.take() {
+                self.pause_until = Some(t + pause);
+                self.goal = None;
+                self.velocity = [0.0, 0.0];
+                return;
+            }
+            if !self.new_goal(p, yaw) {
+                self.velocity = [0.0, 0.0];
+                return;
+            }
+        } else if remaining < 1.5 && self.pause_at_goal.is_none() && self.itinerary.is_empty() {
+            // Walking on: pick the next goal before arriving, as people do.
+            self.stats.goals_reached += 1;
+            if !self.new_goal(p, yaw) {
+                self.velocity = [0.0, 0.0];
+                return;
+            }
+        } else if t - self.last_plan >= self.params.replan_s && !self.plan(world, p, t) {
+            self.goal = None;
+            self.velocity = [0.0, 0.0];
+            return;
+        }
+        if self.path.is_empty() && !self.plan(world, p, t) {
+            self.goal = None;
+            self.velocity = [0.0, 0.0];
+            return;
+        }
+        // Stuck: no progress for 4 s without a reason.
+        if self.door_wait.is_some() {
+            self.progress_mark = (p, t);
+        } else if t - self.progress_mark.1 > 4.0 {
+            if norm(sub(p, self.progress_mark.0)) < 0.4 {
+                self.stats.stuck += 1;
+                self.goal = None;
+                self.path.clear();
+            }
+            self.progress_mark = (p, t);
+        }
+        let speed_now = {
+            let v = world.locomotion().velocity();
+            v[0].hypot(v[1])
+        };
+        let s = self.walker_arc(p);
+        let look = self.params.lookahead + self.params.lookahead_per_speed * speed_now;
+        let Some(target) = self.point_at(s + look) else {
+            self.velocity = [0.0, 0.0];
+            return;
+        };
+        let to = sub(target, p);
+        let dist = norm(to);
+        if dist < 1e-3 {
+            self.velocity = [0.0, 0.0];
+            return;
+        }
+        let dir = [to[0] / dist, to[1] / dist];
+        let mut v = self.person.preferred_speed + self.speed_offset;
+        // Slow in turns: the route's heading change over the next metres.
+        if let (Some(a), Some(b), Some(c)) =
+            (self.point_at(s + 1.0), self.point_at(s + 1.5), self.point_at(s + 3.0))
+        {
+            let h0 = dir[1].atan2(dir[0]);
+            let h1 = (c[1] - b[1]).atan2(c[0] - b[0]);
+            let h_near = (a[1] - p[1]).atan2(a[0] - p[0]);
+            let turn = wrap_angle(h1 - h0).abs().max(wrap_angle(h_near - yaw).abs());
+            v *= 1.0 - (1.0 - self.params.turn_speed_factor) * (turn / std::f32::consts::FRAC_PI_2).min(1.0);
+        }
+        if self.pause_at_goal.is_some() {
+            v = v.min((2.0 * self.params.decel * remaining.max(0.0)).sqrt());
+        }
+        // Doors that are not open on the way.
+        match self.door_ahead(world, s) {
+            Some((door, d)) => {
+                let stop = self.doors[door].stop;
+                v = v.min((2.0 * self.params.decel * (d - stop).max(0.0)).sqrt());
+                if d - stop < 0.15 {
+                    let since = match self.door_wait {
+                        Some((k, since)) if k == door => since,
+                        _ => {
+                            self.stats.door_waits += 1;
+                            t
+                        }
+                    };
+                    self.door_wait = Some((door, since));
+                    if t - since > self.params.max_door_wait_s {
+                        self.stats.doors_given_up += 1;
+                        self.blocked_doors[door] = true;
+                        self.door_wait = None;
+                        self.goal = None;
+                        self.path.clear();
+                    }
+                    self.velocity = [0.0, 0.0];
+                    return;
+                }
+            }
+            None => self.door_wait = None,
+        }
+        self.velocity = self.steer(world, p, dir, v.max(0.0));
+    }
+
+    /// Arc length of the route point nearest to `p`, searching on from the last progress.
+    fn walker_arc(&self, p: [Real; 2]) -> Real {
+        let end = (self.progress + 40).min(self.path.len());
+        let mut best = (Real::MAX, 0.0);
+        for k in self.progress..end.saturating_sub(1) {
+            let (a, b) = (self.path[k], self.path[k + 1]);
+            let ab = sub(b, a);
+            let len2 = dot(ab, ab).max(1e-9);
+            let u = (dot(sub(p, a), ab) / len2).clamp(0.0, 1.0);
+            let q = [a[0] + ab[0] * u, a[1] + ab[1] * u];
+            let d = norm(sub(p, q));
+            if d < best.0 {
+                best = (d, self.arc[k] + u * len2.sqrt());
+            }
+        }
+        best.1
+    }
+
+    fn update_progress(&mut self, p: [Real; 2]) {
+        let end = (self.progress + 40).min(self.path.len());
+        let mut best = (Real::MAX, self.progress);
+        for k in self.progress..end {
+            let d = norm(sub(p, self.path[k]));
+            if d < best.0 {
+                best = (d, k);
+            }
+        }
+        self.progress = best.1.saturating_sub(1);
+    }
+
+    fn point_at(&self, s: Real) -> Option<[Real; 2]> {
+        let last = *self.path.last()?;
+        let k = self.arc.partition_point(|&a| a <= s);
+        if k == 0 {
+            return self.path.first().copied();
+        }
+        if k >= self.path.len() {
+            return Some(last);
+        }
+        let (a, b) = (self.path[k - 1], self.path[k]);
+        let span = (self.arc[k] - self.arc[k - 1]).max(1e-6);
+        let u = (s - self.arc[k - 1]) / span;
+        Some([a[0] + (b[0] - a[0]) * u, a[1] + (b[1] - a[1]) * u])
+    }
+
+    /// The first door on the route ahead (within 5 m) that is not open, with the route distance
+    /// to its opening.
+    fn door_ahead(&self, world: &World, s: Real) -> Option<(usize, Real)> {
+        let openness = world.door_openness();
+        let mut best: Option<(usize, Real)> = None;
+        for k in self.progress..self.path.len().saturating_sub(1) {
+            if self.arc[k] > s + 5.0 {
+                break;
+            }
+            let (p0, p1) = (self.path[k], self.path[k + 1]);
+            for (i, door) in self.doors.iter().enumerate() {
+                if openness.get(i).copied().unwrap_or(1.0) >= 0.97 {
+                    continue;
+                }
+                if let Some(u) = segment_crossing(p0, p1, door.a, door.b) {
+                    let d = self.arc[k] + u * (self.arc[k + 1] - self.arc[k]) - s;
+                    if d > -0.05 && best.is_none_or(|b| d < b.1) {
+                        best = Some((i, d.max(0.0)));
+                    }
+                }
+            }
+            if best.is_some() {
+                break;
+            }
+        }
+        best
+    }
+
+    /// Picks the next goal (itinerary first, else at random among reachable comfortable cells,
+    /// preferring those ahead) and plans to it. False when there is nowhere to go.
+    fn new_goal(&mut self, p: [Real; 2], yaw: Real) -> bool {
+        self.rebuild_grid();
+        let goal = if let Some(g) = self.itinerary.pop_front() {
+            Some(g)
+        } else {
+            let reach = self.reachable(p);
+            let comfy: Vec<usize> =
+                reach.into_iter().filter(|&i| self.grid.dist[i] >= self.radius + 0.35).collect();
+            let mut cands: Vec<([Real; 2], Real)> = Vec::new();
+            let sigma = self.params.heading_sigma_deg.to_radians();
+            let mut far = (0.0, None);
+            if !comfy.is_empty() {
+                for _ in 0..24 {
+                    let c = self.grid.center(comfy[self.rng.random_range(0..comfy.len())]);
+                    let d = norm(sub(c, p));
+                    if d > far.0 {
+                        far = (d, Some(c));
+                    }
+                    if d < self.params.min_goal_distance {
+                        continue;
+                    }
+                    let turn = wrap_angle((c[1] - p[1]).atan2(c[0] - p[0]) - yaw);
+                    let w = ((-0.5 * (turn / sigma).powi(2)).exp() + 0.05)
+                        * (d.min(self.params.max_goal_distance) / self.params.max_goal_distance).sqrt();
+                    cands.push((c, w));
+                }
+            }
+            let total: Real = cands.iter().map(|c| c.1).sum();
+            if total > 0.0 {
+                let mut r = self.rng.random::<Real>() * total;
+                let mut pick = cands.last().map(|c| c.0);
+                for (c, w) in &cands {
+                    if r < *w {
+                        pick = Some(*c);
+                        break;
+                    }
+                    r -= w;
+                }
+                pick
+            } else {
+                far.1
+            }
+        };
+        self.pause_at_goal = (self.rng.random::<Real>() < self.params.pause_probability)
+            .then(|| f64::from(self.rng.random_range(0.5..self.params.pause_max_s.max(0.51))));
+        self.noise = RouteNoise::draw(
+            &self.grid,
+            self.params.route_noise_cell,
+            self.params.route_noise,
+            &mut self.rng,
+        );
+        self.goal = goal;
+        self.path.clear();
+        if goal.is_none() {
+            return false;
+        }
+        self.stats.goals += 1;
+        // Planned at the next decision, with the world's pedestrians.
+        true
+    }
+
+    /// The planning grid: static geometry plus the closed leaves of doors given up on.
+    fn rebuild_grid(&mut self) {
+        self.grid = self.static_grid.clone();
+        for (door, blocked) in self.doors.iter().zip(&self.blocked_doors) {
+            if *blocked {
+                self.grid.stamp(&door.closed_leaf);
+            }
+        }
+    }
+
+    fn free_cell_near(&self, p: [Real; 2]) -> Option<usize> {
+        let hard = self.hard();
+        let idx = self.grid.index(p)?;
+        if self.grid.dist[idx] >= hard {
+            return Some(idx);
+        }
+        // Nearest free cell within 0.6 m.
+        let r = (0.6 / self.grid.res).ceil() as i64;
+        let (ci, cj) = ((idx % self.grid.w) as i64, (idx / self.grid.w) as i64);
+        let mut best: Option<(i64, usize)> = None;
+        for dj in -r..=r {
+            for di in -r..=r {
+                let (i, j) = (ci + di, cj + dj);
+                if i < 0 || j < 0 || i as usize >= self.grid.w || j as usize >= self.grid.h {
+                    continue;
+                }
+                let k = j as usize * self.grid.w + i as usize;
+                let d2 = di * di + dj * dj;
+                if self.grid.dist[k] >= hard && best.is_none_or(|b| d2 < b.0) {
+                    best = Some((d2, k));
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+
+    fn reachable(&self, p: [Real; 2]) -> Vec<usize> {
+        let Some(start) = self.free_cell_near(p) else { return Vec::new() };
+        let hard = self.hard();
+        let mut seen = vec![false; self.grid.dist.len()];
+        let mut queue = VecDeque::from([start]);
+        seen[start] = true;
+        let mut out = Vec::new();
+        while let Some(c) = queue.pop_front() {
+            out.push(c);
+            for (n, _) in self.grid.neighbours(c) {
+                if !seen[n] && self.grid.dist[n] >= hard {
+                    seen[n] = true;
+                    queue.push_back(n);
+                }
+            }
+        }
+        out
+    }
+
+    /// A* from `p` to the goal; false when there is no route.
+    fn plan(&mut self, world: &World, p: [Real; 2], t: f64) -> bool {
+        let Some(goal) = self.goal else { return false };
+        self.last_plan = t;
+        self.stats.plans += 1;
+        let (Some(start), Some(end)) = (self.free_cell_near(p), self.free_cell_near(goal)) else {
+            return false;
+        };
+        let grid = &self.grid;
+        let hard = self.hard();
+        let comfort = self.radius + self.params.comfort_distance;
+        // Pedestrians (seen now) make their surroundings expensive.
+        let peds: Vec<[Real; 2]> = world
+            .crowd()
+            .pedestrians
+            .iter()
+            .filter(|q| q.active && norm(sub(q.pos, p)) < 12.0)
+            .map(|q| q.pos)
+            .collect();
+        let params = self.params;
+        let noise = &self.noise;
+        let cell_cost: Vec<u32> = (0..grid.dist.len())
+            .map(|i| {
+                let d = grid.dist[i];
+                if d < hard {
+                    return 0;
+                }
+                let c = grid.center(i);
+                let comfort_pen =
+                    ((comfort - d) / (comfort - hard)).clamp(0.0, 1.0).powi(2) * params.comfort_weight;
+                let ped_pen: Real = peds
+                    .iter()
+                    .map(|q| {
+                        let dq = norm(sub(*q, c));
+                        if dq < 1.0 { params.pedestrian_cost * (1.0 - dq) } else { 0.0 }
+                    })
+                    .sum();
+                (1000.0 * (1.0 + comfort_pen + noise.at(grid, c) + ped_pen)) as u32
+            })
+            .collect();
+        let (gi, gj) = ((end % grid.w) as i64, (end / grid.w) as i64);
+        let heuristic = |n: &usize| {
+            let (di, dj) = (((n % grid.w) as i64 - gi).abs(), ((n / grid.w) as i64 - gj).abs());
+            let (lo, hi) = (di.min(dj), di.max(dj));
+            (1000 * (hi - lo) + 1414 * lo) as u32
+        };
+        let successors = |n: &usize| {
+            let here = cell_cost[*n];
+            grid.neighbours(*n)
+                .filter(|(m, _)| cell_cost[*m] > 0)
+                .map(|(m, diag)| {
+                    let step: u64 = if diag { 1414 } else { 1000 };
+                    (m, (step * u64::from(here + cell_cost[m]) / 2000) as u32)
+                })
+                .collect::<Vec<_>>()
+        };
+        let Some((cells, _)) = pathfinding::prelude::astar(&start, successors, heuristic, |n| *n == end)
+        else {
+            return false;
+        };
+        let raw: Vec<[Real; 2]> = std::iter::once(p).chain(cells.iter().map(|&c| grid.center(c))).collect();
+        // Moving average over ±5 cells, keeping points that would leave free space where they were.
+        let k = 5usize;
+        let mut path = Vec::with_capacity(raw.len());
+        for i in 0..raw.len() {
+            if i == 0 || i + 1 == raw.len() {
+                path.push(raw[i]);
+                continue;
+            }
+            let (lo, hi) = (i.saturating_sub(k), (i + k).min(raw.len() - 1));
+            let n = (hi - lo + 1) as Real;
+            let m = raw[lo..=hi].iter().fold([0.0, 0.0], |a, q| [a[0] + q[0] / n, a[1] + q[1] / n]);
+            path.push(if grid.at(m) >= hard { m } else { raw[i] });
+        }
+        let mut arc = Vec::with_capacity(path.len());
+        let mut s = 0.0;
+        for (i, q) in path.iter().enumerate() {
+            if i > 0 {
+                s += norm(sub(*q, path[i - 1]));
+            }
+            arc.push(s);
+        }
+        self.path = path;
+        self.arc = arc;
+        self.progress = 0;
+        self.update_progress(p);
+        true
+    }
+
+    /// Velocity-space steering: the candidate closest to the desired velocity that keeps a safe
+    /// time to collision, or standing.
+    fn steer(&mut self, world: &World, p: [Real; 2], dir: [Real; 2], speed: Real) -> [Real; 2] {
+        self.update_progress(p);
+        let prm = self.params;
+        let desired = [dir[0] * speed, dir[1] * speed];
+        let base = dir[1].atan2(dir[0]);
+        let ped_r = world.crowd().params.radius;
+        let peds: Vec<([Real; 2], [Real; 2])> = world
+            .crowd()
+            .pedestrians
+            .iter()
+            .filter(|q| q.active && norm(sub(q.pos, p)) < 8.0)
+            .map(|q| (q.pos, q.vel))
+            .collect();
+        let solids: Vec<Solid> = world
+            .dynamic_solids()
+            .into_iter()
+            .filter(|s| matches!(s.shape, ShapeKind::Box { .. }) && s.distance_2d(p) < 6.0)
+            .collect();
+        let here_static = self.grid.at(p);
+        let here_solid: Vec<Real> = solids.iter().map(|s| s.distance_2d(p)).collect();
+        let reach = self.radius + ped_r + prm.personal_space;
+        let ttc = |u: [Real; 2]| -> Real {
+            let mut best = Real::INFINITY;
+            for (q, w) in &peds {
+                let d = sub(*q, p);
+                let rel = sub(*w, u);
+                let (a, b, c) = (dot(rel, rel), 2.0 * dot(d, rel), dot(d, d) - reach * reach);
+                if c < 0.0 {
+                    // Already close: only closing in counts.
+                    if b < 0.0 {
+                        best = best.min(0.0);
+                    }
+                    continue;
+                }
+                let disc = b * b - 4.0 * a * c;
+                if a > 1e-9 && disc >= 0.0 && b < 0.0 {
+                    let tau = (-b - disc.sqrt()) / (2.0 * a);
+                    if tau >= 0.0 {
+                        best = best.min(tau);
+                    }
+                }
+            }
+            let steps = (prm.horizon_s / 0.1).ceil() as usize;
+            for k in 1..=steps {
+                let tau = k as Real * 0.1;
+                if tau >= best {
+                    break;
+                }
+                let q = [p[0] + u[0] * tau, p[1] + u[1] * tau];
+                let d = self.grid.at(q);
+                if d < self.radius + 0.03 && d < here_static - 0.005 {
+                    best = tau;
+                    break;
+                }
+                if solids.iter().zip(&here_solid).any(|(s, h)| {
+                    let d = s.distance_2d(q);
+                    d < self.radius + 0.08 && d < h - 0.005
+                }) {
+                    best = tau;
+                    break;
+                }
+            }
+            best
+        };
+        let prev = self.velocity;
+        let mut best = ([0.0, 0.0], norm(desired) + 0.3 * norm(prev));
+        for k in -9i32..=9 {
+            let h = base + (k as Real * 10.0).to_radians();
+            for f in [1.0, 0.75, 0.5, 0.25] {
+                let s = speed * f;
+                if s < 0.05 {
+                    continue;
+                }
+                let u = [s * h.cos(), s * h.sin()];
+                let t = ttc(u);
+                if t < 0.6 {
+                    continue;
+                }
+                let pen = if t.is_finite() && t < prm.horizon_s { prm.ttc_weight / t } else { 0.0 };
+                let cost = norm(sub(u, desired)) + pen + 0.3 * norm(sub(u, prev));
+                if cost < best.1 {
+                    best = (u, cost);
+                }
+            }
+        }
+        best.0
+    }
+}
+
+/// Settings of a walk: the world, camera and odometry (as for any sequence) and the walker.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WalkConfig {
+    /// World (use [`human_world_config`]), camera and odometry; `frames` is unused.
+    pub sequence: SequenceConfig,
+    /// The walker.
+    pub walker: WalkerParams,
+}
+
+impl Default for WalkConfig {
+    fn default() -> Self {
+        let mut sequence = SequenceConfig::default();
+        sequence.world = human_world_config(sequence.world);
+        Self { sequence, walker: WalkerParams::default() }
+    }
+}
+
+impl WalkConfig {
+    /// The same settings with every sensor and tracking noise off (the gait's chest motion stays:
+    /// it is the person's, not the sensors').
+    #[must_use]
+    pub fn noiseless(mut self) -> Self {
+        self.sequence = self.sequence.noiseless();
+        self
+    }
+}
+
+/// What the rig records at one 20 Hz tick of a walk.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WalkObservation {
+    /// The RGB-D + semantic frame, when one was rendered.
+    pub frame: Option<RgbdFrame>,
+    /// Ground-truth `world_from_rig`.
+    pub pose: StampedPose,
+    /// T265-like `odom_from_rig`.
+    pub odometry: StampedPose,
+}
+
+/// A person walking through a simulated world with the chest rig, in 20 Hz ticks.
+pub struct Walk {
+    /// The world, camera and odometry.
+    pub sim: Simulation,
+    /// The person.
+    pub walker: Walker,
+    ticks: u64,
+    noise_base: u64,
+}
+
+impl Walk {
+    /// Builds the world of `scene` with `seed` and a walker at its start; every random stream is
+    /// derived from the scene name, the episode and `seed`.
+    pub fn new(scene: Scene, seed: u64, config: &WalkConfig) -> Result<Self> {
+        let scope = format!("{}/episode{}", scene.name, config.sequence.world.episode);
+        let sim = Simulation::new(scene, seed, &config.sequence)?;
+        let walker = Walker::new(&sim.world, config.walker, rng_for(&scope, seed, "walker"));
+        let noise_base = fnv1a(format!("{scope}/walker_depth").as_bytes()) ^ seed;
+        Ok(Self { sim, walker, ticks: 0, noise_base })
+    }
+
+    /// Ticks advanced so far.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.sim.world.time()
+    }
+
+    /// Reads the rig at the current tick (call once per tick: the odometry integrates between
+    /// calls) and renders the camera if `render`.
+    pub fn observe(&mut self, render: bool) -> Result<WalkObservation> {
+        let world = &self.sim.world;
+        let t = world.time();
+        let rig = self.walker.world_from_rig(world);
+        let odometry = self.sim.odometry.update(t, &rig);
+        let frame = if render {
+            let camera = rig * world.rig().camera_mount.rig_from_optical;
+            let seed = self.noise_base.wrapping_add(self.ticks.wrapping_mul(0x9e37_79b9));
+            Some(self.sim.renderer.render(&camera, &world.dynamic_solids(), t, seed)?)
+        } else {
+            None
+        };
+        Ok(WalkObservation { frame, pose: StampedPose { t, world_from_rig: rig }, odometry })
+    }
+
+    /// Advances one 20 Hz tick with the walker deciding.
+    pub fn advance(&mut self) {
+        let walker = &mut self.walker;
+        self.sim.advance(|w| walker.command(w));
+        self.ticks += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_crossing_finds_the_parameter() {
+        let t = segment_crossing([0.0, 0.0], [2.0, 0.0], [1.5, -1.0], [1.5, 1.0]);
+        assert!(t.is_some_and(|t| (t - 0.75).abs() < 1e-6), "{t:?}");
+        assert_eq!(segment_crossing([0.0, 0.0], [1.0, 0.0], [1.5, -1.0], [1.5, 1.0]), None);
+    }
+
+    #[test]
+    fn people_differ_within_human_ranges() {
+        let p = WalkerParams::default();
+        let mut rng = rng_for("t", 0, "walker");
+        let people: Vec<Person> = (0..200).map(|_| Person::draw(&p, &mut rng)).collect();
+        let mean = people.iter().map(|q| q.preferred_speed).sum::<Real>() / 200.0;
+        let sd = (people.iter().map(|q| (q.preferred_speed - mean).powi(2)).sum::<Real>() / 199.0).sqrt();
+        assert!((1.25..1.4).contains(&mean) && (0.05..0.12).contains(&sd), "{mean} {sd}");
+        assert!(people.iter().all(|q| (1.2..1.46).contains(&q.chest_height)));
+    }
+}

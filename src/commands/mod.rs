@@ -6,6 +6,7 @@ mod bench_render;
 mod bench_sampler;
 mod eval_pedestrians;
 mod model;
+mod record;
 mod recording;
 mod robot;
 mod run;
@@ -28,6 +29,9 @@ enum Command {
     /// Write, inspect and check recordings (the on-disk format of a walk with a chest rig).
     #[command(subcommand)]
     Recording(recording::Command),
+    /// Record human-like walks through generated scenes as training recordings, split
+    /// train/val/test by scene and seed (DIR/splits.json), resumable.
+    Record(record::Args),
     /// Build the 360° visual memory of a recording at one instant and write it as a PNG.
     Vm(vm::Args),
     /// Score field-trial logs as the paper's Table II (the same code scores bench runs).
@@ -56,6 +60,7 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Recording(cmd) => recording::run(cmd),
+            Command::Record(args) => record::run(args),
             Command::Vm(args) => vm::run(args),
             Command::Score(args) => score::run(args),
             Command::Run(args) => run::run_episode(args),

@@ -28,6 +28,34 @@ enum SimCommand {
     /// Walk the robot through a scene and print the content hash of frames and poses (equal
     /// hashes: bit-identical runs).
     Hash(HashArgs),
+    /// Walk the human-like walker (the one `egonav record` uses) through one generated scene with
+    /// several walker seeds, without the camera; print speed statistics and optionally draw the
+    /// paths over the top-down map.
+    Walk(WalkArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct WalkArgs {
+    /// The scene file.
+    scene: PathBuf,
+    /// Scene generator seed: the one layout every walker walks through.
+    #[arg(long, default_value_t = 0)]
+    scene_seed: u64,
+    /// Number of walkers (walker seeds 0..N).
+    #[arg(long, default_value_t = 6)]
+    walkers: u64,
+    /// Seconds per walk.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Draw the paths (one colour per walker, start dots) over the map into this PNG.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Map resolution, pixels per metre.
+    #[arg(long, default_value_t = 20.0)]
+    ppm: f32,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -132,6 +160,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         SimCommand::Snapshot(a) => snapshot(a),
         SimCommand::Frames(a) => frames(a),
         SimCommand::Hash(a) => hash(a),
+        SimCommand::Walk(a) => walk(a),
     }
 }
 
@@ -188,5 +217,132 @@ fn hash(args: HashArgs) -> anyhow::Result<()> {
         end.x,
         end.y
     );
+    Ok(())
+}
+
+#[derive(Debug, serde::Serialize)]
+struct WalkerSummary {
+    seed: u64,
+    preferred_speed: f32,
+    distance_m: f32,
+    moving_speed: f32,
+    standing_fraction: f32,
+    door_waits: u32,
+    stuck: u32,
+}
+
+#[derive(Debug, serde::Serialize)]
+struct WalkSummary {
+    scene: String,
+    seconds: f64,
+    walkers: Vec<WalkerSummary>,
+    /// Over every 20 Hz step faster than 0.3 m/s, all walkers.
+    moving_speed_mean: f32,
+    moving_speed_sd: f32,
+    moving_speed_p5: f32,
+    moving_speed_p95: f32,
+}
+
+fn walk(args: WalkArgs) -> anyhow::Result<()> {
+    use egonav_sim::walker::{Walk, WalkConfig};
+    anyhow::ensure!(args.walkers > 0, "--walkers must be at least 1");
+    anyhow::ensure!(
+        args.seconds > 0.0 && args.seconds <= 3600.0,
+        "--seconds {} must be in (0, 3600]",
+        args.seconds
+    );
+    let scene = Scene::load(&args.scene, args.scene_seed)?;
+    let config = WalkConfig::default().noiseless();
+    let ticks = (args.seconds * 20.0).round() as usize;
+    let mut paths = Vec::new();
+    let mut walkers = Vec::new();
+    let mut moving = Vec::new();
+    for seed in 0..args.walkers {
+        let mut walk = Walk::new(scene.clone(), seed, &config)?;
+        let mut xy = Vec::with_capacity(ticks);
+        for _ in 0..ticks {
+            let [x, y, _] = walk.sim.world.robot_planar();
+            xy.push([x, y]);
+            walk.advance();
+        }
+        let speeds: Vec<f32> =
+            xy.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) * 20.0).collect();
+        let mine: Vec<f32> = speeds.iter().copied().filter(|s| *s > 0.3).collect();
+        let stats = walk.walker.stats();
+        walkers.push(WalkerSummary {
+            seed,
+            preferred_speed: walk.walker.person().preferred_speed,
+            distance_m: speeds.iter().sum::<f32>() / 20.0,
+            moving_speed: mine.iter().sum::<f32>() / mine.len().max(1) as f32,
+            standing_fraction: 1.0 - mine.len() as f32 / speeds.len().max(1) as f32,
+            door_waits: stats.door_waits,
+            stuck: stats.stuck,
+        });
+        moving.extend(mine);
+        paths.push(xy);
+    }
+    moving.sort_by(f32::total_cmp);
+    let n = moving.len().max(1) as f32;
+    let mean = moving.iter().sum::<f32>() / n;
+    let sd = (moving.iter().map(|s| (s - mean).powi(2)).sum::<f32>() / n).sqrt();
+    let pct = |q: f32| moving.get(((moving.len() as f32 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    let summary = WalkSummary {
+        scene: scene.name.clone(),
+        seconds: args.seconds,
+        walkers,
+        moving_speed_mean: mean,
+        moving_speed_sd: sd,
+        moving_speed_p5: pct(0.05),
+        moving_speed_p95: pct(0.95),
+    };
+    if let Some(out) = &args.map {
+        let style = MapStyle { pixels_per_metre: args.ppm, ..MapStyle::default() };
+        let mut img = render_map(&scene, &style, &[], &[], &[]);
+        let (x0, y1) = (scene.bounds[0] - style.margin, scene.bounds[3] + style.margin);
+        const COLORS: [[u8; 3]; 8] = [
+            [230, 25, 75],
+            [60, 180, 75],
+            [0, 130, 200],
+            [245, 130, 48],
+            [145, 30, 180],
+            [70, 200, 200],
+            [240, 50, 230],
+            [128, 128, 0],
+        ];
+        for (k, path) in paths.iter().enumerate() {
+            let color = image::Rgb(COLORS[k % COLORS.len()]);
+            for p in path {
+                let (u, v) = ((p[0] - x0) * args.ppm, (y1 - p[1]) * args.ppm);
+                if u >= 0.0 && v >= 0.0 && (u as u32) < img.width() && (v as u32) < img.height() {
+                    img.put_pixel(u as u32, v as u32, color);
+                }
+            }
+        }
+        img.save(out).with_context(|| format!("writing {}", out.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        for w in &summary.walkers {
+            println!(
+                "walker {:>2}: preferred {:.2} m/s, walked {:>5.1} m at {:.2} m/s, standing {:>4.1}%, {} door waits, {} stuck",
+                w.seed,
+                w.preferred_speed,
+                w.distance_m,
+                w.moving_speed,
+                100.0 * w.standing_fraction,
+                w.door_waits,
+                w.stuck
+            );
+        }
+        println!(
+            "{}: moving speed {:.2} ± {:.2} m/s (p5 {:.2}, p95 {:.2})",
+            summary.scene,
+            summary.moving_speed_mean,
+            summary.moving_speed_sd,
+            summary.moving_speed_p5,
+            summary.moving_speed_p95
+        );
+    }
     Ok(())
 }

@@ -47,11 +47,11 @@ use crate::world::{World, WorldConfig};
 /// excursion of the upper body ≈ 4 cm peak to peak, lateral ≈ 4 cm).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WalkerParams {
-    /// Mean preferred walking speed over people, m/s (1.33).
+    /// Mean preferred (free, straight-line) walking speed over people, m/s (1.38).
     pub speed_mean: Real,
     /// Spread of the preferred speed between people, m/s (0.09).
     pub speed_sd: Real,
-    /// Preferred speeds are clamped to `[speed_min, speed_max]`, m/s (1.05, 1.65).
+    /// Preferred speeds are clamped to `[speed_min, speed_max]`, m/s (1.05, 1.7).
     pub speed_min: Real,
     /// See `speed_min`.
     pub speed_max: Real,
@@ -84,7 +84,7 @@ pub struct WalkerParams {
     pub gait_motion: bool,
     /// Occupancy grid resolution, m (0.1).
     pub grid_resolution: Real,
-    /// Hard margin kept beyond the body radius on the grid, m (0.05).
+    /// Hard margin kept beyond the body radius on the grid and while steering, m (0.08).
     pub hard_margin: Real,
     /// Distance beyond the body radius below which routes pay a comfort penalty, m (0.6).
     pub comfort_distance: Real,
@@ -129,10 +129,10 @@ pub struct WalkerParams {
 impl Default for WalkerParams {
     fn default() -> Self {
         Self {
-            speed_mean: 1.33,
+            speed_mean: 1.38,
             speed_sd: 0.09,
             speed_min: 1.05,
-            speed_max: 1.65,
+            speed_max: 1.7,
             speed_wander: 0.04,
             speed_wander_tau: 6.0,
             chest_height_mean: 1.33,
@@ -147,7 +147,7 @@ impl Default for WalkerParams {
             chest_yaw_amplitude: 0.05,
             gait_motion: true,
             grid_resolution: 0.1,
-            hard_margin: 0.05,
+            hard_margin: 0.08,
             comfort_distance: 0.6,
             comfort_weight: 3.0,
             route_noise: 0.8,
@@ -613,6 +613,11 @@ impl Walker {
             return;
         }
         let Some(goal) = self.goal else { return };
+        if self.path.is_empty() && !self.plan(world, p, t) {
+            self.goal = None;
+            self.velocity = [0.0, 0.0];
+            return;
+        }
         let remaining = self.arc.last().copied().unwrap_or(0.0) - self.walker_arc(p);
         let arrived = norm(sub(goal, p)) < 0.5 || (remaining < 0.4 && !self.path.is_empty());
         if arrived {
@@ -628,11 +633,21 @@ impl Walker {
                 return;
             }
         } else if remaining < 1.5 && self.pause_at_goal.is_none() && self.itinerary.is_empty() {
-            // Walking on: pick the next goal before arriving, as people do.
-            self.stats.goals_reached += 1;
-            if !self.new_goal(p, yaw) {
-                self.velocity = [0.0, 0.0];
-                return;
+            // Walking on: pick the next goal before arriving, as people do, if it lies roughly
+            // ahead; for one behind, stop at this goal first and turn there.
+            let heading =
+                if norm(self.velocity) > 0.3 { self.velocity[1].atan2(self.velocity[0]) } else { yaw };
+            let next = self.pick_goal(p, heading);
+            let ahead =
+                next.is_some_and(|g| wrap_angle((g[1] - p[1]).atan2(g[0] - p[0]) - heading).abs() < 1.75);
+            if ahead {
+                self.stats.goals_reached += 1;
+                if !self.set_goal(next) {
+                    self.velocity = [0.0, 0.0];
+                    return;
+                }
+            } else {
+                self.pause_at_goal = Some(f64::from(self.rng.random_range(0.2..0.8)));
             }
         } else if t - self.last_plan >= self.params.replan_s && !self.plan(world, p, t) {
             self.goal = None;
@@ -644,6 +659,7 @@ impl Walker {
             self.velocity = [0.0, 0.0];
             return;
         }
+        self.update_progress(p);
         // Stuck: no progress for 4 s without a reason.
         if self.door_wait.is_some() {
             self.progress_mark = (p, t);
@@ -681,7 +697,9 @@ impl Walker {
             let h1 = (c[1] - b[1]).atan2(c[0] - b[0]);
             let h_near = (a[1] - p[1]).atan2(a[0] - p[0]);
             let turn = wrap_angle(h1 - h0).abs().max(wrap_angle(h_near - yaw).abs());
-            v *= 1.0 - (1.0 - self.params.turn_speed_factor) * (turn / std::f32::consts::FRAC_PI_2).min(1.0);
+            v *= 1.0
+                - (1.0 - self.params.turn_speed_factor)
+                    * (turn / std::f32::consts::FRAC_PI_2).min(1.0).powi(2);
         }
         if self.pause_at_goal.is_some() {
             v = v.min((2.0 * self.params.decel * remaining.max(0.0)).sqrt());
@@ -792,48 +810,57 @@ impl Walker {
     /// Picks the next goal (itinerary first, else at random among reachable comfortable cells,
     /// preferring those ahead) and plans to it. False when there is nowhere to go.
     fn new_goal(&mut self, p: [Real; 2], yaw: Real) -> bool {
+        let goal = self.pick_goal(p, yaw);
+        self.set_goal(goal)
+    }
+
+    /// The next goal: the itinerary's, else one drawn among reachable comfortable cells at least
+    /// `min_goal_distance` away, weighted towards the heading `yaw` and towards far ones.
+    fn pick_goal(&mut self, p: [Real; 2], yaw: Real) -> Option<[Real; 2]> {
         self.rebuild_grid();
-        let goal = if let Some(g) = self.itinerary.pop_front() {
-            Some(g)
-        } else {
-            let reach = self.reachable(p);
-            let comfy: Vec<usize> =
-                reach.into_iter().filter(|&i| self.grid.dist[i] >= self.radius + 0.35).collect();
-            let mut cands: Vec<([Real; 2], Real)> = Vec::new();
-            let sigma = self.params.heading_sigma_deg.to_radians();
-            let mut far = (0.0, None);
-            if !comfy.is_empty() {
-                for _ in 0..24 {
-                    let c = self.grid.center(comfy[self.rng.random_range(0..comfy.len())]);
-                    let d = norm(sub(c, p));
-                    if d > far.0 {
-                        far = (d, Some(c));
-                    }
-                    if d < self.params.min_goal_distance {
-                        continue;
-                    }
-                    let turn = wrap_angle((c[1] - p[1]).atan2(c[0] - p[0]) - yaw);
-                    let w = ((-0.5 * (turn / sigma).powi(2)).exp() + 0.05)
-                        * (d.min(self.params.max_goal_distance) / self.params.max_goal_distance).sqrt();
-                    cands.push((c, w));
-                }
+        if let Some(g) = self.itinerary.pop_front() {
+            return Some(g);
+        }
+        let reach = self.reachable(p);
+        let comfy: Vec<usize> =
+            reach.into_iter().filter(|&i| self.grid.dist[i] >= self.radius + 0.35).collect();
+        if comfy.is_empty() {
+            return None;
+        }
+        let mut cands: Vec<([Real; 2], Real)> = Vec::new();
+        let sigma = self.params.heading_sigma_deg.to_radians();
+        let mut far = (0.0, None);
+        for _ in 0..24 {
+            let c = self.grid.center(comfy[self.rng.random_range(0..comfy.len())]);
+            let d = norm(sub(c, p));
+            if d > far.0 {
+                far = (d, Some(c));
             }
-            let total: Real = cands.iter().map(|c| c.1).sum();
-            if total > 0.0 {
-                let mut r = self.rng.random::<Real>() * total;
-                let mut pick = cands.last().map(|c| c.0);
-                for (c, w) in &cands {
-                    if r < *w {
-                        pick = Some(*c);
-                        break;
-                    }
-                    r -= w;
-                }
-                pick
-            } else {
-                far.1
+            if d < self.params.min_goal_distance {
+                continue;
             }
-        };
+            let turn = wrap_angle((c[1] - p[1]).atan2(c[0] - p[0]) - yaw);
+            let w = ((-0.5 * (turn / sigma).powi(2)).exp() + 0.02)
+                * (d.min(self.params.max_goal_distance) / self.params.max_goal_distance).sqrt();
+            cands.push((c, w));
+        }
+        let total: Real = cands.iter().map(|c| c.1).sum();
+        if total <= 0.0 {
+            return far.1;
+        }
+        let mut r = self.rng.random::<Real>() * total;
+        for (c, w) in &cands {
+            if r < *w {
+                return Some(*c);
+            }
+            r -= w;
+        }
+        cands.last().map(|c| c.0)
+    }
+
+    /// Makes `goal` the current one (planned at the next decision, with the pedestrians then);
+    /// draws whether to pause there and the goal's route-preference field.
+    fn set_goal(&mut self, goal: Option<[Real; 2]>) -> bool {
         self.pause_at_goal = (self.rng.random::<Real>() < self.params.pause_probability)
             .then(|| f64::from(self.rng.random_range(0.5..self.params.pause_max_s.max(0.51))));
         self.noise = RouteNoise::draw(
@@ -848,7 +875,6 @@ impl Walker {
             return false;
         }
         self.stats.goals += 1;
-        // Planned at the next decision, with the world's pedestrians.
         true
     }
 
@@ -1014,7 +1040,9 @@ impl Walker {
         let solids: Vec<Solid> = world
             .dynamic_solids()
             .into_iter()
-            .filter(|s| matches!(s.shape, ShapeKind::Box { .. }) && s.distance_2d(p) < 6.0)
+            // Carts. Door leaves are the door logic's: it stops before a door that is not open.
+            .filter(|s| s.class != SemanticClass::Door && matches!(s.shape, ShapeKind::Box { .. }))
+            .filter(|s| s.distance_2d(p) < 6.0)
             .collect();
         let here_static = self.grid.at(p);
         let here_solid: Vec<Real> = solids.iter().map(|s| s.distance_2d(p)).collect();
@@ -1048,7 +1076,7 @@ impl Walker {
                 }
                 let q = [p[0] + u[0] * tau, p[1] + u[1] * tau];
                 let d = self.grid.at(q);
-                if d < self.radius + 0.03 && d < here_static - 0.005 {
+                if d < self.hard() && d < here_static - 0.005 {
                     best = tau;
                     break;
                 }
@@ -1199,7 +1227,7 @@ mod tests {
         let people: Vec<Person> = (0..200).map(|_| Person::draw(&p, &mut rng)).collect();
         let mean = people.iter().map(|q| q.preferred_speed).sum::<Real>() / 200.0;
         let sd = (people.iter().map(|q| (q.preferred_speed - mean).powi(2)).sum::<Real>() / 199.0).sqrt();
-        assert!((1.25..1.4).contains(&mean) && (0.05..0.12).contains(&sd), "{mean} {sd}");
+        assert!((1.3..1.45).contains(&mean) && (0.05..0.12).contains(&sd), "{mean} {sd}");
         assert!(people.iter().all(|q| (1.2..1.46).contains(&q.chest_height)));
     }
 }

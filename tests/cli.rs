@@ -35,6 +35,8 @@ fn every_subcommand_has_help() {
         &["bench", "vm", "--help"],
         &["score", "--help"],
         &["sim", "frames", "--help"],
+        &["sim", "walk", "--help"],
+        &["record", "--help"],
         &["run", "--help"],
         &["robot", "info", "--help"],
         &["scene", "render", "--help"],

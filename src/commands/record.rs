@@ -285,14 +285,18 @@ struct ResumePoint {
 
 fn resume_point(dir: &Path, info: &RecordingInfo, setup: &WalkSetup) -> Option<ResumePoint> {
     let rec = RecordingReader::open_unfinished(dir).ok()?;
-    if rec.manifest().complete || rec.info() != info {
+    let mut on_disk = rec.manifest().clone();
+    if on_disk.complete {
+        return None;
+    }
+    (on_disk.frame_count, on_disk.pose_count) = (None, None);
+    if on_disk != egonav_recording::Manifest::new(info) {
         return None;
     }
     let poses = rec.poses().poses();
     let (p, f) = (poses.len() as u64, rec.frame_count() as u64);
-    let expected = p.div_ceil(setup.every);
-    let frame_ahead = f == expected + 1 && p.is_multiple_of(setup.every);
-    if !(f == expected || frame_ahead) || p >= setup.ticks {
+    // The tables are continued independently: poses from row p, frames from frame f.
+    if p > setup.ticks || f > setup.ticks.div_ceil(setup.every) {
         return None;
     }
     let frame_stamps = (0..rec.frame_count()).filter_map(|i| rec.frame_stamp(i)).collect();

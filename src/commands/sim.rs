@@ -225,8 +225,8 @@ struct WalkerSummary {
     seed: u64,
     preferred_speed: f32,
     distance_m: f32,
-    moving_speed: f32,
-    standing_fraction: f32,
+    walking_speed: f32,
+    slow_fraction: f32,
     door_waits: u32,
     stuck: u32,
 }
@@ -236,11 +236,11 @@ struct WalkSummary {
     scene: String,
     seconds: f64,
     walkers: Vec<WalkerSummary>,
-    /// Over every 20 Hz step faster than 0.3 m/s, all walkers.
-    moving_speed_mean: f32,
-    moving_speed_sd: f32,
-    moving_speed_p5: f32,
-    moving_speed_p95: f32,
+    /// Over every 20 Hz step faster than 0.5 m/s (walking, not turning on the spot), all walkers.
+    walking_speed_mean: f32,
+    walking_speed_sd: f32,
+    walking_speed_p5: f32,
+    walking_speed_p95: f32,
 }
 
 fn walk(args: WalkArgs) -> anyhow::Result<()> {
@@ -267,14 +267,14 @@ fn walk(args: WalkArgs) -> anyhow::Result<()> {
         }
         let speeds: Vec<f32> =
             xy.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) * 20.0).collect();
-        let mine: Vec<f32> = speeds.iter().copied().filter(|s| *s > 0.3).collect();
+        let mine: Vec<f32> = speeds.iter().copied().filter(|s| *s > 0.5).collect();
         let stats = walk.walker.stats();
         walkers.push(WalkerSummary {
             seed,
             preferred_speed: walk.walker.person().preferred_speed,
             distance_m: speeds.iter().sum::<f32>() / 20.0,
-            moving_speed: mine.iter().sum::<f32>() / mine.len().max(1) as f32,
-            standing_fraction: 1.0 - mine.len() as f32 / speeds.len().max(1) as f32,
+            walking_speed: mine.iter().sum::<f32>() / mine.len().max(1) as f32,
+            slow_fraction: 1.0 - mine.len() as f32 / speeds.len().max(1) as f32,
             door_waits: stats.door_waits,
             stuck: stats.stuck,
         });
@@ -290,10 +290,10 @@ fn walk(args: WalkArgs) -> anyhow::Result<()> {
         scene: scene.name.clone(),
         seconds: args.seconds,
         walkers,
-        moving_speed_mean: mean,
-        moving_speed_sd: sd,
-        moving_speed_p5: pct(0.05),
-        moving_speed_p95: pct(0.95),
+        walking_speed_mean: mean,
+        walking_speed_sd: sd,
+        walking_speed_p5: pct(0.05),
+        walking_speed_p95: pct(0.95),
     };
     if let Some(out) = &args.map {
         let style = MapStyle { pixels_per_metre: args.ppm, ..MapStyle::default() };
@@ -325,23 +325,23 @@ fn walk(args: WalkArgs) -> anyhow::Result<()> {
     } else {
         for w in &summary.walkers {
             println!(
-                "walker {:>2}: preferred {:.2} m/s, walked {:>5.1} m at {:.2} m/s, standing {:>4.1}%, {} door waits, {} stuck",
+                "walker {:>2}: preferred {:.2} m/s, walked {:>5.1} m at {:.2} m/s, below 0.5 m/s {:>4.1}%, {} door waits, {} stuck",
                 w.seed,
                 w.preferred_speed,
                 w.distance_m,
-                w.moving_speed,
-                100.0 * w.standing_fraction,
+                w.walking_speed,
+                100.0 * w.slow_fraction,
                 w.door_waits,
                 w.stuck
             );
         }
         println!(
-            "{}: moving speed {:.2} ± {:.2} m/s (p5 {:.2}, p95 {:.2})",
+            "{}: walking speed (steps above 0.5 m/s) {:.2} ± {:.2} m/s (p5 {:.2}, p95 {:.2})",
             summary.scene,
-            summary.moving_speed_mean,
-            summary.moving_speed_sd,
-            summary.moving_speed_p5,
-            summary.moving_speed_p95
+            summary.walking_speed_mean,
+            summary.walking_speed_sd,
+            summary.walking_speed_p5,
+            summary.walking_speed_p95
         );
     }
     Ok(())

@@ -45,8 +45,9 @@ pub struct Args {
     /// Output folder: DIR/<split>/<scene>-s<seed>/ per walk, DIR/splits.json the index.
     #[arg(long)]
     out: PathBuf,
-    /// Length of one walk, s (a sample window needs 10 s).
-    #[arg(long, default_value_t = 40.0)]
+    /// Length of one walk, s (a sample window needs 10 s; with 30 s, an hour is 120 walks, so
+    /// 120 generated scenes).
+    #[arg(long, default_value_t = 30.0)]
     walk_seconds: f64,
     /// Camera frame rate, Hz: a divisor of the 20 Hz pose rate (1, 2, 4, 5, 10, 20).
     #[arg(long, default_value_t = 5)]
@@ -63,6 +64,11 @@ pub struct Args {
     /// Write ground-truth rig poses instead of the drifting T265-like odometry.
     #[arg(long)]
     ground_truth_poses: bool,
+    /// Skip the fsync after every image and row (several times faster on slow disks): a crash of
+    /// the process is still recovered exactly, a power cut may leave damaged last frames, which
+    /// `egonav recording verify` reports.
+    #[arg(long)]
+    no_sync: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -270,6 +276,7 @@ enum Outcome {
 
 struct WalkSetup {
     config: WalkConfig,
+    writer: WriterOptions,
     ticks: u64,
     every: u64,
     ground_truth: bool,
@@ -340,13 +347,13 @@ fn record_walk(
     let point = if allow_resume { resume_point(dir, &info, setup) } else { None };
     let resumed = point.is_some();
     let (mut writer, point) = match point {
-        Some(point) => (RecordingWriter::resume(dir, WriterOptions::default())?, point),
+        Some(point) => (RecordingWriter::resume(dir, setup.writer)?, point),
         None => {
             if dir.exists() {
                 std::fs::remove_dir_all(dir)
                     .with_context(|| format!("removing unfinished {}", dir.display()))?;
             }
-            let writer = RecordingWriter::create(dir, &info, WriterOptions::default())?;
+            let writer = RecordingWriter::create(dir, &info, setup.writer)?;
             (writer, ResumePoint { poses: 0, frames: 0, last_pose: None, frame_stamps: Vec::new() })
         }
     };
@@ -494,6 +501,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let setup = WalkSetup {
         config,
+        writer: WriterOptions { sync: !args.no_sync },
         ticks: (args.walk_seconds * f64::from(POSE_HZ)).round() as u64,
         every: u64::from(POSE_HZ / args.frame_hz),
         ground_truth: args.ground_truth_poses,

@@ -647,7 +647,7 @@ impl Walker {
                     return;
                 }
             } else {
-                self.pause_at_goal = Some(f64::from(self.rng.random_range(0.2..0.8)));
+                self.pause_at_goal = Some(self.rng.random_range(0.2..0.8));
             }
         } else if t - self.last_plan >= self.params.replan_s && !self.plan(world, p, t) {
             self.goal = None;

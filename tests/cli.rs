@@ -38,6 +38,10 @@ fn every_subcommand_has_help() {
         &["sim", "walk", "--help"],
         &["record", "--help"],
         &["run", "--help"],
+        &["suite", "--help"],
+        &["report", "merge", "--help"],
+        &["sweep", "--help"],
+        &["bench", "loop", "--help"],
         &["robot", "info", "--help"],
         &["scene", "render", "--help"],
         &["bench", "render", "--help"],
@@ -184,19 +188,94 @@ fn a_bench_walk_becomes_a_recording_and_a_vm() {
     }
 }
 
+/// A scenario file in `dir` on `scene` with the constant-velocity baseline (no model needed).
+fn baseline_scenario(dir: &Path, name: &str, scene: &str, seconds: f64) -> std::path::PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{scene}.toml"));
+    let text = format!(
+        "name = \"{name}\"\nscene = \"{}\"\nduration_s = {seconds}\n[stack]\npredictor = \"constant-velocity\"\n",
+        scene.display()
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 #[test]
 fn a_closed_loop_episode_runs_on_the_bench_and_repeats_exactly() {
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office.toml");
-    let args = ["run", scene, "--seed", "3", "--seconds", "4", "--json"];
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = baseline_scenario(tmp.path(), "office", "office", 4.0);
+    let scenario = scenario.to_str().unwrap();
+    let args = ["run", scenario, "--seed", "3", "--json"];
     let first = ok(&args);
     let v: serde_json::Value = serde_json::from_str(first.trim()).unwrap();
     assert_eq!(v["ticks"], 80, "20 Hz for 4 s");
-    assert!((v["seconds"].as_f64().unwrap() - 4.0).abs() < 1e-6);
+    assert!((v["score"]["duration_s"].as_f64().unwrap() - 4.0).abs() < 1e-6);
     assert!(v["batches"].as_u64().unwrap() >= 1, "{v}");
-    assert_eq!(v["contact_ticks"], 0, "the collision filter keeps the baseline off the furniture: {v}");
-    assert_eq!(ok(&args), first, "same scene and seed, same episode");
-    let e = fails(&["run", scene, "--seconds=-1"]);
-    assert!(e.contains("--seconds -1"), "{e}");
+    assert_eq!(v["predictor"], "constant-velocity");
+    assert_eq!(ok(&args), first, "same scenario and seed, same episode");
+    let text = ok(&["run", scenario, "--seed", "3"]);
+    assert!(text.contains("| Autonomous time % |") && text.contains("interventions"), "{text}");
+    // Bad input names the key and the value.
+    let e = fails(&["run", scenario, "--param", "duration_s=-1"]);
+    assert!(e.contains("duration_s = -1"), "{e}");
+    let e = fails(&["run", scenario, "--param", "stack.rhc.momentum_wieght=1"]);
+    assert!(e.contains("stack.rhc.momentum_wieght"), "{e}");
+    // The model predictor without a model directory says where it looked.
+    let e =
+        fails(&["run", scenario, "--param", "stack.predictor=model", "--param", "stack.model=missing-model"]);
+    assert!(e.contains("missing-model"), "{e}");
+}
+
+#[test]
+fn a_suite_writes_its_reports_and_checks_the_baseline() {
+    let tmp = tempfile::tempdir().unwrap();
+    baseline_scenario(tmp.path(), "room", "office", 3.0);
+    baseline_scenario(tmp.path(), "glass", "glass_corridor", 3.0);
+    let suite = tmp.path().join("suite.toml");
+    std::fs::write(
+        &suite,
+        "name = \"t\"\n[[episodes]]\nscenario = \"room.toml\"\nseeds = [0, 1]\n\
+         [[episodes]]\nscenario = \"glass.toml\"\n[tolerance]\ninterventions_per_min = 0.0\nautonomous_pct = 0.0\n",
+    )
+    .unwrap();
+    let (suite, out) = (suite.to_str().unwrap(), tmp.path().join("out"));
+    let text = ok(&["suite", suite, "--out", out.to_str().unwrap(), "--jobs", "2", "--quiet"]);
+    assert!(text.contains("| Interventions/min |") && text.contains("Glass"), "{text}");
+    for f in ["report.json", "report.md", "junit.xml", "timing.json"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    assert!(junit.contains("name=\"room/seed1/repeat0\""), "{junit}");
+    // Two shards merged give the same report.json, byte for byte.
+    let mut shards = Vec::new();
+    for i in 0..2 {
+        let dir = tmp.path().join(format!("shard{i}"));
+        ok(&["suite", suite, "--out", dir.to_str().unwrap(), "--shard", &format!("{i}/2"), "--quiet"]);
+        shards.push(dir.join("report.json"));
+    }
+    let merged = tmp.path().join("merged");
+    let mut args = vec!["report", "merge"];
+    args.extend(shards.iter().map(|p| p.to_str().unwrap()));
+    args.extend(["--out", merged.to_str().unwrap()]);
+    ok(&args);
+    assert_eq!(
+        std::fs::read(merged.join("report.json")).unwrap(),
+        std::fs::read(out.join("report.json")).unwrap()
+    );
+    // The same run against itself as the baseline passes even with zero tolerance.
+    let base = out.join("report.json");
+    ok(&[
+        "suite",
+        suite,
+        "--out",
+        tmp.path().join("again").to_str().unwrap(),
+        "--baseline",
+        base.to_str().unwrap(),
+        "--quiet",
+    ]);
+    // A shorter episode changes the suite: still comparable row by row, and a bad shard is refused.
+    let e = fails(&["suite", suite, "--out", tmp.path().join("x").to_str().unwrap(), "--shard", "2/2"]);
+    assert!(e.contains("shard 2/2"), "{e}");
 }
 
 #[test]

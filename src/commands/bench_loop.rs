@@ -25,12 +25,21 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.seconds.is_finite() && args.seconds > 0.0, "--seconds {} must be positive", args.seconds);
+    anyhow::ensure!(
+        args.seconds.is_finite() && args.seconds > 0.0,
+        "--seconds {} must be positive",
+        args.seconds
+    );
     let mut tree = egonav_bench::scenario::read_toml(&args.scenario)?;
     let mut params = key_values(&args.params)?;
     params.insert(0, ("duration_s".into(), args.seconds.to_string()));
     for (k, v) in params {
-        egonav_bench::scenario::set_key(&mut tree, &k, egonav_bench::scenario::parse_value(&v), "--param".as_ref())?;
+        egonav_bench::scenario::set_key(
+            &mut tree,
+            &k,
+            egonav_bench::scenario::parse_value(&v),
+            "--param".as_ref(),
+        )?;
     }
     let scenario = Scenario::from_value(tree, &args.scenario)?;
     let id = EpisodeId { index: 0, scenario: scenario.name.clone(), seed: scenario.seed, repeat: 0 };

@@ -1,5 +1,6 @@
-//! PNG figures drawn with the `image` crate and an 8×8 bitmap font (no system fonts needed):
-//! for now the VM panels; the plots of later issues join them in `egonav-viz`.
+//! PNG figures drawn with the `image` crate and an 8×8 bitmap font (no system fonts needed): the
+//! VM panels and the training loss curve (lines by `plotters`' bitmap backend, labels by the
+//! bitmap font); the plots of later issues join them in `egonav-viz`.
 
 use std::path::Path;
 
@@ -128,6 +129,122 @@ pub fn vm_png(vm: &VisualMemory, scale: u32) -> RgbImage {
     img
 }
 
+/// A "nice" tick step (1, 2 or 5 × 10ⁿ) giving about `n` ticks over `span`.
+fn nice_step(span: f64, n: f64) -> f64 {
+    let raw = (span / n).max(f64::MIN_POSITIVE);
+    let mag = 10f64.powf(raw.log10().floor());
+    let r = raw / mag;
+    mag * if r < 1.5 {
+        1.0
+    } else if r < 3.5 {
+        2.0
+    } else if r < 7.5 {
+        5.0
+    } else {
+        10.0
+    }
+}
+
+/// The training loss curve: loss per step on a log axis (each step dim, a moving average bright),
+/// step on x, with tick labels; `title` above. `points` are (step, loss); non-finite or
+/// non-positive losses are left out. An empty curve gives the axes alone.
+pub fn loss_png(points: &[(u64, f32)], title: &str) -> anyhow::Result<RgbImage> {
+    use plotters::prelude::{BitMapBackend, ChartBuilder, IntoDrawingArea as _, LineSeries, RGBColor};
+    let (w, h) = (800u32, 450u32);
+    let (left, right, top, bottom) = (70u32, 20u32, 30u32, 40u32);
+    let pts: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(_, l)| l.is_finite() && *l > 0.0)
+        .map(|&(s, l)| (s as f64, f64::from(l).log10()))
+        .collect();
+    let x_max = pts.last().map_or(1.0, |p| p.0).max(1.0);
+    let x_min = pts.first().map_or(0.0, |p| p.0).min(x_max - 1.0);
+    let (mut y_min, mut y_max) =
+        pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    if !y_min.is_finite() {
+        (y_min, y_max) = (-1.0, 0.0);
+    }
+    if y_max - y_min < 0.3 {
+        let mid = 0.5 * (y_max + y_min);
+        (y_min, y_max) = (mid - 0.15, mid + 0.15);
+    }
+    let pad = 0.05 * (y_max - y_min);
+    let (y_min, y_max) = (y_min - pad, y_max + pad);
+    // Moving average over ~2% of the run.
+    let window = (pts.len() / 50).max(1);
+    let mut smooth = Vec::with_capacity(pts.len());
+    let mut sum = 0.0;
+    for (i, p) in pts.iter().enumerate() {
+        sum += p.1;
+        if i >= window {
+            sum -= pts[i - window].1;
+        }
+        smooth.push((p.0, sum / (i + 1).min(window) as f64));
+    }
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let mut x_ticks = Vec::new();
+    let mut y_ticks = Vec::new();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing the loss curve: {e}");
+        root.fill(&RGBColor(BACKGROUND.0[0], BACKGROUND.0[1], BACKGROUND.0[2])).map_err(|e| err(&e))?;
+        let area = root.margin(top, bottom, left, right);
+        let mut chart =
+            ChartBuilder::on(&area).build_cartesian_2d(x_min..x_max, y_min..y_max).map_err(|e| err(&e))?;
+        let grid = RGBColor(60, 60, 68);
+        let xs = nice_step(x_max - x_min, 6.0);
+        let mut x = (x_min / xs).ceil() * xs;
+        while x <= x_max {
+            chart.draw_series(LineSeries::new([(x, y_min), (x, y_max)], grid)).map_err(|e| err(&e))?;
+            x_ticks.push((x, chart.backend_coord(&(x, y_min))));
+            x += xs;
+        }
+        // Decades, and 2× / 5× when the range spans little more than one.
+        let few = y_max - y_min < 1.5;
+        for k in (y_min.floor() as i32)..=(y_max.ceil() as i32) {
+            for m in if few { &[1.0, 2.0, 5.0][..] } else { &[1.0][..] } {
+                let y = f64::from(k) + f64::log10(*m);
+                if y >= y_min && y <= y_max {
+                    chart
+                        .draw_series(LineSeries::new([(x_min, y), (x_max, y)], grid))
+                        .map_err(|e| err(&e))?;
+                    y_ticks.push((10f64.powf(y), chart.backend_coord(&(x_min, y))));
+                }
+            }
+        }
+        let axis = RGBColor(INK.0[0], INK.0[1], INK.0[2]);
+        chart
+            .draw_series(LineSeries::new([(x_min, y_max), (x_min, y_min), (x_max, y_min)], axis))
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), RGBColor(70, 110, 150)))
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(LineSeries::new(smooth.iter().copied(), RGBColor(255, 170, 40)))
+            .map_err(|e| err(&e))?;
+        root.present().map_err(|e| err(&e))?;
+    }
+    let mut img = RgbImage::from_raw(w, h, buf).context("loss curve buffer has the wrong size")?;
+    for (x, (px, py)) in x_ticks {
+        let label = format!("{x:.0}");
+        let half = 4 * label.len() as i32;
+        draw_text(&mut img, (px - half).max(0) as u32, (py + 6).max(0) as u32, &label, 1, INK);
+    }
+    for (y, (px, py)) in y_ticks {
+        let label = if (1e-3..1e4).contains(&y) {
+            format!("{y:.3}").trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            format!("{y:.0e}")
+        };
+        let x = (px - 6 - 8 * label.len() as i32).max(0) as u32;
+        draw_text(&mut img, x, (py - 4).max(0) as u32, &label, 1, INK);
+    }
+    draw_text(&mut img, left, 10, title, 1, INK);
+    draw_text(&mut img, w / 2 - 16, h - 14, "step", 1, INK);
+    draw_text(&mut img, 4, 10, "loss", 1, INK);
+    Ok(img)
+}
+
 /// Saves a PNG atomically (temp file, then rename), so a reader never sees half an image.
 pub fn save_png_atomic(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
     let mut bytes = Vec::new();
@@ -150,6 +267,19 @@ mod tests {
         let [r1, _, b1] = turbo(0.9);
         assert!(b0 > r0 && r1 > b1);
         assert_eq!(turbo(-1.0), turbo(0.0));
+    }
+
+    #[test]
+    fn loss_png_draws_the_curve_and_survives_bad_values() {
+        let pts: Vec<(u64, f32)> = (1..=300).map(|s| (s, 2.0 / (1.0 + s as f32 * 0.05))).collect();
+        let img = loss_png(&pts, "test").unwrap();
+        assert_eq!((img.width(), img.height()), (800, 450));
+        // The moving-average colour is present; an empty curve has none of it.
+        let orange = |img: &RgbImage| img.pixels().filter(|p| p.0 == [255, 170, 40]).count();
+        assert!(orange(&img) > 300, "{}", orange(&img));
+        let empty = loss_png(&[(1, f32::NAN), (2, 0.0)], "empty").unwrap();
+        assert_eq!(orange(&empty), 0);
+        assert_eq!(nice_step(1000.0, 6.0), 200.0);
     }
 
     #[test]

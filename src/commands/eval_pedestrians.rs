@@ -18,6 +18,10 @@ pub struct Args {
 enum EvalCommand {
     /// Train on one folder of pedestrian files, report minADE/minFDE on another.
     Pedestrians(PedArgs),
+    /// The paper's Table I on recordings: collision-free score, smoothness, Best of 1 / of K
+    /// for ground truth, the model, the model with video zeroed, a trajectory-only model and
+    /// constant velocity.
+    Offline(super::eval_offline::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -46,6 +50,7 @@ struct PedArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         EvalCommand::Pedestrians(a) => eval(&a),
+        EvalCommand::Offline(a) => super::eval_offline::run(&a),
     }
 }
 

@@ -4,6 +4,7 @@
 mod bench;
 mod bench_render;
 mod bench_sampler;
+mod eval_offline;
 mod eval_pedestrians;
 mod model;
 mod recording;
@@ -44,7 +45,7 @@ enum Command {
     Model(model::Args),
     /// Train the VAE, the video backbone or the diffusion model.
     Train(train::Args),
-    /// Evaluations (pedestrian benchmark).
+    /// Evaluations (offline Table I on recordings, pedestrian benchmark).
     Eval(eval_pedestrians::Args),
     /// Benchmarks that print their figures.
     #[command(subcommand)]

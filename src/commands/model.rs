@@ -1,4 +1,8 @@
-//! `egonav model info`: parameter counts of a model configuration, per part.
+//! `egonav model info`: parameter counts of a model configuration or model directory, per part;
+//! `egonav model pack`: a model directory (`models/<name>/`, layout in `egonav_model::bundle`)
+//! from the training folders of the diffusion model, the VAE and the video backbone.
+
+use std::path::PathBuf;
 
 use anyhow::Context as _;
 use egonav_model::ModelConfig;
@@ -15,6 +19,42 @@ pub struct Args {
 enum ModelCommand {
     /// Parameter count per part (UNet, adapters, VAE, video backbone).
     Info(InfoArgs),
+    /// Build a model directory from training folders (inference weights only).
+    Pack(PackArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct PackArgs {
+    /// Training folder of the diffusion model (`egonav train diffusion --out`).
+    #[arg(long)]
+    diffusion: PathBuf,
+    /// Training folder of the VAE (needed when the model uses the VM).
+    #[arg(long)]
+    vae: Option<PathBuf>,
+    /// Training folder of the video backbone (needed when the model uses video).
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// The model directory to write (e.g. `models/bench-office`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Model name (default: the output folder's name).
+    #[arg(long)]
+    name: Option<String>,
+    /// Default futures per cycle.
+    #[arg(long, default_value_t = 64)]
+    samples: usize,
+    /// Default DDIM skip steps.
+    #[arg(long, default_value_t = 5)]
+    ddim: usize,
+    /// Default DDPM steps.
+    #[arg(long, default_value_t = 5)]
+    ddpm: usize,
+    /// Default guidance scale.
+    #[arg(long, default_value_t = 2.0)]
+    guidance: f64,
+    /// Default: the conditioned model alone (no guidance).
+    #[arg(long)]
+    no_cfg: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -22,6 +62,9 @@ struct InfoArgs {
     /// A preset name (`paper`, `bench`) or a JSON model config file.
     #[arg(long, default_value = "bench")]
     config: String,
+    /// A model directory instead: its parts, their checkpoints and parameter counts.
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -41,8 +84,76 @@ pub fn resolve_config(name: &str) -> anyhow::Result<ModelConfig> {
 /// Runs `egonav model …`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
-        ModelCommand::Info(a) => info(a),
+        ModelCommand::Info(a) => match a.model.clone() {
+            Some(dir) => info_dir(&dir, a.json),
+            None => info(a),
+        },
+        ModelCommand::Pack(a) => pack(&a),
     }
+}
+
+#[expect(clippy::print_stdout, reason = "CLI output")]
+fn pack(a: &PackArgs) -> anyhow::Result<()> {
+    let name = a.name.clone().unwrap_or_else(|| {
+        a.out.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy().to_string())
+    });
+    let sampler = egonav_model::SamplerDefaults {
+        samples: a.samples,
+        ddim_steps: a.ddim,
+        ddpm_steps: a.ddpm,
+        guidance: (!a.no_cfg).then_some(a.guidance),
+        ..Default::default()
+    };
+    let b = egonav_model::ModelBundle::assemble(
+        &a.out,
+        &name,
+        &a.diffusion,
+        a.vae.as_deref(),
+        a.video.as_deref(),
+        sampler,
+    )?;
+    println!("model {name} written to {} ({} parts)", a.out.display(), b.parts.len());
+    Ok(())
+}
+
+#[expect(clippy::print_stdout, reason = "CLI output")]
+fn info_dir(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    let b = egonav_model::ModelBundle::load(dir)?;
+    if json {
+        let parts: Vec<serde_json::Value> = b
+            .parts
+            .iter()
+            .map(|(n, p)| {
+                serde_json::json!({
+                    "part": n,
+                    "checkpoint": p.manifest_path.display().to_string(),
+                    "step": p.manifest.step,
+                    "params": p.params,
+                })
+            })
+            .collect();
+        let out = serde_json::json!({ "manifest": b.manifest, "model": b.model.config(), "parts": parts });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        let s = &b.manifest.sampler;
+        println!("model {} ({}), config {}", b.manifest.name, dir.display(), b.model.config().name);
+        println!(
+            "  sampler: {} samples, {} DDIM + {} DDPM steps, guidance {}",
+            s.samples,
+            s.ddim_steps,
+            s.ddpm_steps,
+            s.guidance.map_or("off".to_string(), |g| g.to_string())
+        );
+        for (n, p) in &b.parts {
+            println!(
+                "  {n:<10} {:>10} params  step {:>7}  {}",
+                p.params,
+                p.manifest.step,
+                p.manifest_path.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 #[expect(clippy::print_stdout, reason = "CLI output")]

@@ -1,9 +1,13 @@
 //! `egonav train vae|video|diffusion`: training runs with checkpoints, resume and a loss log.
 //!
-//! Data: `train vae` and `train video` take recordings (`--recordings DIR...`: every window of
-//! `egonav-data` with its VM and video frame); otherwise, and for `train diffusion` until the
-//! frozen encoders are loaded from their checkpoints here, runs use generated data (`--toy N`:
-//! the T-junction toy with a matching synthetic VM per case).
+//! Data: every trainer takes recordings (`--recordings DIR...`: every window of `egonav-data`
+//! with its VM and video frame); without them runs use generated data (`--toy N`: the T-junction
+//! toy with a matching synthetic VM per case). `train diffusion --recordings` loads the frozen VAE
+//! (`--vae DIR`) and video backbone (`--video DIR`) from the folders `train vae` / `train video`
+//! wrote, encodes every window once into the dataset cache (`dataset-cache.*` in `--out`, reused
+//! by a resumed run when the recordings and encoders are the same) and trains on the cache.
+//!
+//! Every run writes `loss.csv` (one row per step) and, at each checkpoint, `loss.png`.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -73,9 +77,23 @@ struct DiffusionArgs {
     /// Model preset or JSON config.
     #[arg(long, default_value = "bench")]
     config: String,
-    /// Trajectory-only model (no VM, no video).
+    /// Trajectory-only model (no VM, no video): the paper's "w/o VM or DINO".
     #[arg(long)]
     trajectory_only: bool,
+    /// No video branch (the video condition is always its null embedding): "w/o DINOv3".
+    #[arg(long)]
+    no_video: bool,
+    /// Training folder of the VM VAE (`egonav train vae --out`), needed with `--recordings`
+    /// unless `--trajectory-only`.
+    #[arg(long)]
+    vae: Option<PathBuf>,
+    /// Training folder of the video backbone (`egonav train video --out`), needed with
+    /// `--recordings` unless `--no-video` or `--trajectory-only`.
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// Add the left-right mirror of every window (doubles the data).
+    #[arg(long)]
+    mirror: bool,
 }
 
 /// Runs `egonav train …`.
@@ -100,6 +118,9 @@ fn train_config(a: &CommonArgs) -> TrainConfig {
 
 /// Loss log: `loss.csv` (rows past a resumed step are dropped) and the progress bar.
 struct Log {
+    dir: PathBuf,
+    title: String,
+    points: Vec<(u64, f32)>,
     file: std::fs::File,
     bar: indicatif::ProgressBar,
     start: Instant,
@@ -108,7 +129,14 @@ struct Log {
 }
 
 impl Log {
-    fn open(dir: &Path, resumed_at: u64, total: u64, batch: usize, quiet: bool) -> anyhow::Result<Self> {
+    fn open(
+        dir: &Path,
+        title: &str,
+        resumed_at: u64,
+        total: u64,
+        batch: usize,
+        quiet: bool,
+    ) -> anyhow::Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join("loss.csv");
         let kept: Vec<String> = std::fs::read_to_string(&path)
@@ -122,8 +150,15 @@ impl Log {
             .collect();
         let mut file = std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
         writeln!(file, "step,loss,lr,samples_per_s")?;
+        let mut points = Vec::with_capacity(total as usize);
         for l in kept {
             writeln!(file, "{l}")?;
+            let mut cols = l.split(',');
+            if let (Some(Ok(step)), Some(Ok(loss))) =
+                (cols.next().map(str::parse::<u64>), cols.next().map(str::parse::<f32>))
+            {
+                points.push((step, loss));
+            }
         }
         let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(total) };
         bar.set_style(
@@ -133,20 +168,38 @@ impl Log {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         bar.set_position(resumed_at);
-        Ok(Self { file, bar, start: Instant::now(), start_step: resumed_at, batch })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            title: title.to_string(),
+            points,
+            file,
+            bar,
+            start: Instant::now(),
+            start_step: resumed_at,
+            batch,
+        })
     }
 
     fn step(&mut self, stats: &egonav_model::train::StepStats) -> anyhow::Result<()> {
         let done = (stats.step - self.start_step) as f64;
         let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
         writeln!(self.file, "{},{},{},{:.1}", stats.step, stats.loss, stats.lr, rate)?;
+        self.points.push((stats.step, stats.loss));
         self.bar.set_position(stats.step);
         self.bar.set_message(format!("loss {:.4}  {:.0} samples/s", stats.loss, rate));
         Ok(())
     }
 
-    fn finish(self) {
+    /// Redraws `loss.png` (atomically) from every row so far; called at each checkpoint.
+    fn plot(&mut self) -> anyhow::Result<()> {
+        self.file.flush()?;
+        let img = crate::figures::loss_png(&self.points, &self.title)?;
+        crate::figures::save_png_atomic(&img, &self.dir.join("loss.png"))
+    }
+
+    fn finish(mut self) -> anyhow::Result<()> {
         self.bar.finish();
+        self.plot()
     }
 }
 
@@ -196,15 +249,16 @@ fn train_vae(a: &CommonArgs) -> anyhow::Result<()> {
     }
     let vms =
         if a.recordings.is_empty() { toy_vms(a.toy, a.seed)?.1 } else { recording_images(&a.recordings)?.0 };
-    let mut log = Log::open(&a.out, t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
+    let mut log = Log::open(&a.out, "vae loss", t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
     while t.state.step < cfg.steps {
         let (stats, _) = t.step(&vms)?;
         log.step(&stats)?;
         if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
             t.save(&a.out)?;
+            log.plot()?;
         }
     }
-    log.finish();
+    log.finish()?;
     let m = t.save(&a.out)?;
     println!("vae: {} steps, checkpoint {}", m.step, a.out.display());
     Ok(())
@@ -224,31 +278,130 @@ fn train_video(a: &CommonArgs) -> anyhow::Result<()> {
         let (vms, rgb) = recording_images(&a.recordings)?;
         (rgb, vms)
     };
-    let mut log = Log::open(&a.out, t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
+    let mut log = Log::open(&a.out, "video backbone loss", t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
     while t.state.step < cfg.steps {
         let stats = t.step(&rgb, &vms)?;
         log.step(&stats)?;
         if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
             t.save(&a.out)?;
+            log.plot()?;
         }
     }
-    log.finish();
+    log.finish()?;
     let m = t.save(&a.out)?;
     println!("video backbone: {} steps, checkpoint {}", m.step, a.out.display());
     Ok(())
 }
 
+/// The frozen encoders a diffusion run needs, loaded from their training folders.
+struct Encoders {
+    vae: Option<(egonav_model::vae::VmVae, egonav_model::bundle::PartInfo)>,
+    video: Option<(egonav_model::video::ConvBackbone, egonav_model::bundle::PartInfo)>,
+}
+
+fn load_encoders(a: &DiffusionArgs, cfg: &egonav_model::ModelConfig) -> anyhow::Result<Encoders> {
+    use egonav_model::bundle;
+    let vae = match (&cfg.vm_adapter, &a.vae) {
+        (Some(_), Some(dir)) => Some(bundle::load_vae(dir)?),
+        (Some(_), None) => {
+            anyhow::bail!("--vae DIR is needed (the model has a VM branch; or --trajectory-only)")
+        }
+        (None, _) => None,
+    };
+    let video = match (&cfg.video_adapter, &a.video) {
+        (Some(_), Some(dir)) => Some(bundle::load_video_backbone(dir)?),
+        (Some(_), None) => {
+            anyhow::bail!("--video DIR is needed (the model has a video branch; or --no-video)")
+        }
+        (None, _) => None,
+    };
+    bundle::check_encoders(cfg, vae.as_ref().map(|v| v.0.config()), video.as_ref().map(|v| v.0.config()))
+        .map_err(|e| anyhow::anyhow!("the encoders do not fit model config {}: {e}", cfg.name))?;
+    Ok(Encoders { vae, video })
+}
+
+/// What a recordings cache depends on: the recordings, the encoders' checkpoints, mirroring.
+fn recordings_cache_key(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<serde_json::Value> {
+    let mut recs = Vec::new();
+    for dir in &a.common.recordings {
+        let rec = egonav_recording::RecordingReader::open(dir)?;
+        let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
+        recs.push(serde_json::json!({
+            "path": abs.display().to_string(),
+            "frames": rec.frame_count(),
+            "poses": rec.poses().len(),
+        }));
+    }
+    let part = |p: Option<&egonav_model::bundle::PartInfo>| {
+        p.map(|i| serde_json::json!({ "file": i.manifest_path.display().to_string(), "fnv1a": i.manifest.tensor_fnv1a }))
+    };
+    Ok(serde_json::json!({
+        "source": "recordings",
+        "recordings": recs,
+        "window_stride": egonav_data::SampleConfig::default().window_stride,
+        "mirror": a.mirror,
+        "vae": part(enc.vae.as_ref().map(|v| &v.1)),
+        "video": part(enc.video.as_ref().map(|v| &v.1)),
+    }))
+}
+
+/// Encodes every window of the recordings (and its mirror with `--mirror`) with the frozen
+/// encoders, streaming: only one encoder batch of VMs and frames is held at a time.
+fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<DiffusionCache> {
+    use egonav_model::video::VideoBackbone;
+    let data_cfg = egonav_data::SampleConfig::default();
+    let backbone = enc.video.as_ref().map(|v| &v.0 as &dyn VideoBackbone);
+    let mut builder = egonav_model::train::DiffusionCacheBuilder::new(
+        enc.vae.as_ref().map(|v| &v.0),
+        backbone,
+        8,
+        &Device::Cpu,
+    );
+    let start = Instant::now();
+    for dir in &a.common.recordings {
+        let rec = egonav_recording::RecordingReader::open(dir)?;
+        let index = egonav_data::SampleIndex::new(&rec, data_cfg)?;
+        let mut failed = None;
+        index.for_each(|s| {
+            let mirrored =
+                a.mirror.then(|| egonav_data::mirror_sample(&s, data_cfg.video_width, data_cfg.video_height));
+            for s in std::iter::once(s).chain(mirrored) {
+                let sample = egonav_model::train::Sample {
+                    past: s.past.into_tensor(),
+                    future: s.future.into_tensor(),
+                    vm: Some(s.vm.as_tensor().to_vec()),
+                    rgb: Some(s.rgb),
+                };
+                if let Err(e) = builder.push(&sample) {
+                    failed.get_or_insert(e);
+                }
+            }
+            Ok(())
+        })?;
+        if let Some(e) = failed {
+            return Err(anyhow::Error::from(e).context(format!("encoding the windows of {}", dir.display())));
+        }
+    }
+    anyhow::ensure!(!builder.is_empty(), "the recordings hold no complete 10 s window");
+    let n = builder.len();
+    let cache = builder.finish()?;
+    eprintln!(
+        "encoded {n} windows of {} recordings in {:.1} s",
+        a.common.recordings.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(cache)
+}
+
 #[expect(clippy::print_stdout, reason = "CLI output")]
 fn train_diffusion(a: &DiffusionArgs) -> anyhow::Result<()> {
     let c = &a.common;
-    anyhow::ensure!(
-        c.recordings.is_empty(),
-        "train diffusion --recordings is not wired yet: it needs the frozen VAE and video backbone loaded \
-         from their checkpoints; train on --toy data for now"
-    );
+    let from_recordings = !c.recordings.is_empty();
     let mut model_cfg = super::model::resolve_config(&a.config)?;
-    // Toy data carries the junction in the VM-latent slot and no images.
-    model_cfg.video_adapter = None;
+    if !from_recordings || a.no_video {
+        // Toy data carries the junction in the VM-latent slot and no images.
+        model_cfg.video_adapter = None;
+    }
     if a.trajectory_only {
         model_cfg = model_cfg.trajectory_only();
     }
@@ -257,28 +410,49 @@ fn train_diffusion(a: &DiffusionArgs) -> anyhow::Result<()> {
     if c.resume {
         t.resume(&c.out)?;
     }
-    let key = serde_json::json!({ "source": "toy-tjunction", "n": c.toy, "seed": c.seed });
-    let cache = match DiffusionCache::load(&c.out, "dataset-cache", &key, &Device::Cpu)? {
-        Some(cache) => cache,
-        None => {
-            let cases = egonav_model::toy::tjunction_cases(c.toy, 0.7, c.seed);
-            let cache = egonav_model::toy::cache_of(&cases, &Device::Cpu)?;
-            cache.save(&c.out, "dataset-cache", key)?;
-            cache
+    let cache = if from_recordings {
+        let enc = load_encoders(a, &model_cfg)?;
+        let key = recordings_cache_key(a, &enc)?;
+        match DiffusionCache::load(&c.out, "dataset-cache", &key, &Device::Cpu)? {
+            Some(cache) => {
+                eprintln!(
+                    "{} cached windows from {}",
+                    cache.len(),
+                    c.out.join("dataset-cache.json").display()
+                );
+                cache
+            }
+            None => {
+                let cache = recordings_cache(a, &enc)?;
+                cache.save(&c.out, "dataset-cache", key)?;
+                cache
+            }
+        }
+    } else {
+        let key = serde_json::json!({ "source": "toy-tjunction", "n": c.toy, "seed": c.seed });
+        match DiffusionCache::load(&c.out, "dataset-cache", &key, &Device::Cpu)? {
+            Some(cache) => cache,
+            None => {
+                let cases = egonav_model::toy::tjunction_cases(c.toy, 0.7, c.seed);
+                let cache = egonav_model::toy::cache_of(&cases, &Device::Cpu)?;
+                cache.save(&c.out, "dataset-cache", key)?;
+                cache
+            }
         }
     };
-    let mut log = Log::open(&c.out, t.state.step, cfg.steps, cfg.batch_size, c.quiet)?;
+    let mut log = Log::open(&c.out, "diffusion loss", t.state.step, cfg.steps, cfg.batch_size, c.quiet)?;
     while t.state.step < cfg.steps {
         let stats = t.step(&cache)?;
         log.step(&stats)?;
         if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
             t.save(&c.out)?;
+            log.plot()?;
         }
     }
-    log.finish();
+    log.finish()?;
     let m = t.save(&c.out)?;
     println!("diffusion: {} steps, checkpoint {}", m.step, c.out.display());
-    if !a.trajectory_only {
+    if !from_recordings && !a.trajectory_only {
         let test = egonav_model::toy::tjunction_cases(12, 0.7, c.seed.wrapping_add(1000));
         let r = egonav_model::toy::evaluate(&t.inference_model()?, &test, 40, Some(1.0), 7)?;
         println!("toy check: {}", serde_json::to_string(&r)?);

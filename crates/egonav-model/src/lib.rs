@@ -13,6 +13,7 @@
 
 pub mod adapter;
 pub mod bench;
+pub mod bundle;
 pub mod checkpoint;
 pub mod init;
 pub mod model;
@@ -27,6 +28,9 @@ pub mod vae;
 pub mod video;
 pub mod vit;
 
+pub use self::bundle::{
+    BundleError, BundleManifest, ConditionInputs, ModelBundle, SampleOptions, SamplerDefaults,
+};
 pub use self::model::{Conditions, ModelConfig, TrajectoryModel};
 pub use self::sampler::{HybridConfig, HybridSampler, SamplerState};
 

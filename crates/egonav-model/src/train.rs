@@ -109,6 +109,125 @@ pub struct DiffusionCache {
     pub video_tokens: Option<Tensor>,
 }
 
+/// Builds a [`DiffusionCache`] from samples pushed one at a time, running the frozen encoders on
+/// every `batch` samples, so raw VMs and frames never accumulate (an hour of walking is ≈14k
+/// windows, ≈35 GB of VMs and frames, but only ≈60 MB of latents and tokens).
+pub struct DiffusionCacheBuilder<'a> {
+    vae: Option<&'a VmVae>,
+    backbone: Option<&'a dyn VideoBackbone>,
+    batch: usize,
+    device: Device,
+    past: Vec<f32>,
+    future: Vec<f32>,
+    vms: Vec<f32>,
+    rgbs: Vec<f32>,
+    pending: usize,
+    count: usize,
+    latents: Vec<Tensor>,
+    tokens: Vec<Tensor>,
+}
+
+impl std::fmt::Debug for DiffusionCacheBuilder<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DiffusionCacheBuilder")
+            .field("count", &self.count)
+            .field("batch", &self.batch)
+            .finish()
+    }
+}
+
+impl<'a> DiffusionCacheBuilder<'a> {
+    /// A builder; samples need a VM when `vae` is given and an RGB frame when `backbone` is.
+    pub fn new(
+        vae: Option<&'a VmVae>,
+        backbone: Option<&'a dyn VideoBackbone>,
+        batch: usize,
+        device: &Device,
+    ) -> Self {
+        Self {
+            vae,
+            backbone,
+            batch: batch.max(1),
+            device: device.clone(),
+            past: Vec::new(),
+            future: Vec::new(),
+            vms: Vec::new(),
+            rgbs: Vec::new(),
+            pending: 0,
+            count: 0,
+            latents: Vec::new(),
+            tokens: Vec::new(),
+        }
+    }
+
+    /// Samples pushed so far.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Whether none were pushed.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// Adds one sample (encoded once a batch is full).
+    pub fn push(&mut self, s: &Sample) -> Result<()> {
+        let i = self.count;
+        s.validate().map_err(|e| candle_core::Error::Msg(format!("sample {i}: {e}")))?;
+        if self.vae.is_some() {
+            let vm = s.vm.as_ref().ok_or_else(|| candle_core::Error::Msg(format!("sample {i} has no VM")))?;
+            self.vms.extend_from_slice(vm);
+        }
+        if self.backbone.is_some() {
+            let rgb =
+                s.rgb.as_ref().ok_or_else(|| candle_core::Error::Msg(format!("sample {i} has no RGB")))?;
+            self.rgbs.extend_from_slice(rgb);
+        }
+        self.past.extend_from_slice(&s.past);
+        self.future.extend_from_slice(&s.future);
+        self.count += 1;
+        self.pending += 1;
+        if self.pending == self.batch {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        let b = self.pending;
+        if b == 0 {
+            return Ok(());
+        }
+        if let Some(vae) = self.vae {
+            let vms = std::mem::take(&mut self.vms);
+            let vm = Tensor::from_vec(vms, (b, VM_SHAPE[0], VM_SHAPE[1], VM_SHAPE[2]), &self.device)?;
+            self.latents.push(vae.latent_grid(&vm)?.detach());
+        }
+        if let Some(bb) = self.backbone {
+            let rgbs = std::mem::take(&mut self.rgbs);
+            let rgb = Tensor::from_vec(rgbs, (b, RGB_SHAPE[0], RGB_SHAPE[1], RGB_SHAPE[2]), &self.device)?;
+            self.tokens.push(bb.tokens(&rgb)?.detach());
+        }
+        self.pending = 0;
+        Ok(())
+    }
+
+    /// Encodes the last partial batch and returns the cache.
+    pub fn finish(mut self) -> Result<DiffusionCache> {
+        self.flush()?;
+        let n = self.count;
+        if n == 0 {
+            candle_core::bail!("dataset is empty");
+        }
+        Ok(DiffusionCache {
+            past: Tensor::from_vec(self.past, (n, TRAJ_STEPS, TRAJ_DIM), &self.device)?,
+            future: Tensor::from_vec(self.future, (n, TRAJ_STEPS, TRAJ_DIM), &self.device)?,
+            vm_latent: if self.latents.is_empty() { None } else { Some(Tensor::cat(&self.latents, 0)?) },
+            video_tokens: if self.tokens.is_empty() { None } else { Some(Tensor::cat(&self.tokens, 0)?) },
+        })
+    }
+}
+
 impl DiffusionCache {
     /// Runs the frozen encoders over `source` in batches of `batch` and keeps the results.
     /// Samples without a VM (or RGB) are refused when `vae` (or `backbone`) is given.
@@ -119,49 +238,11 @@ impl DiffusionCache {
         batch: usize,
         device: &Device,
     ) -> Result<Self> {
-        let n = source.len();
-        if n == 0 {
-            candle_core::bail!("dataset is empty");
+        let mut builder = DiffusionCacheBuilder::new(vae, backbone, batch, device);
+        for i in 0..source.len() {
+            builder.push(&source.get(i)?)?;
         }
-        let (mut past, mut future) = (Vec::with_capacity(n * 900), Vec::with_capacity(n * 900));
-        let mut latents = Vec::new();
-        let mut tokens = Vec::new();
-        let mut start = 0;
-        while start < n {
-            let end = (start + batch.max(1)).min(n);
-            let mut vms = Vec::new();
-            let mut rgbs = Vec::new();
-            for i in start..end {
-                let s = source.get(i)?;
-                s.validate().map_err(|e| candle_core::Error::Msg(format!("sample {i}: {e}")))?;
-                past.extend_from_slice(&s.past);
-                future.extend_from_slice(&s.future);
-                if vae.is_some() {
-                    vms.extend(s.vm.ok_or_else(|| candle_core::Error::Msg(format!("sample {i} has no VM")))?);
-                }
-                if backbone.is_some() {
-                    rgbs.extend(
-                        s.rgb.ok_or_else(|| candle_core::Error::Msg(format!("sample {i} has no RGB")))?,
-                    );
-                }
-            }
-            let b = end - start;
-            if let Some(vae) = vae {
-                let vm = Tensor::from_vec(vms, (b, VM_SHAPE[0], VM_SHAPE[1], VM_SHAPE[2]), device)?;
-                latents.push(vae.latent_grid(&vm)?.detach());
-            }
-            if let Some(bb) = backbone {
-                let rgb = Tensor::from_vec(rgbs, (b, RGB_SHAPE[0], RGB_SHAPE[1], RGB_SHAPE[2]), device)?;
-                tokens.push(bb.tokens(&rgb)?.detach());
-            }
-            start = end;
-        }
-        Ok(Self {
-            past: Tensor::from_vec(past, (n, TRAJ_STEPS, TRAJ_DIM), device)?,
-            future: Tensor::from_vec(future, (n, TRAJ_STEPS, TRAJ_DIM), device)?,
-            vm_latent: if latents.is_empty() { None } else { Some(Tensor::cat(&latents, 0)?) },
-            video_tokens: if tokens.is_empty() { None } else { Some(Tensor::cat(&tokens, 0)?) },
-        })
+        builder.finish()
     }
 
     /// Number of samples.

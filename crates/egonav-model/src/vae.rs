@@ -8,13 +8,16 @@
 //! ×3 (strided convs with kernel = stride, no padding) to `[B, 8, rows/18, 20]`: 8 × 8 × 20 for
 //! 140 rows. The decoder mirrors it with nearest upsampling + 3×3 convs; losses count only the
 //! cropped rows.
+//!
+//! Inside, activations are channels last (`[B, H, W, C]`) and every convolution is
+//! [`nn::Conv2d`] (im2col + GEMM, padding and nearest upsampling folded into the im2col pass);
+//! parameter names and shapes are those of candle's `Conv2d`, so checkpoints of either load.
 
-use candle_core::{D, DType, Module as _, Result, Tensor};
+use candle_core::{D, DType, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 use crate::nn;
-use crate::video::pad1;
 
 /// Number of semantic classes.
 const CLASSES: usize = egonav_core::SemanticClass::COUNT;
@@ -108,32 +111,35 @@ pub struct VaeLosses {
 #[derive(Debug, Clone)]
 pub struct VmVae {
     cfg: VaeConfig,
-    enc_in: candle_nn::Conv2d,
-    enc_down1: candle_nn::Conv2d,
-    enc_mix1: candle_nn::Conv2d,
-    enc_down2: candle_nn::Conv2d,
-    enc_mix2: candle_nn::Conv2d,
-    enc_down3: candle_nn::Conv2d,
-    enc_out: candle_nn::Conv2d,
-    dec_in: candle_nn::Conv2d,
-    dec_mix: candle_nn::Conv2d,
-    dec_up1: candle_nn::Conv2d,
-    dec_up2: candle_nn::Conv2d,
-    dec_up3: candle_nn::Conv2d,
-    dec_out: candle_nn::Conv2d,
+    enc_in: nn::Conv2d,
+    enc_down1: nn::Conv2d,
+    enc_mix1: nn::Conv2d,
+    enc_down2: nn::Conv2d,
+    enc_mix2: nn::Conv2d,
+    enc_down3: nn::Conv2d,
+    enc_out: nn::Conv2d,
+    dec_in: nn::Conv2d,
+    dec_mix: nn::Conv2d,
+    dec_up1: nn::Conv2d,
+    dec_up2: nn::Conv2d,
+    dec_up3: nn::Conv2d,
+    dec_out: nn::Conv2d,
 }
 
-fn conv(cin: usize, cout: usize, k: usize, stride: usize, vb: VarBuilder<'_>) -> Result<candle_nn::Conv2d> {
-    let b = 1.0 / ((cin * k * k) as f64).sqrt();
-    let init = candle_nn::Init::Uniform { lo: -b, up: b };
-    let w = vb.get_with_hints((cout, cin, k, k), "weight", init)?;
-    let bias = vb.get_with_hints(cout, "bias", init)?;
-    Ok(candle_nn::Conv2d::new(w, Some(bias), candle_nn::Conv2dConfig { stride, ..Default::default() }))
+/// A convolution; 3×3 kernels at stride 1 are padded by 1 ("same"), the strided ones are not.
+fn conv(cin: usize, cout: usize, k: usize, stride: usize, vb: VarBuilder<'_>) -> Result<nn::Conv2d> {
+    let pad = if k == 3 && stride == 1 { 1 } else { 0 };
+    nn::conv2d(cin, cout, k, stride, pad, vb)
 }
 
-fn up(x: &Tensor, s: usize) -> Result<Tensor> {
-    let (_, _, h, w) = x.dims4()?;
-    x.upsample_nearest2d(h * s, w * s)
+/// Channels first → channels last.
+fn nhwc(x: &Tensor) -> Result<Tensor> {
+    x.permute((0, 2, 3, 1))?.contiguous()
+}
+
+/// Channels last → channels first.
+fn nchw(x: &Tensor) -> Result<Tensor> {
+    x.permute((0, 3, 1, 2))?.contiguous()
 }
 
 impl VmVae {
@@ -199,35 +205,43 @@ impl VmVae {
     }
 
     fn encode_prepared(&self, x: &Tensor) -> Result<DiagonalGaussian> {
-        let h = nn::mish_act(&self.enc_in.forward(&pad1(x)?)?)?;
-        let h = nn::mish_act(&self.enc_down1.forward(&h)?)?;
-        let h = (&h + nn::mish_act(&self.enc_mix1.forward(&pad1(&h)?)?)?)?;
-        let h = nn::mish_act(&self.enc_down2.forward(&h)?)?;
-        let h = (&h + nn::mish_act(&self.enc_mix2.forward(&pad1(&h)?)?)?)?;
-        let h = nn::mish_act(&self.enc_down3.forward(&h)?)?;
-        let out = self.enc_out.forward(&h)?;
+        let out = self.encode_nhwc(x)?;
         let lc = self.cfg.latent_channels;
         Ok(DiagonalGaussian {
-            mean: out.narrow(1, 0, lc)?,
-            log_var: out.narrow(1, lc, lc)?.clamp(-10.0, 10.0)?,
+            mean: nchw(&out.narrow(3, 0, lc)?)?,
+            log_var: nchw(&out.narrow(3, lc, lc)?.clamp(-10.0, 10.0)?)?,
         })
+    }
+
+    /// Encoder output `[B, rows/18, 20, 2·latent]` channels last (means, then log-variances).
+    fn encode_nhwc(&self, x: &Tensor) -> Result<Tensor> {
+        let f = |c: &nn::Conv2d, h: &Tensor, up: usize| c.forward_nhwc(h, up);
+        let h = nn::mish_act(&f(&self.enc_in, &nhwc(x)?, 1)?)?;
+        let h = nn::mish_act(&f(&self.enc_down1, &h, 1)?)?;
+        let h = (&h + nn::mish_act(&f(&self.enc_mix1, &h, 1)?)?)?;
+        let h = nn::mish_act(&f(&self.enc_down2, &h, 1)?)?;
+        let h = (&h + nn::mish_act(&f(&self.enc_mix2, &h, 1)?)?)?;
+        let h = nn::mish_act(&f(&self.enc_down3, &h, 1)?)?;
+        f(&self.enc_out, &h, 1)
     }
 
     /// Decodes a latent into `[B, 12, padded_rows, 360]`: RGB, depth/10 (channels 0..4) and 8
     /// semantic logits.
     pub fn decode(&self, z: &Tensor) -> Result<Tensor> {
-        let h = nn::mish_act(&self.dec_in.forward(z)?)?;
-        let h = (&h + nn::mish_act(&self.dec_mix.forward(&pad1(&h)?)?)?)?;
-        let h = nn::mish_act(&self.dec_up1.forward(&pad1(&up(&h, 3)?)?)?)?;
-        let h = nn::mish_act(&self.dec_up2.forward(&pad1(&up(&h, 3)?)?)?)?;
-        let h = nn::mish_act(&self.dec_up3.forward(&pad1(&up(&h, 2)?)?)?)?;
-        self.dec_out.forward(&pad1(&h)?)
+        let f = |c: &nn::Conv2d, h: &Tensor, up: usize| c.forward_nhwc(h, up);
+        let h = nn::mish_act(&f(&self.dec_in, &nhwc(z)?, 1)?)?;
+        let h = (&h + nn::mish_act(&f(&self.dec_mix, &h, 1)?)?)?;
+        let h = nn::mish_act(&f(&self.dec_up1, &h, 3)?)?;
+        let h = nn::mish_act(&f(&self.dec_up2, &h, 3)?)?;
+        let h = nn::mish_act(&f(&self.dec_up3, &h, 2)?)?;
+        nchw(&f(&self.dec_out, &h, 1)?)
     }
 
     /// The latent grid the diffusion model sees: the encoder mean, channels last
     /// `[B, rows/18, 20, 8]`.
     pub fn latent_grid(&self, vm: &Tensor) -> Result<Tensor> {
-        self.encode(vm)?.mean.permute((0, 2, 3, 1))?.contiguous()
+        let (x, _) = self.prepare(vm)?;
+        self.encode_nhwc(&x)?.narrow(3, 0, self.cfg.latent_channels)?.contiguous()
     }
 
     /// Training losses for a VM batch; `eps` is standard-normal noise of the latent's shape.

@@ -88,6 +88,11 @@ impl ConvBackbone {
         })
     }
 
+    /// The configuration.
+    pub fn config(&self) -> &ConvBackboneConfig {
+        &self.cfg
+    }
+
     /// Pretraining prediction per token: `[B, 15, 27, 9]` (depth / 10 m, then 8 class logits).
     pub fn pretrain_head(&self, tokens: &Tensor) -> Result<Tensor> {
         self.head.forward(&nn::mish_act(tokens)?)

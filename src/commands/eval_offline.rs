@@ -1,0 +1,195 @@
+//! `egonav eval offline --data DIR... --model DIR`: the paper's Table I (offline evaluation) on
+//! held-out recordings. Every sample window of the recordings (every `--every`-th) is predicted
+//! by each row's predictor; the metrics are `egonav_policy::metrics` (definitions there): the
+//! collision-free score against the window's own VM (static classes, the paper's KD-tree query),
+//! smoothness against the ground-truth future, Best of 1 (the first draw) and Best of K (the
+//! first `--samples` draws).
+//!
+//! Rows: ground truth; the model; the model with its video branch off (null embedding: the
+//! paper's "w/o DINOv3", same checkpoint); a trajectory-only model (`--trajectory-only-model`);
+//! constant velocity (`egonav_stack::ConstantVelocity`).
+
+use std::path::PathBuf;
+
+use egonav_policy::metrics::{RowAccumulator, TableRow};
+use egonav_policy::{LearnedPredictor, PredictorOverrides, load_predictor};
+use egonav_stack::{ConstantVelocity, PredictionInput, Predictor as _};
+use egonav_vm::{CollisionQuery, ObstacleIndex, VmPointCloud};
+
+/// Offline evaluation options.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Recording directories to evaluate on (held out from training).
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Model directory (`egonav model pack`).
+    #[arg(long)]
+    model: PathBuf,
+    /// A trajectory-only model directory, for the "w/o VM or DINO" row.
+    #[arg(long)]
+    trajectory_only_model: Option<PathBuf>,
+    /// Futures drawn per window and row (Best of K uses them all; the paper's K = 15).
+    #[arg(long, default_value_t = 15)]
+    samples: usize,
+    /// Evaluate every n-th window only.
+    #[arg(long, default_value_t = 1)]
+    every: usize,
+    /// Stop after this many windows.
+    #[arg(long)]
+    max_windows: Option<usize>,
+    /// Seed of the samplers (window w uses cycle w).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One row's predictor.
+enum RowPredictor {
+    Truth,
+    Learned(LearnedPredictor),
+    ConstantVelocity(ConstantVelocity),
+}
+
+/// Runs the evaluation.
+#[expect(clippy::print_stdout, reason = "CLI output")]
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.samples > 0 && args.every > 0, "--samples and --every must be at least 1");
+    let k = args.samples;
+    let ov = PredictorOverrides { samples: Some(k), ..Default::default() };
+    let full = load_predictor(&args.model, &ov, args.seed)?;
+    let mut rows: Vec<(String, RowPredictor, RowAccumulator)> = vec![
+        ("GT".into(), RowPredictor::Truth, RowAccumulator::new(1)),
+        ("Ours".into(), RowPredictor::Learned(full.clone()), RowAccumulator::new(k)),
+    ];
+    // Wall time of each row's predictor calls, s.
+    if full.bundle().has_video() {
+        let off = LearnedPredictor::new(
+            full.bundle().clone(),
+            &PredictorOverrides { video: Some(false), ..ov },
+            args.seed,
+        )?;
+        rows.push(("w/o video features".into(), RowPredictor::Learned(off), RowAccumulator::new(k)));
+    }
+    if let Some(dir) = &args.trajectory_only_model {
+        let p = load_predictor(dir, &ov, args.seed)?;
+        anyhow::ensure!(
+            !p.bundle().has_vm() && !p.bundle().has_video(),
+            "{} is not a trajectory-only model (it uses the VM or video)",
+            dir.display()
+        );
+        rows.push(("w/o VM or video (traj only)".into(), RowPredictor::Learned(p), RowAccumulator::new(k)));
+    }
+    let mut cv = ConstantVelocity::new(args.seed);
+    cv.samples = k;
+    rows.push(("Constant velocity".into(), RowPredictor::ConstantVelocity(cv), RowAccumulator::new(k)));
+
+    let mut seconds = vec![0f64; rows.len()];
+    let mut window = 0u64;
+    let mut evaluated = 0usize;
+    let limit = args.max_windows.unwrap_or(usize::MAX);
+    for dir in &args.data {
+        let rec = egonav_recording::RecordingReader::open(dir)?;
+        let index = egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?;
+        let mut failed: Option<anyhow::Error> = None;
+        index.for_each(|s| {
+            let w = window;
+            window += 1;
+            if failed.is_some() || evaluated >= limit || w % args.every as u64 != 0 {
+                return Ok(());
+            }
+            let obstacles = match ObstacleIndex::new(
+                &VmPointCloud::from_vm(&s.vm),
+                egonav_core::ClassSet::STATIC,
+                CollisionQuery::default(),
+            ) {
+                Ok(o) => o,
+                Err(e) => {
+                    failed = Some(e.into());
+                    return Ok(());
+                }
+            };
+            let input = PredictionInput {
+                observed_at: s.t,
+                world_from_ego: *s.vm.world_from_ego(),
+                past: &s.past,
+                vm: &s.vm,
+                latest_frame: None,
+            };
+            for ((name, pred, acc), secs) in rows.iter_mut().zip(seconds.iter_mut()) {
+                let start = std::time::Instant::now();
+                let futures = match pred {
+                    RowPredictor::Truth => Ok(vec![s.future.clone()]),
+                    RowPredictor::Learned(p) => p.predict_buffers(&s.past, &s.vm, Some(&s.rgb), w),
+                    RowPredictor::ConstantVelocity(p) => p.predict(&input),
+                };
+                *secs += start.elapsed().as_secs_f64();
+                let result = futures
+                    .map_err(anyhow::Error::from)
+                    .and_then(|f| acc.add(&obstacles, &f, &s.future).map_err(anyhow::Error::msg));
+                if let Err(e) = result {
+                    failed = Some(e.context(format!("row {name}, window {w} of {}", dir.display())));
+                    return Ok(());
+                }
+            }
+            evaluated += 1;
+            Ok(())
+        })?;
+        if let Some(e) = failed {
+            return Err(e);
+        }
+    }
+    anyhow::ensure!(evaluated > 0, "the recordings hold no complete 10 s window to evaluate");
+    let table: Vec<(String, TableRow, f64)> = rows
+        .iter()
+        .zip(&seconds)
+        .filter_map(|((n, _, acc), s)| acc.finish().map(|r| (n.clone(), r, 1e3 * s / evaluated as f64)))
+        .collect();
+    if args.json {
+        let json_f = |v: f64| if v.is_finite() { serde_json::json!(v) } else { serde_json::json!("inf") };
+        let rows: Vec<serde_json::Value> = table
+            .iter()
+            .map(|(n, r, ms)| {
+                serde_json::json!({
+                    "ms_per_window": ms,
+                    "row": n,
+                    "collision_free": r.collision,
+                    "smoothness": json_f(r.smoothness),
+                    "best_of_1": r.best_of_1,
+                    "best_of_k": r.best_of_k,
+                    "windows": r.windows,
+                })
+            })
+            .collect();
+        let out = serde_json::json!({
+            "model": full.bundle().manifest.name,
+            "k": k,
+            "sampler": {
+                "ddim_steps": full.options().hybrid.ddim_steps,
+                "ddpm_steps": full.options().hybrid.ddpm_steps,
+                "guidance": full.options().guidance,
+            },
+            "windows": evaluated,
+            "rows": rows,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "offline evaluation of {} on {evaluated} windows ({} recordings), K = {k}",
+            full.bundle().manifest.name,
+            args.data.len()
+        );
+        println!("| {:<28} | Collision ↑ | Smoothness ↑ | Best of 1 ↓ | Best of {k} ↓ | ms/window |", "");
+        println!("|{:-<30}|{:-<13}|{:-<14}|{:-<13}|{:-<14}|{:-<11}|", "", "", "", "", "", "");
+        for (n, r, ms) in &table {
+            let smooth = if r.smoothness.is_finite() { format!("{:.2}", r.smoothness) } else { "∞".into() };
+            let bok = r.best_of_k.map_or("N/A".to_string(), |v| format!("{v:.2}"));
+            println!(
+                "| {n:<28} | {:>11.1} | {smooth:>12} | {:>11.2} | {bok:>12} | {ms:>9.1} |",
+                r.collision, r.best_of_1
+            );
+        }
+    }
+    Ok(())
+}

@@ -202,7 +202,7 @@ pub fn loss_png(points: &[(u64, f32)], title: &str) -> anyhow::Result<RgbImage> 
         // Decades, and 2× / 5× when the range spans little more than one.
         let few = y_max - y_min < 1.5;
         for k in (y_min.floor() as i32)..=(y_max.ceil() as i32) {
-            for m in if few { &[1.0, 2.0, 5.0][..] } else { &[1.0][..] } {
+            for m in if few { &[1.0, 2.0, 3.0, 5.0, 7.0][..] } else { &[1.0][..] } {
                 let y = f64::from(k) + f64::log10(*m);
                 if y >= y_min && y <= y_max {
                     chart

@@ -96,7 +96,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         index.for_each(|s| {
             let w = window;
             window += 1;
-            if failed.is_some() || evaluated >= limit || w % args.every as u64 != 0 {
+            if failed.is_some() || evaluated >= limit || !w.is_multiple_of(args.every as u64) {
                 return Ok(());
             }
             let obstacles = match ObstacleIndex::new(

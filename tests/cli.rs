@@ -198,7 +198,7 @@ fn a_closed_loop_episode_runs_on_the_bench_and_repeats_exactly() {
 }
 
 #[test]
-fn the_vae_trains_on_a_bench_recording() {
+fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
     let tmp = tempfile::tempdir().unwrap();
     let rec = tmp.path().join("office");
     let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office.toml");
@@ -212,8 +212,59 @@ fn the_vae_trains_on_a_bench_recording() {
     assert!(out.join("vae-00000002.safetensors").exists() && out.join("loss.csv").exists());
     let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
     assert_eq!(log.lines().count(), 3, "header and two steps:\n{log}");
-    // Diffusion training from recordings says plainly that it is not wired yet.
-    let e =
-        fails(&["train", "diffusion", "--out", out.to_str().unwrap(), "--recordings", rec.to_str().unwrap()]);
-    assert!(e.contains("not wired yet"), "{e}");
+    assert!(out.join("loss.png").exists());
+    // Diffusion training from recordings needs the frozen encoders' folders.
+    let d = tmp.path().join("diffusion");
+    let (d_s, rec_s) = (d.to_str().unwrap(), rec.to_str().unwrap());
+    let e = fails(&["train", "diffusion", "--out", d_s, "--recordings", rec_s]);
+    assert!(e.contains("--vae DIR is needed"), "{e}");
+    let video = tmp.path().join("video");
+    let quick = ["--steps", "1", "--batch", "2", "--checkpoint-every", "0", "--quiet"];
+    let mut v = vec!["train", "video", "--out", video.to_str().unwrap(), "--recordings", rec_s];
+    v.extend(quick);
+    ok(&v);
+    let mut t =
+        vec!["train", "diffusion", "--out", d_s, "--recordings", rec_s, "--vae", out.to_str().unwrap()];
+    t.extend(["--video", video.to_str().unwrap()]);
+    t.extend(quick);
+    assert!(ok(&t).contains("diffusion: 1 steps"));
+    assert!(d.join("dataset-cache.safetensors").exists() && d.join("loss.png").exists());
+    // A model directory from the three folders, inspected and evaluated offline.
+    let model = tmp.path().join("models/office");
+    let m_s = model.to_str().unwrap();
+    ok(&[
+        "model",
+        "pack",
+        "--diffusion",
+        d_s,
+        "--vae",
+        out.to_str().unwrap(),
+        "--video",
+        video.to_str().unwrap(),
+        "--out",
+        m_s,
+    ]);
+    let info = ok(&["model", "info", "--model", m_s, "--json"]);
+    let info: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert_eq!(info["manifest"]["sampler"]["samples"], 64);
+    assert_eq!(info["parts"].as_array().unwrap().len(), 3);
+    let eval = ok(&[
+        "eval",
+        "offline",
+        "--data",
+        rec_s,
+        "--model",
+        m_s,
+        "--samples",
+        "2",
+        "--max-windows",
+        "1",
+        "--json",
+    ]);
+    let eval: serde_json::Value = serde_json::from_str(&eval).unwrap();
+    let rows: Vec<&str> =
+        eval["rows"].as_array().unwrap().iter().map(|r| r["row"].as_str().unwrap()).collect();
+    assert_eq!(rows, ["GT", "Ours", "w/o video features", "Constant velocity"]);
+    assert_eq!(eval["rows"][0]["best_of_1"], 0.0);
+    assert_eq!(eval["rows"][0]["smoothness"], "inf");
 }

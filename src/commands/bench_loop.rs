@@ -43,7 +43,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let scenario = Scenario::from_value(tree, &args.scenario)?;
     let id = EpisodeId { index: 0, scenario: scenario.name.clone(), seed: scenario.seed, repeat: 0 };
-    let (result, timing) = run_episode(&scenario, id, &Factory)?;
+    let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
     let per_prediction_ms =
         if timing.predictions > 0 { 1e3 * timing.predictor_s / timing.predictions as f64 } else { 0.0 };
     let rest_s = timing.wall_s - timing.predictor_s;

@@ -56,7 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed.unwrap_or(scenario.seed),
         repeat: args.repeat,
     };
-    let (result, timing) = run_episode(&scenario, id, &Factory)?;
+    let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
         return Ok(());

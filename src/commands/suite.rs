@@ -153,7 +153,8 @@ fn run_with_progress(
     let total = suite.episodes().iter().filter(|(_, id)| shard.is_none_or(|s| s.contains(id.index))).count();
     let bar = progress(total, quiet, what);
     let wall = Instant::now();
-    let (report, timings) = run_suite(suite, shard, jobs as usize, &Factory, &|id, outcome| {
+    let factory = Factory::default();
+    let (report, timings) = run_suite(suite, shard, jobs as usize, &factory, &|id, outcome| {
         if let Err(e) = outcome {
             bar.println(format!("episode {} failed: {e}", id.label()));
         }

@@ -301,11 +301,12 @@ fn tick_label(v: f64) -> String {
     if v.abs() >= 100.0 || v == v.round() { format!("{v:.0}") } else { format!("{v:.2}") }
 }
 
-/// A line plot (title, x-axis label, one line per series with a legend), 640×420, with ticks at
+/// A line plot (title, x-axis label, one line per series with a legend line each), 640 wide, with ticks at
 /// the x values of the data and five on y. Non-finite points are skipped.
 pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
-    let (w, h) = (640u32, 420u32);
-    let (left, right, top, bottom) = (70i64, 20i64, 40i64, 60i64);
+    let (w, h) = (640u32, 380u32 + 12 * series.len() as u32);
+    let (left, right, top) = (70i64, 20i64, 40i64);
+    let bottom = 44 + 12 * series.len() as i64;
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
     draw_text(&mut img, left as u32, 12, title, 2, PLOT_INK);
     let finite: Vec<(f64, f64)> = series
@@ -364,9 +365,8 @@ pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
         for (x, y) in &pts {
             fill_rect(&mut img, (px(*x) - 3).max(0) as u32, (py(*y) - 3).max(0) as u32, 7, 7, color);
         }
-        let ly = (i64::from(h) - bottom + 36) as u32;
-        let lx = left as u32 + 200 * (i as u32 % 3);
-        let ly = ly + 12 * (i as u32 / 3);
+        let ly = (i64::from(h) - bottom + 36) as u32 + 12 * i as u32;
+        let lx = left as u32;
         fill_rect(&mut img, lx, ly, 10, 8, color);
         let name = if s.name.is_empty() { "total" } else { s.name.as_str() };
         draw_text(&mut img, lx + 14, ly, name, 1, PLOT_INK);
@@ -385,7 +385,7 @@ mod tests {
             Series { name: "b".into(), points: vec![(0.0, 2.0), (1.0, 1.0)] },
         ];
         let img = line_plot("t", "x", &series);
-        assert_eq!((img.width(), img.height()), (640, 420));
+        assert_eq!((img.width(), img.height()), (640, 380 + 24));
         for c in &SERIES_COLORS[..2] {
             assert!(img.pixels().filter(|p| p.0 == *c).count() > 100, "{c:?} drawn");
         }

@@ -64,7 +64,8 @@ impl Factory {
             guidance: s.guidance.map(Some),
             video: s.video,
         };
-        let predictor = LearnedPredictor::new(self.bundle(dir)?, &overrides, seed).map_err(|e| e.to_string())?;
+        let predictor =
+            LearnedPredictor::new(self.bundle(dir)?, &overrides, seed).map_err(|e| e.to_string())?;
         Ok(Box::new(predictor))
     }
 }

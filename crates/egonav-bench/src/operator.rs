@@ -343,8 +343,10 @@ impl SafetyOperator {
     }
 }
 
-/// The heading nearest `yaw` (trying 0, ±45°, ±90°, ±135°, 180° in that order) with at least
-/// 2 m free ahead at chest height; the freest of them when none is.
+/// The heading the operator sets the robot down with: of `yaw` and its turns by ±45°, ±90°,
+/// ±135° and 180°, the one with the most free space ahead at chest height (5 m at most), the
+/// smaller turn on a tie within 0.25 m. A person putting a robot back turns it to open space,
+/// away from what it nearly hit.
 fn open_heading(world: &World, p: [Real; 2], yaw: Real) -> Real {
     let origin = Point3::new(p[0], p[1], 1.0);
     let free = |a: Real| {
@@ -356,10 +358,7 @@ fn open_heading(world: &World, p: [Real; 2], yaw: Real) -> Real {
     for off in offsets {
         let a = yaw + off.to_radians();
         let d = free(a);
-        if d >= 2.0 {
-            return a;
-        }
-        if d > best.1 {
+        if d > best.1 + 0.25 {
             best = (a, d);
         }
     }

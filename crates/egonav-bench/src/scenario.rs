@@ -166,6 +166,9 @@ pub struct RhcOverrides {
     pub cluster_step: Option<usize>,
     /// Future steps checked for collisions.
     pub collision_steps: Option<usize>,
+    /// Radius of the collision query around each future position, m (the paper's 0.16; the
+    /// bench's G1 collision cylinder is 0.25 in radius).
+    pub collision_radius_m: Option<f32>,
     /// Path follower lookahead, s.
     pub lookahead_s: Option<f64>,
     /// Forward speed limit of the follower, m/s.
@@ -188,6 +191,7 @@ impl RhcOverrides {
             clusters => p.clusters,
             cluster_step => p.cluster_step,
             collision_steps => p.collision_steps,
+            collision_radius_m => p.collision.radius,
             lookahead_s => p.follower.lookahead_s,
             max_forward => p.follower.max_forward,
             max_yaw_rate => p.follower.max_yaw_rate,

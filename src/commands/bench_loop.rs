@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-use egonav_bench::{EpisodeId, Scenario, run_episode};
+use egonav_bench::{EpisodeId, run_episode};
 
 use super::predictors::Factory;
-use super::run::key_values;
+use super::run::{key_values, load_scenario};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -30,18 +30,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--seconds {} must be positive",
         args.seconds
     );
-    let mut tree = egonav_bench::scenario::read_toml(&args.scenario)?;
     let mut params = key_values(&args.params)?;
     params.insert(0, ("duration_s".into(), args.seconds.to_string()));
-    for (k, v) in params {
-        egonav_bench::scenario::set_key(
-            &mut tree,
-            &k,
-            egonav_bench::scenario::parse_value(&v),
-            "--param".as_ref(),
-        )?;
-    }
-    let scenario = Scenario::from_value(tree, &args.scenario)?;
+    let scenario = load_scenario(&args.scenario, &params)?;
     let id = EpisodeId { index: 0, scenario: scenario.name.clone(), seed: scenario.seed, repeat: 0 };
     let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
     let per_prediction_ms =

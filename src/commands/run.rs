@@ -39,17 +39,18 @@ pub fn key_values(params: &[String]) -> anyhow::Result<Vec<(String, String)>> {
         .collect()
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut tree = egonav_bench::scenario::read_toml(&args.scenario)?;
-    for (k, v) in key_values(&args.params)? {
-        egonav_bench::scenario::set_key(
-            &mut tree,
-            &k,
-            egonav_bench::scenario::parse_value(&v),
-            "--param".as_ref(),
-        )?;
+/// Loads a scenario file with `KEY=VALUE` overrides applied before it is checked.
+pub fn load_scenario(path: &std::path::Path, params: &[(String, String)]) -> anyhow::Result<Scenario> {
+    let mut tree = egonav_bench::scenario::read_toml(path)?;
+    for (k, v) in params {
+        let value = egonav_bench::scenario::parse_value(v);
+        egonav_bench::scenario::set_key(&mut tree, k, value, "--param".as_ref())?;
     }
-    let scenario = Scenario::from_value(tree, &args.scenario)?;
+    Ok(Scenario::from_value(tree, path)?)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let scenario = load_scenario(&args.scenario, &key_values(&args.params)?)?;
     let id = EpisodeId {
         index: 0,
         scenario: scenario.name.clone(),

@@ -14,8 +14,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context as _;
+use egonav_model::checkpoint::{CheckpointError, Manifest};
 use egonav_model::external::candle_core::{Device, Tensor};
-use egonav_model::train::{DiffusionCache, DiffusionTrainer, TrainConfig, VaeTrainer, VideoTrainer};
+use egonav_model::train::{
+    DiffusionCache, DiffusionTrainer, StepStats, TrainConfig, VaeTrainer, VideoTrainer,
+};
 use egonav_model::vae::VaeConfig;
 use egonav_model::video::ConvBackboneConfig;
 
@@ -203,6 +206,50 @@ impl Log {
     }
 }
 
+/// A trainer as the shared optimiser loop sees it: where it is and how it checkpoints.
+trait Checkpointed {
+    fn at_step(&self) -> u64;
+    fn save_to(&self, dir: &Path) -> Result<Manifest, CheckpointError>;
+}
+
+macro_rules! checkpointed {
+    ($($t:ty),*) => {$(
+        impl Checkpointed for $t {
+            fn at_step(&self) -> u64 {
+                self.state.step
+            }
+            fn save_to(&self, dir: &Path) -> Result<Manifest, CheckpointError> {
+                self.save(dir)
+            }
+        }
+    )*};
+}
+checkpointed!(VaeTrainer, VideoTrainer, DiffusionTrainer);
+
+/// The loop every trainer shares: `step` until `cfg.steps` (from wherever a resume left the
+/// trainer), logging each step, a checkpoint and the loss plot every `checkpoint_every` steps,
+/// and a final checkpoint.
+fn run_steps<T: Checkpointed>(
+    t: &mut T,
+    out: &Path,
+    title: &str,
+    cfg: &TrainConfig,
+    quiet: bool,
+    mut step: impl FnMut(&mut T) -> anyhow::Result<StepStats>,
+) -> anyhow::Result<Manifest> {
+    let mut log = Log::open(out, title, t.at_step(), cfg.steps, cfg.batch_size, quiet)?;
+    while t.at_step() < cfg.steps {
+        let stats = step(t)?;
+        log.step(&stats)?;
+        if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
+            t.save_to(out)?;
+            log.plot()?;
+        }
+    }
+    log.finish()?;
+    Ok(t.save_to(out)?)
+}
+
 /// Every sample window of the recordings, as the trainers take them.
 fn recording_samples(dirs: &[PathBuf]) -> anyhow::Result<Vec<egonav_model::train::Sample>> {
     let mut samples = Vec::new();
@@ -249,17 +296,7 @@ fn train_vae(a: &CommonArgs) -> anyhow::Result<()> {
     }
     let vms =
         if a.recordings.is_empty() { toy_vms(a.toy, a.seed)?.1 } else { recording_images(&a.recordings)?.0 };
-    let mut log = Log::open(&a.out, "vae loss", t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
-    while t.state.step < cfg.steps {
-        let (stats, _) = t.step(&vms)?;
-        log.step(&stats)?;
-        if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
-            t.save(&a.out)?;
-            log.plot()?;
-        }
-    }
-    log.finish()?;
-    let m = t.save(&a.out)?;
+    let m = run_steps(&mut t, &a.out, "vae loss", &cfg, a.quiet, |t| Ok(t.step(&vms)?.0))?;
     println!("vae: {} steps, checkpoint {}", m.step, a.out.display());
     Ok(())
 }
@@ -278,17 +315,7 @@ fn train_video(a: &CommonArgs) -> anyhow::Result<()> {
         let (vms, rgb) = recording_images(&a.recordings)?;
         (rgb, vms)
     };
-    let mut log = Log::open(&a.out, "video backbone loss", t.state.step, cfg.steps, cfg.batch_size, a.quiet)?;
-    while t.state.step < cfg.steps {
-        let stats = t.step(&rgb, &vms)?;
-        log.step(&stats)?;
-        if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
-            t.save(&a.out)?;
-            log.plot()?;
-        }
-    }
-    log.finish()?;
-    let m = t.save(&a.out)?;
+    let m = run_steps(&mut t, &a.out, "video backbone loss", &cfg, a.quiet, |t| Ok(t.step(&rgb, &vms)?))?;
     println!("video backbone: {} steps, checkpoint {}", m.step, a.out.display());
     Ok(())
 }
@@ -440,17 +467,7 @@ fn train_diffusion(a: &DiffusionArgs) -> anyhow::Result<()> {
             }
         }
     };
-    let mut log = Log::open(&c.out, "diffusion loss", t.state.step, cfg.steps, cfg.batch_size, c.quiet)?;
-    while t.state.step < cfg.steps {
-        let stats = t.step(&cache)?;
-        log.step(&stats)?;
-        if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
-            t.save(&c.out)?;
-            log.plot()?;
-        }
-    }
-    log.finish()?;
-    let m = t.save(&c.out)?;
+    let m = run_steps(&mut t, &c.out, "diffusion loss", &cfg, c.quiet, |t| Ok(t.step(&cache)?))?;
     println!("diffusion: {} steps, checkpoint {}", m.step, c.out.display());
     if !from_recordings && !a.trajectory_only {
         let test = egonav_model::toy::tjunction_cases(12, 0.7, c.seed.wrapping_add(1000));

@@ -20,12 +20,8 @@ pub struct SuiteArgs {
     /// Output folder for report.json, report.md, junit.xml and timing.json.
     #[arg(long)]
     out: PathBuf,
-    /// Episodes run at once (each on its own thread; the stack's own work shares the pool).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
-    jobs: u32,
-    /// Repeats of every (scenario, seed), overriding the suite's.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
-    repeat: Option<u32>,
+    #[command(flatten)]
+    run: RunArgs,
     /// Run one shard: `I/N` (0-based), `N` with the index from JOB_COMPLETION_INDEX (Kubernetes
     /// Indexed Jobs) or SLURM_ARRAY_TASK_ID (Slurm arrays), or `auto` for both from the
     /// environment (count: EGONAV_SHARD_COUNT or SLURM_ARRAY_TASK_COUNT).
@@ -37,6 +33,17 @@ pub struct SuiteArgs {
     /// Override a scenario key in every scenario, e.g. `--param stack.samples=32` (repeatable).
     #[arg(long = "param", value_name = "KEY=VALUE")]
     params: Vec<String>,
+}
+
+/// How episodes run, shared by `suite` and `sweep`.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct RunArgs {
+    /// Episodes run at once (each on its own thread; the stack's own work shares the pool).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    jobs: u32,
+    /// Repeats of every (scenario, seed), overriding the suite's.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    repeat: Option<u32>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -72,15 +79,8 @@ pub struct SweepArgs {
     /// Output folder: one report folder per point, sweep.json, sweep.md, a PNG per metric.
     #[arg(long)]
     out: PathBuf,
-    /// Episodes run at once.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
-    jobs: u32,
-    /// Repeats of every (scenario, seed), overriding the suite's.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
-    repeat: Option<u32>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 fn progress(total: usize, quiet: bool, what: &str) -> ProgressBar {
@@ -178,14 +178,14 @@ fn run_with_progress(
 
 pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
     let params = key_values(&args.params)?;
-    let suite = load_suite(&args.suite, &params, args.repeat)?;
+    let suite = load_suite(&args.suite, &params, args.run.repeat)?;
     let shard = args
         .shard
         .as_deref()
         .map(|s| Shard::parse(s, &|name| std::env::var(name).ok()))
         .transpose()
         .map_err(|e| anyhow::anyhow!("--shard: {e}"))?;
-    let (report, timing) = run_with_progress(&suite, shard, args.jobs, args.quiet, &suite.name)?;
+    let (report, timing) = run_with_progress(&suite, shard, args.run.jobs, args.run.quiet, &suite.name)?;
     let checks = checks_against(&report, args.baseline.as_deref())?;
     write_report(&args.out, &report, &checks)?;
     write_atomic(&args.out.join("timing.json"), &format!("{timing:#}\n"))?;
@@ -204,7 +204,7 @@ pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
         timing["sim_s"].as_f64().unwrap_or(0.0) / 60.0,
         timing["wall_s"].as_f64().unwrap_or(0.0),
         timing["realtime_factor"].as_f64().unwrap_or(0.0),
-        args.jobs
+        args.run.jobs
     );
     verdict(&args.out, &report, &checks)
 }
@@ -242,13 +242,15 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)?;
     let points = grid(&axes);
     // Validate every point before running any.
-    let suites =
-        points.iter().map(|p| load_suite(&args.suite, p, args.repeat)).collect::<anyhow::Result<Vec<_>>>()?;
+    let suites = points
+        .iter()
+        .map(|p| load_suite(&args.suite, p, args.run.repeat))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let mut results = Vec::with_capacity(points.len());
     for (i, (point, suite)) in points.iter().zip(&suites).enumerate() {
         let folder = label(point);
         let what = format!("point {}/{} {folder}", i + 1, points.len());
-        let (report, timing) = run_with_progress(suite, None, args.jobs, args.quiet, &what)?;
+        let (report, timing) = run_with_progress(suite, None, args.run.jobs, args.run.quiet, &what)?;
         let dir = args.out.join(&folder);
         write_report(&dir, &report, &[])?;
         write_atomic(&dir.join("timing.json"), &format!("{timing:#}\n"))?;

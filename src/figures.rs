@@ -374,6 +374,74 @@ pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
     img
 }
 
+/// A heatmap of `values[row][col]` (row 0 drawn at the bottom), each cell coloured by the Turbo
+/// map over the finite values (blue = low, red = high) and labelled with its value; the best
+/// cell (highest, or lowest when `lower_is_better`) is outlined; `None` cells stay blank.
+pub fn heatmap_png(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    values: &[Vec<Option<f64>>],
+    lower_is_better: bool,
+) -> RgbImage {
+    let rows = values.len() as u32;
+    let cols = values.iter().map(Vec::len).max().unwrap_or(0) as u32;
+    let (cw, ch) = (52u32, 30u32);
+    let (left, top, bottom, right) = (64u32, 40u32, 44u32, 16u32);
+    let w = (left + cols * cw + right).max(8 * title.len() as u32 + 2 * MARGIN);
+    let h = top + rows * ch + bottom;
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    draw_text(&mut img, MARGIN, 10, title, 1, PLOT_INK);
+    let finite = values.iter().flatten().flatten().copied().filter(|v| v.is_finite());
+    let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let best = values
+        .iter()
+        .enumerate()
+        .flat_map(|(r, row)| row.iter().enumerate().map(move |(c, v)| (r, c, *v)))
+        .filter_map(|(r, c, v)| v.filter(|v| v.is_finite()).map(|v| (r, c, v)))
+        .min_by(|a, b| {
+            let (x, y) = if lower_is_better { (a.2, b.2) } else { (b.2, a.2) };
+            x.total_cmp(&y)
+        });
+    for (r, row) in values.iter().enumerate() {
+        let y = top + (rows - 1 - r as u32) * ch;
+        for (c, v) in row.iter().enumerate() {
+            let x = left + c as u32 * cw;
+            let Some(v) = v.filter(|v| v.is_finite()) else { continue };
+            let f = if hi > lo { ((v - lo) / (hi - lo)) as f32 } else { 0.5 };
+            let [cr, cg, cb] = turbo(0.1 + 0.8 * f);
+            fill_rect(&mut img, x + 1, y + 1, cw - 2, ch - 2, Rgb([cr, cg, cb]));
+            let label = tick_label(v);
+            let lx = x + cw.saturating_sub(8 * label.len() as u32) / 2;
+            let ink = if (0.25..0.75).contains(&f) { Rgb([0, 0, 0]) } else { Rgb([255, 255, 255]) };
+            draw_text(&mut img, lx, y + ch / 2 - 4, &label, 1, ink);
+        }
+        draw_text(&mut img, left - 20, y + ch / 2 - 4, &r.to_string(), 1, PLOT_INK);
+    }
+    for c in 0..cols {
+        let label = c.to_string();
+        draw_text(
+            &mut img,
+            left + c * cw + cw / 2 - 4 * label.len() as u32,
+            top + rows * ch + 6,
+            &label,
+            1,
+            PLOT_INK,
+        );
+    }
+    if let Some((r, c, _)) = best {
+        let (x, y) = (left + c as u32 * cw, top + (rows - 1 - r as u32) * ch);
+        for (a, b) in [((x, y), (x + cw - 1, y)), ((x, y + ch - 1), (x + cw - 1, y + ch - 1))] {
+            fill_rect(&mut img, a.0, a.1, b.0 - a.0 + 1, 2, PLOT_INK);
+        }
+        fill_rect(&mut img, x, y, 2, ch, PLOT_INK);
+        fill_rect(&mut img, x + cw - 2, y, 2, ch, PLOT_INK);
+    }
+    draw_text(&mut img, left + (cols * cw) / 2 - 4 * x_label.len() as u32, h - 18, x_label, 1, PLOT_INK);
+    draw_text(&mut img, 4, top - 12, y_label, 1, PLOT_INK);
+    img
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -45,6 +45,8 @@ fn every_subcommand_has_help() {
         &["robot", "info", "--help"],
         &["scene", "render", "--help"],
         &["bench", "render", "--help"],
+        &["eval", "offline", "--help"],
+        &["eval", "steps", "--help"],
     ] {
         let text = ok(args);
         assert!(text.contains("Usage:"), "{args:?}: {text}");
@@ -348,4 +350,51 @@ fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
     assert_eq!(rows, ["GT", "Ours", "w/o video features", "Constant velocity"]);
     assert_eq!(eval["rows"][0]["best_of_1"], 0.0);
     assert_eq!(eval["rows"][0]["smoothness"], "inf");
+    // The hybrid-step sweep: every combination but 0 + 0, a table and a heatmap per metric.
+    let steps = tmp.path().join("steps");
+    ok(&[
+        "eval",
+        "steps",
+        "--data",
+        rec_s,
+        "--model",
+        m_s,
+        "--out",
+        steps.to_str().unwrap(),
+        "--max-ddim",
+        "2",
+        "--max-ddpm",
+        "1",
+        "--samples",
+        "2",
+        "--every",
+        "1",
+        "--max-windows",
+        "1",
+        "--quiet",
+    ]);
+    let csv = std::fs::read_to_string(steps.join("steps.csv")).unwrap();
+    let combos: Vec<String> =
+        csv.lines().skip(1).map(|l| l.split(',').take(2).collect::<Vec<_>>().join("+")).collect();
+    assert_eq!(combos, ["1+0", "2+0", "0+1", "1+1", "2+1"], "{csv}");
+    for png in ["collision", "smoothness", "best_of_1", "best_of_k"] {
+        let img = image::open(steps.join(format!("{png}.png"))).unwrap();
+        assert!(img.width() > 100 && img.height() > 60, "{png}");
+    }
+    let md = std::fs::read_to_string(steps.join("steps.md")).unwrap();
+    assert_eq!(md.matches("| DDPM \\ DDIM | 0 | 1 | 2 |").count(), 4, "{md}");
+    // Settings the schedule cannot run are refused before any window is sampled.
+    let e = fails(&[
+        "eval",
+        "steps",
+        "--data",
+        rec_s,
+        "--model",
+        m_s,
+        "--out",
+        steps.to_str().unwrap(),
+        "--max-ddpm",
+        "5000",
+    ]);
+    assert!(e.contains("5000 DDPM"), "{e}");
 }

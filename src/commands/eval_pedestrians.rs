@@ -22,6 +22,9 @@ enum EvalCommand {
     /// for ground truth, the model, the model with video zeroed, a trajectory-only model and
     /// constant velocity.
     Offline(super::eval_offline::Args),
+    /// The hybrid-step sweep: every DDIM × DDPM step count (0…10 each, 0 + 0 left out) scored
+    /// with Table I's metrics; a table and a heatmap PNG per metric.
+    Steps(super::eval_steps::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -51,6 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         EvalCommand::Pedestrians(a) => eval(&a),
         EvalCommand::Offline(a) => super::eval_offline::run(&a),
+        EvalCommand::Steps(a) => super::eval_steps::run(&a),
     }
 }
 

@@ -7,6 +7,7 @@ mod bench_render;
 mod bench_sampler;
 mod eval_offline;
 mod eval_pedestrians;
+mod eval_steps;
 mod model;
 mod predictors;
 mod record;

@@ -11,7 +11,6 @@
 #![allow(clippy::print_stdout, reason = "a command's output is its job")]
 
 use std::collections::BTreeMap;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -210,15 +209,6 @@ fn plan(args: &Args) -> anyhow::Result<Vec<PlannedWalk>> {
         .collect())
 }
 
-fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("writing {}", tmp.display()))?;
-    f.write_all(text.as_bytes())
-        .and_then(|()| f.sync_all())
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
-
 fn write_index(out: &Path, config: &RunConfig, walks: &[WalkEntry]) -> anyhow::Result<Index> {
     let mut splits: BTreeMap<String, SplitTotals> =
         ["train", "val", "test"].iter().map(|s| ((*s).to_string(), SplitTotals::default())).collect();
@@ -243,7 +233,7 @@ fn write_index(out: &Path, config: &RunConfig, walks: &[WalkEntry]) -> anyhow::R
     };
     let mut text = serde_json::to_string_pretty(&index)?;
     text.push('\n');
-    write_atomic(&out.join(INDEX_FILE), &text)?;
+    egonav_bench::suite::write_atomic(&out.join(INDEX_FILE), &text)?;
     Ok(index)
 }
 

@@ -557,13 +557,20 @@ impl ModelBundle {
 
     /// Draws `opts.samples` futures (`[samples, 100, 9]` row-major, egocentric metres) for one
     /// set of conditions, noise seeded by `seed`. A missing VM or frame (or `opts.video` off) uses
-    /// that condition's null embedding.
+    /// that condition's null embedding. The same as [`Self::encode`] then [`Self::sample`].
     pub fn predict(
         &self,
         inputs: &ConditionInputs<'_>,
         opts: &SampleOptions,
         seed: u64,
     ) -> candle_core::Result<Vec<f32>> {
+        self.sample(&self.encode(inputs, opts.video)?, opts, seed)
+    }
+
+    /// The conditions of one prediction with the frozen encoders applied (VM latent grid, video
+    /// tokens unless `video` is off): computed once, they can be sampled from many times, as
+    /// the hybrid-step sweep does.
+    pub fn encode(&self, inputs: &ConditionInputs<'_>, video: bool) -> candle_core::Result<Conditions> {
         let dev = Device::Cpu;
         if inputs.past.len() != TRAJ_STEPS * TRAJ_DIM {
             candle_core::bail!(
@@ -580,17 +587,27 @@ impl ModelBundle {
             }
             _ => None,
         };
-        let video_tokens = match (&self.video, inputs.rgb, opts.video) {
+        let video_tokens = match (&self.video, inputs.rgb, video) {
             (Some(bb), Some(rgb), true) => {
                 let rgb = Tensor::from_slice(rgb, (1, RGB_SHAPE[0], RGB_SHAPE[1], RGB_SHAPE[2]), &dev)?;
                 Some(bb.tokens(&rgb)?)
             }
             _ => None,
         };
-        let conditions = Conditions { past, vm_latent, video_tokens };
+        Ok(Conditions { past, vm_latent, video_tokens })
+    }
+
+    /// Draws `opts.samples` futures for encoded conditions (see [`Self::predict`]); `opts.video`
+    /// is not looked at here (it acts in [`Self::encode`]).
+    pub fn sample(
+        &self,
+        conditions: &Conditions,
+        opts: &SampleOptions,
+        seed: u64,
+    ) -> candle_core::Result<Vec<f32>> {
         let sampler = self.model.sampler(opts.hybrid)?;
         let mut state = SamplerState::new(seed);
-        let x = self.model.sample(&conditions, opts.samples, opts.guidance, &sampler, &mut state)?;
+        let x = self.model.sample(conditions, opts.samples, opts.guidance, &sampler, &mut state)?;
         x.flatten_all()?.to_vec1::<f32>()
     }
 }

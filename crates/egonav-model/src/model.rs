@@ -31,7 +31,11 @@ pub struct ModelConfig {
     pub position_scale: f32,
     /// Probability of dropping each condition during training (classifier-free guidance).
     pub cond_drop_prob: f64,
-    /// What the UNet predicts (v by default).
+    /// What the UNet predicts. The presets predict the clean sample x_0: with v (or ε) the
+    /// network has to reproduce the noise's high-frequency part exactly, and an under-trained
+    /// one leaves it in the futures (the first bench model, v after 1,500 steps, removed only
+    /// two thirds of the noise at every level and its futures jittered by ±0.5 m per step; x_0
+    /// after 500 steps gave smooth ones). Files written without the field were trained with v.
     #[serde(default)]
     pub prediction: crate::sampler::Prediction,
 }
@@ -62,7 +66,7 @@ impl ModelConfig {
             schedule: ScheduleConfig::default(),
             position_scale: 2.5,
             cond_drop_prob: 0.1,
-            prediction: crate::sampler::Prediction::V,
+            prediction: crate::sampler::Prediction::Sample,
         }
     }
 
@@ -125,6 +129,9 @@ pub struct ModelFileConfig {
     /// Position scale (m).
     #[serde(default)]
     pub position_scale: Option<f32>,
+    /// What the denoiser predicts (`epsilon`, `sample` or `v`).
+    #[serde(default)]
+    pub prediction: Option<crate::sampler::Prediction>,
 }
 
 impl ModelFileConfig {
@@ -150,6 +157,9 @@ impl ModelFileConfig {
         }
         if let Some(s) = self.position_scale {
             cfg.position_scale = s;
+        }
+        if let Some(p) = self.prediction {
+            cfg.prediction = p;
         }
         Ok(cfg)
     }

@@ -21,7 +21,8 @@ pub enum Prediction {
     /// The clean sample x_0.
     Sample,
     /// v = sqrt(ᾱ)·ε − sqrt(1−ᾱ)·x_0 (Salimans & Ho 2022): bounded x̂_0 at high noise, precise
-    /// at low noise, which few-step DDIM from t = T−1 needs. The default.
+    /// at low noise, which few-step DDIM from t = T−1 needs. The default of configurations that
+    /// do not name one (the presets use [`Self::Sample`]).
     #[default]
     V,
 }

@@ -2,7 +2,7 @@
 //! slot) the trained model's samples cover both modes, follow the condition and beat the
 //! constant-velocity baseline on minADE-20.
 //!
-//! The default run is short (a tiny model, 300 steps, ≈1 min in the dev profile): the loss falls,
+//! The default run is short (a tiny model, 450 steps, ≈1 min in the dev profile): the loss falls,
 //! samples follow the condition, minADE-20 beats constant velocity. `EGONAV_SLOW_TESTS=1` trains
 //! 2000 steps (≈5 min in release) and checks both modes are covered where both branches are
 //! open, in proportions within 0.15 of the data's 70/30, one-sided branches ≥ 85% one way, and
@@ -37,7 +37,7 @@ fn toy_tjunction_two_modes_are_learned() {
     let cases = toy::tjunction_cases(600, p_left_both, 1);
     let cache = toy::cache_of(&cases, &dev).unwrap();
     let train = TrainConfig {
-        steps: if slow { 2000 } else { 300 },
+        steps: if slow { 2000 } else { 450 },
         batch_size: 64,
         lr: 2e-3,
         warmup_steps: 20,
@@ -80,7 +80,7 @@ fn toy_tjunction_two_modes_are_learned() {
             report.cv_ade
         );
     } else {
-        // 300 steps already follow the condition (an untrained model turns either way ≈ half
+        // 450 steps already follow the condition (an untrained model turns either way ≈ half
         // of the time) and beat constant velocity; coverage of both modes needs the long run.
         assert!(ll > 0.7 && rr > 0.7, "condition not followed: left-only {ll}/{lr}, right-only {rl}/{rr}");
         assert!(

@@ -207,6 +207,48 @@ impl LearnedPredictor {
             .bundle
             .predict(&inputs, &self.options, cycle_seed(self.seed, cycle))
             .map_err(|e| PredictorError(format!("{}: sampling failed: {e}", self.name)))?;
+        self.futures(values)
+    }
+
+    /// The conditions of one observation with the frozen encoders applied, to sample from many
+    /// times with [`Self::sample_encoded`] (the hybrid-step sweep).
+    pub fn encode(
+        &self,
+        past: &Trajectory,
+        vm: &egonav_vm::VisualMemory,
+        rgb: Option<&[f32]>,
+    ) -> Result<egonav_model::Conditions, PredictorError> {
+        if past.steps() != STEPS {
+            return Err(PredictorError(format!(
+                "the past trajectory has {} steps, the model takes {STEPS}",
+                past.steps()
+            )));
+        }
+        let rgb = rgb.filter(|_| self.options.video);
+        let inputs = ConditionInputs { past: past.as_tensor(), vm: Some(vm.as_tensor()), rgb };
+        self.bundle
+            .encode(&inputs, self.options.video)
+            .map_err(|e| PredictorError(format!("{}: encoding failed: {e}", self.name)))
+    }
+
+    /// Draws the futures of encoded conditions with the noise of cycle `cycle` and the sampler
+    /// steps `hybrid` (instead of the predictor's own).
+    pub fn sample_encoded(
+        &self,
+        conditions: &egonav_model::Conditions,
+        hybrid: egonav_model::HybridConfig,
+        cycle: u64,
+    ) -> Result<Vec<Trajectory>, PredictorError> {
+        let options = SampleOptions { hybrid, ..self.options };
+        let values = self
+            .bundle
+            .sample(conditions, &options, cycle_seed(self.seed, cycle))
+            .map_err(|e| PredictorError(format!("{}: sampling failed: {e}", self.name)))?;
+        self.futures(values)
+    }
+
+    /// Sampler output → trajectories; a non-finite value is an error naming the future and step.
+    fn futures(&self, values: Vec<f32>) -> Result<Vec<Trajectory>, PredictorError> {
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(PredictorError(format!(
                 "{}: future {} step {} is not finite ({})",

@@ -97,6 +97,21 @@ struct DiffusionArgs {
     /// Add the left-right mirror of every window (doubles the data).
     #[arg(long)]
     mirror: bool,
+    /// Also cut windows from each walk's first 5 s, their past padded with the starting pose
+    /// (standing starts: the robot's first seconds and every hand-back after a takeover).
+    #[arg(long)]
+    start_windows: bool,
+}
+
+impl DiffusionArgs {
+    /// How windows are cut from the recordings.
+    fn sample_config(&self) -> egonav_data::SampleConfig {
+        let mut cfg = egonav_data::SampleConfig::default();
+        if self.start_windows {
+            cfg.min_history_steps = 0;
+        }
+        cfg
+    }
 }
 
 /// Runs `egonav train …`.
@@ -365,7 +380,8 @@ fn recordings_cache_key(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<ser
     Ok(serde_json::json!({
         "source": "recordings",
         "recordings": recs,
-        "window_stride": egonav_data::SampleConfig::default().window_stride,
+        "window_stride": a.sample_config().window_stride,
+        "min_history_steps": a.sample_config().min_history_steps,
         "mirror": a.mirror,
         "vae": part(enc.vae.as_ref().map(|v| &v.1)),
         "video": part(enc.video.as_ref().map(|v| &v.1)),
@@ -376,7 +392,7 @@ fn recordings_cache_key(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<ser
 /// encoders, streaming: only one encoder batch of VMs and frames is held at a time.
 fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<DiffusionCache> {
     use egonav_model::video::VideoBackbone;
-    let data_cfg = egonav_data::SampleConfig::default();
+    let data_cfg = a.sample_config();
     let backbone = enc.video.as_ref().map(|v| &v.0 as &dyn VideoBackbone);
     let mut builder = egonav_model::train::DiffusionCacheBuilder::new(
         enc.vae.as_ref().map(|v| &v.0),

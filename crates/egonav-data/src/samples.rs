@@ -15,6 +15,11 @@ pub struct SampleConfig {
     pub dt: f64,
     /// Steps between consecutive windows' presents (`5`: a new window every 0.25 s, overlapping).
     pub window_stride: usize,
+    /// Steps of recorded history a window needs before its present (`past_steps − 1` = 99: the
+    /// whole past is recorded). Fewer lets windows start earlier, their past padded with the
+    /// first pose: the walker stood there before it set off, so these are standing starts, as
+    /// the robot's own first seconds and every hand-back after a takeover are.
+    pub min_history_steps: usize,
     /// Keyframes in the VM's buffer (`32`).
     pub buffer_capacity: usize,
     /// Keyframe policy (every frame).
@@ -36,6 +41,7 @@ impl Default for SampleConfig {
             future_steps: 100,
             dt: 0.05,
             window_stride: 5,
+            min_history_steps: 99,
             buffer_capacity: FrameBuffer::PAPER_CAPACITY,
             keyframes: KeyframePolicy::EveryFrame,
             cleaning: DepthCleaning::default(),
@@ -121,7 +127,8 @@ impl<'a> SampleIndex<'a> {
         let mut presents = Vec::new();
         if let (Some((first, last)), Some(first_frame)) = (recording.poses().span(), recording.frame_stamp(0))
         {
-            let earliest = (first + (config.past_steps - 1) as f64 * config.dt).max(first_frame);
+            let history = config.min_history_steps.min(config.past_steps - 1);
+            let earliest = (first + history as f64 * config.dt).max(first_frame);
             let latest = last - config.future_steps as f64 * config.dt;
             // Presents on the grid of the first pose, so windows sample the table at its own stamps.
             let mut k = ((earliest - first) / config.dt - 1e-9).ceil().max(0.0) as u64;

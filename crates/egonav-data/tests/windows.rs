@@ -105,3 +105,33 @@ fn a_recording_too_short_for_a_window_has_no_samples() {
     assert!(index.is_empty());
     assert!(SampleIndex::new(&rec, SampleConfig { window_stride: 0, ..Default::default() }).is_err());
 }
+
+#[test]
+fn start_windows_pad_the_past_with_the_first_pose() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = record(tmp.path(), 12.0);
+    let config = SampleConfig { min_history_steps: 0, ..Default::default() };
+    let index = SampleIndex::new(&rec, config).unwrap();
+    // Presents from 0 s (the first pose) to 7.0 s, every 0.25 s.
+    assert_eq!(index.len(), 29);
+    assert!(index.present(0).unwrap().abs() < 1e-9);
+    assert!((index.present(20).unwrap() - 5.0).abs() < 1e-9);
+    // At the first pose the whole past is that pose: standing at the egocentric origin.
+    let s = index.sample(0).unwrap();
+    for step in [0usize, 50, 99] {
+        let p = s.past.position(step).unwrap();
+        assert!(p.coords.norm() < 1e-5, "step {step}: {p:?}");
+    }
+    // At 2 s the first 60 steps are padding (the pose at 0 s) and the rest is the walk.
+    let s = index.sample(8).unwrap();
+    assert!((s.t - 2.0).abs() < 1e-9);
+    let ego = EgocentricFrame::of_rig(&demo_walk(2.0));
+    let start = ego.to_ego(&(demo_walk(0.0) * egonav_core::math::Point3::origin()));
+    for step in [0usize, 30, 59] {
+        assert!((s.past.position(step).unwrap() - start).norm() < 1e-4, "step {step}");
+    }
+    let walked = ego.to_ego(&(demo_walk(1.0) * egonav_core::math::Point3::origin()));
+    assert!((s.past.position(79).unwrap() - walked).norm() < 1e-4);
+    // The future still has to be recorded: the last present is 7.0 s, as by default.
+    assert!((index.present(28).unwrap() - 7.0).abs() < 1e-9);
+}

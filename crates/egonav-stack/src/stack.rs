@@ -135,6 +135,10 @@ pub struct Stack {
     pending: Option<Pending>,
     vm: VisualMemory,
     overridden: bool,
+    /// While overridden: the newest pose's time when the takeover began. At hand-back the poses
+    /// up to it are dropped, so the past starts at the takeover (the bench teleports the robot
+    /// to a safe pose; a real operator carries or steers it).
+    overridden_after: Option<f64>,
 }
 
 impl std::fmt::Debug for Stack {
@@ -193,6 +197,7 @@ impl Stack {
             pending: None,
             vm: VisualMemory::new(),
             overridden: false,
+            overridden_after: None,
         })
     }
 
@@ -233,6 +238,16 @@ impl Stack {
                     if active != self.overridden {
                         self.overridden = active;
                         self.reset_plan();
+                        if active {
+                            self.overridden_after = self.poses.back().map(|p| p.t);
+                        } else if let Some(since) = self.overridden_after.take() {
+                            // The past restarts at the takeover: what the robot walked before
+                            // it was moved or put back by the operator is not where it is now.
+                            let keep = self.poses.iter().filter(|p| p.t > since).count().max(1);
+                            while self.poses.len() > keep {
+                                self.poses.pop_front();
+                            }
+                        }
                     }
                 }
                 SensorEvent::Frame(f) => {

@@ -204,14 +204,33 @@ fn a_failing_predictor_stops_the_robot_once_and_the_loop_recovers() {
     assert!(log.iter().any(|(t, tick)| *t > failures[0] + 1.0 && tick.stop.is_none()));
 }
 
+/// The constant-velocity baseline that keeps the span of every past it is given (first to last
+/// position, m) with the observation time.
+struct PastSpans(ConstantVelocity, Rc<RefCell<Vec<(f64, f32)>>>);
+
+impl Predictor for PastSpans {
+    fn predict(
+        &mut self,
+        input: &PredictionInput<'_>,
+    ) -> Result<Vec<egonav_core::Trajectory>, PredictorError> {
+        let (a, b) = (input.past.position(0).unwrap(), input.past.position(99).unwrap());
+        self.1.borrow_mut().push((input.observed_at, (b - a).norm()));
+        self.0.predict(input)
+    }
+    fn name(&self) -> &str {
+        "past-spans"
+    }
+}
+
 #[test]
 fn an_operator_override_stops_the_robot_and_the_loop_resumes_after_hand_back() {
     let w = world(None);
     let mount = w.borrow().mount;
+    let spans = Rc::new(RefCell::new(Vec::new()));
     let mut stack = Stack::new(
         StackConfig::default(),
         mount,
-        Box::new(ConstantVelocity::new(5)),
+        Box::new(PastSpans(ConstantVelocity::new(5), spans.clone())),
         Box::new(LatencyModel::Fixed { seconds: 0.4 }),
     )
     .unwrap();
@@ -240,4 +259,11 @@ fn an_operator_override_stops_the_robot_and_the_loop_resumes_after_hand_back() {
     // Handed back: a fresh prediction starts at once and, 0.4 s later, the robot walks again.
     assert!(log[60].1.started_prediction);
     assert!(log[70..].iter().any(|(_, tick)| tick.command.vx > 0.1), "walks again");
+    // The past restarts at the takeover: the first prediction after hand-back sees only the
+    // robot held in place (a standing start), not the walk before it.
+    let spans = spans.borrow();
+    let before = spans.iter().filter(|(t, _)| *t < 2.0).map(|s| s.1).fold(0.0, f32::max);
+    let (t, after) = *spans.iter().find(|(t, _)| *t >= 3.0).unwrap();
+    assert!(before > 1.0, "walked {before} m before the takeover");
+    assert!(after < 0.3, "the past at {t} s still spans {after} m");
 }

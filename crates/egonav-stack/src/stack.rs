@@ -1,9 +1,25 @@
 //! The loop's state machine and the driver that runs it against a robot and a clock.
+//!
+//! Safety invariants of [`Stack::tick`] (each tested in `tests/closed_loop.rs`): the command is a
+//! stop, with its [`StopCause`], on every tick where
+//! - no usable frame (one with at least `min_depth_fraction` valid depth) arrived for more than
+//!   `stale_after_s` ([`StopCause::StaleSensors`]), or no pose for that long
+//!   ([`StopCause::StalePose`]);
+//! - the newest pose jumped further from the one before than the robot can move
+//!   ([`StopCause::PoseJump`], a relocalisation: history, keyframes and plan are dropped, since
+//!   they live in the old odometry frame);
+//! - the plan in use was predicted from an observation older than `plan_stale_after_s`
+//!   ([`StopCause::StalePlan`]; the prediction in flight is kept);
+//! - a batch arrives that the controller refuses (empty, non-finite, nothing collision-free) or
+//!   the predictor failed.
+//!
+//! Each condition is checked on the tick it arises, so at the control rate a stop follows within
+//! one period; the stack resumes by itself once good data returns (a fresh prediction, then a plan).
 
 use std::collections::VecDeque;
 use std::time::Instant;
 
-use egonav_core::math::Isometry3;
+use egonav_core::math::{Isometry3, wrap_angle, yaw_of};
 use egonav_core::{
     CameraMount, EgocentricFrame, PoseTrack, RgbdFrame, StampedPose, Trajectory, VelocityCommand,
 };
@@ -27,8 +43,20 @@ pub struct StackConfig {
     pub buffer_capacity: usize,
     /// Keyframe policy (every frame).
     pub keyframes: KeyframePolicy,
-    /// Sensors are stale when no frame arrived for this long, s (`0.5`).
+    /// Sensors are stale when no usable frame (or no pose) arrived for this long, s (`0.5`).
     pub stale_after_s: f64,
+    /// The plan in use is stale when its observation is older than this, s (`1.5`: the paper's
+    /// 0.5 s latency replaces plans at about 1.05 s of age; raise it for slower predictors).
+    pub plan_stale_after_s: f64,
+    /// A frame with valid depth in fewer than this fraction of its pixels is unusable: dropped,
+    /// as if it never came (`0.05`).
+    pub min_depth_fraction: f32,
+    /// Odometry faster than this between two poses is a jump (a relocalisation), m/s (`2.5`;
+    /// the G1 walks at most 1 m/s). A margin of [`POSE_JUMP_MARGIN_M`] absorbs noise.
+    pub max_pose_speed: f64,
+    /// Likewise for the heading, rad/s (`3.0`; the G1 turns at most 1.2 rad/s), with a margin of
+    /// [`POSE_JUMP_MARGIN_RAD`].
+    pub max_pose_yaw_rate: f64,
     /// Control rate of [`run`], Hz (`20`).
     pub control_hz: f64,
     /// Past trajectory length given to the predictor, steps at 20 Hz (`100`).
@@ -44,10 +72,29 @@ impl Default for StackConfig {
             buffer_capacity: FrameBuffer::PAPER_CAPACITY,
             keyframes: KeyframePolicy::EveryFrame,
             stale_after_s: 0.5,
+            plan_stale_after_s: 1.5,
+            min_depth_fraction: 0.05,
+            max_pose_speed: 2.5,
+            max_pose_yaw_rate: 3.0,
             control_hz: 20.0,
             past_steps: 100,
         }
     }
+}
+
+/// Translation between two poses beyond `max_pose_speed × Δt` that still passes as noise, m.
+pub const POSE_JUMP_MARGIN_M: f64 = 0.05;
+/// Heading change beyond `max_pose_yaw_rate × Δt` that still passes as noise, rad.
+pub const POSE_JUMP_MARGIN_RAD: f64 = 0.05;
+
+/// The fraction of a frame's pixels with a depth return (`> 0`), in `[0, 1]`.
+pub fn depth_coverage(frame: &RgbdFrame) -> f32 {
+    let depth = frame.depth();
+    if depth.is_empty() {
+        return 0.0;
+    }
+    let valid = depth.iter().filter(|d| **d > 0.0).count();
+    (valid as f64 / depth.len() as f64) as f32
 }
 
 /// A configuration error.
@@ -81,6 +128,29 @@ pub enum StopCause {
         /// Stamp of the last frame, if any.
         last_frame: Option<f64>,
     },
+    /// No pose for longer than `stale_after_s`.
+    #[error("odometry stale: last pose at {last_pose} s")]
+    StalePose {
+        /// Stamp of the last pose.
+        last_pose: f64,
+    },
+    /// The odometry jumped (a relocalisation, or a bad pose): the history, the keyframes and the
+    /// plan were dropped.
+    #[error("odometry jumped by {translation_m:.3} m and {yaw_rad:.3} rad in {dt_s:.3} s")]
+    PoseJump {
+        /// Planar translation between the two poses, m.
+        translation_m: f64,
+        /// Heading change, rad.
+        yaw_rad: f64,
+        /// Time between them, s.
+        dt_s: f64,
+    },
+    /// The plan in use came from an observation older than `plan_stale_after_s`.
+    #[error("plan stale: observed at {observed_at} s")]
+    StalePlan {
+        /// When the plan's observation was made.
+        observed_at: f64,
+    },
     /// No pose yet.
     #[error("no pose yet")]
     NoPose,
@@ -109,6 +179,9 @@ pub struct Tick {
     pub selection: Option<Selection>,
     /// Whether a new prediction started this tick.
     pub started_prediction: bool,
+    /// The observation time of the batch delivered to the controller this tick, whatever the
+    /// controller made of it (for the bench's measurements).
+    pub delivered_batch: Option<f64>,
 }
 
 struct Pending {
@@ -133,6 +206,8 @@ pub struct Stack {
     predictor: Box<dyn Predictor>,
     timing: Box<dyn PlanTiming>,
     pending: Option<Pending>,
+    /// Observation time of the batch behind the controller's plan.
+    plan_observed_at: Option<f64>,
     vm: VisualMemory,
     overridden: bool,
     /// While overridden: the newest pose's time when the takeover began. At hand-back the poses
@@ -176,6 +251,20 @@ impl Stack {
                 value: config.control_hz.to_string(),
             });
         }
+        for (field, value, ok) in [
+            ("stack.plan_stale_after_s", config.plan_stale_after_s, config.plan_stale_after_s > 0.0),
+            ("stack.max_pose_speed", config.max_pose_speed, config.max_pose_speed > 0.0),
+            ("stack.max_pose_yaw_rate", config.max_pose_yaw_rate, config.max_pose_yaw_rate > 0.0),
+            (
+                "stack.min_depth_fraction",
+                f64::from(config.min_depth_fraction),
+                (0.0..=1.0).contains(&config.min_depth_fraction),
+            ),
+        ] {
+            if !(value.is_finite() && ok) {
+                return Err(StackError::Config { field, value: value.to_string() });
+            }
+        }
         if config.past_steps < 11 {
             return Err(StackError::Config {
                 field: "stack.past_steps",
@@ -195,6 +284,7 @@ impl Stack {
             predictor,
             timing,
             pending: None,
+            plan_observed_at: None,
             vm: VisualMemory::new(),
             overridden: false,
             overridden_after: None,
@@ -226,13 +316,52 @@ impl Stack {
         PoseTrack::new(self.poses.iter().copied().collect()).ok()
     }
 
-    fn ingest(&mut self, now: f64, events: Vec<SensorEvent>) {
+    /// The jump from `last` to `next`, if the odometry moved further than the robot can.
+    fn jump(&self, last: &StampedPose, next: &StampedPose) -> Option<StopCause> {
+        let dt = next.t - last.t;
+        let (a, b) = (&last.world_from_rig, &next.world_from_rig);
+        let translation_m = f64::from((b.translation.vector - a.translation.vector).xy().norm());
+        let yaw_rad = f64::from(wrap_angle(yaw_of(&b.rotation) - yaw_of(&a.rotation))).abs();
+        let too_far = translation_m > self.config.max_pose_speed * dt + POSE_JUMP_MARGIN_M;
+        let too_fast = yaw_rad > self.config.max_pose_yaw_rate * dt + POSE_JUMP_MARGIN_RAD;
+        (too_far || too_fast).then_some(StopCause::PoseJump { translation_m, yaw_rad, dt_s: dt })
+    }
+
+    /// After an odometry jump: everything placed in the old odometry frame goes.
+    fn relocalise(&mut self) {
+        self.poses.clear();
+        self.waiting_frames.clear();
+        self.buffer.clear();
+        self.reset_plan();
+    }
+
+    /// Takes the events in; returns the jump the odometry made, if it made one.
+    fn ingest(&mut self, now: f64, events: Vec<SensorEvent>) -> Option<StopCause> {
+        let mut jumped = None;
         for event in events {
             match event {
                 SensorEvent::Pose(p) => {
-                    if self.poses.back().is_none_or(|last| p.t > last.t) {
-                        self.poses.push_back(p);
+                    let iso = &p.world_from_rig;
+                    let finite = p.t.is_finite()
+                        && iso
+                            .translation
+                            .vector
+                            .iter()
+                            .chain(iso.rotation.coords.iter())
+                            .all(|v| v.is_finite());
+                    // A non-finite pose is dropped; the stale check notices if nothing good follows.
+                    if !finite || self.poses.back().is_some_and(|last| p.t <= last.t) {
+                        continue;
                     }
+                    // The operator may move the robot (a reset after a takeover): that is motion
+                    // the odometry really saw, not a jump.
+                    let jump =
+                        if self.overridden { None } else { self.poses.back().and_then(|l| self.jump(l, &p)) };
+                    if let Some(cause) = jump {
+                        self.relocalise();
+                        jumped = Some(cause);
+                    }
+                    self.poses.push_back(p);
                 }
                 SensorEvent::OperatorOverride { active } => {
                     if active != self.overridden {
@@ -251,6 +380,9 @@ impl Stack {
                     }
                 }
                 SensorEvent::Frame(f) => {
+                    if depth_coverage(&f) < self.config.min_depth_fraction {
+                        continue;
+                    }
                     if self.last_frame_at.is_none_or(|t| f.stamp() > t) {
                         self.last_frame_at = Some(f.stamp());
                         self.waiting_frames.push_back(f);
@@ -262,14 +394,16 @@ impl Stack {
             self.poses.pop_front();
         }
         // A frame enters the buffer once a pose at or after its stamp exists (interpolated), or
-        // with the newest pose once it is 0.1 s old.
-        let Some(track) = self.track() else { return };
+        // with the newest pose once it is 0.1 s old and that pose is at most 0.1 s older than it
+        // (a frame seen while the odometry stalls would be misplaced: it only updates the latest
+        // frame).
+        let Some(track) = self.track() else { return jumped };
         let newest = track.span().map_or(f64::NEG_INFINITY, |s| s.1);
         while let Some(frame) = self.waiting_frames.front() {
             let pose = if frame.stamp() <= newest {
                 track.at(frame.stamp()).or_else(|| track.poses().first().map(|p| p.world_from_rig))
             } else if frame.stamp() < now - 0.1 {
-                track.poses().last().map(|p| p.world_from_rig)
+                track.poses().last().filter(|p| frame.stamp() - p.t <= 0.1 + 1e-9).map(|p| p.world_from_rig)
             } else {
                 break;
             };
@@ -281,6 +415,7 @@ impl Stack {
             }
             self.latest_frame = Some(frame);
         }
+        jumped
     }
 
     /// The past trajectory at `now` in the egocentric frame of `world_from_rig`.
@@ -325,9 +460,14 @@ impl Stack {
     /// One control step at `now` with what the robot sensed since the last one.
     pub fn tick(&mut self, now: f64, events: Vec<SensorEvent>) -> Tick {
         self.started_at.get_or_insert(now);
-        self.ingest(now, events);
-        let mut tick =
-            Tick { command: VelocityCommand::STOP, stop: None, selection: None, started_prediction: false };
+        let jumped = self.ingest(now, events);
+        let mut tick = Tick {
+            command: VelocityCommand::STOP,
+            stop: None,
+            selection: None,
+            started_prediction: false,
+            delivered_batch: None,
+        };
         let stop = |mut tick: Tick, cause: StopCause| {
             tick.stop = Some(cause);
             tick.command = VelocityCommand::STOP;
@@ -336,9 +476,13 @@ impl Stack {
         if self.overridden {
             return stop(tick, StopCause::OperatorOverride);
         }
-        let Some(world_from_rig) = self.poses.back().map(|p| p.world_from_rig) else {
+        if let Some(cause) = jumped {
+            return stop(tick, cause);
+        }
+        let Some(newest_pose) = self.poses.back().copied() else {
             return stop(tick, StopCause::NoPose);
         };
+        let world_from_rig = newest_pose.world_from_rig;
         let since = self.last_frame_at.or(self.started_at).unwrap_or(now);
         if now - since > self.config.stale_after_s {
             self.reset_plan();
@@ -347,6 +491,10 @@ impl Stack {
         if self.last_frame_at.is_none() {
             return stop(tick, StopCause::StaleSensors { last_frame: None });
         }
+        if now - newest_pose.t > self.config.stale_after_s {
+            self.reset_plan();
+            return stop(tick, StopCause::StalePose { last_pose: newest_pose.t });
+        }
         if self.pending.is_none() {
             match self.start_prediction(now, &world_from_rig) {
                 Ok(()) => tick.started_prediction = true,
@@ -354,6 +502,8 @@ impl Stack {
             }
         }
         if let Some(pending) = self.pending.take_if(|p| p.arrival <= now) {
+            tick.delivered_batch = Some(pending.observed_at);
+            self.plan_observed_at = Some(pending.observed_at);
             match pending.candidates {
                 Ok(candidates) => {
                     let batch = PredictionBatch {
@@ -371,6 +521,14 @@ impl Stack {
                     return stop(tick, StopCause::Predictor(e));
                 }
             }
+        }
+        if let Some(observed_at) = self.plan_observed_at
+            && self.rhc.plan().is_some()
+            && now - observed_at > self.config.plan_stale_after_s
+        {
+            // The prediction in flight stays: it is what the robot waits for.
+            self.rhc.reset();
+            return stop(tick, StopCause::StalePlan { observed_at });
         }
         match self.rhc.command(now, &world_from_rig) {
             Ok(command) => tick.command = command,

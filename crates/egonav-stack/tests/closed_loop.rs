@@ -10,8 +10,8 @@ use std::rc::Rc;
 use egonav_core::math::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use egonav_core::{CameraMount, PinholeIntrinsics, StampedPose, VelocityCommand};
 use egonav_stack::{
-    Clock, ConstantVelocity, LatencyModel, PredictionInput, Predictor, PredictorError, Robot, RobotError,
-    SensorEvent, Stack, StackConfig, StopCause, Tick, run,
+    Clock, ConstantVelocity, LatencyModel, PlanTiming, PredictionInput, Predictor, PredictorError, Robot,
+    RobotError, SensorEvent, Stack, StackConfig, StackError, StopCause, Tick, run,
 };
 use egonav_vm::synthetic::{BoxRoom, SolidBox};
 
@@ -26,9 +26,26 @@ struct World {
     yaw: f32,
     command: VelocityCommand,
     outbox: Vec<SensorEvent>,
-    /// No frames are delivered inside this window (a sensor stall).
-    stall: Option<(f64, f64)>,
+    /// Sensor faults.
+    faults: Faults,
     closest_wall: f32,
+}
+
+/// Sensor faults of the stand-in robot, each a window `[from, to)` of stamps.
+#[derive(Clone, Copy, Debug, Default)]
+struct Faults {
+    /// No frames (a camera stall).
+    stall: Option<(f64, f64)>,
+    /// No poses (an odometry stall).
+    pose_stall: Option<(f64, f64)>,
+    /// Frames without any depth.
+    blank: Option<(f64, f64)>,
+    /// From this time on, odometry is shifted by `(dx, dyaw)` (a relocalisation).
+    jump: Option<(f64, f32, f32)>,
+}
+
+fn inside(window: Option<(f64, f64)>, t: f64) -> bool {
+    window.is_some_and(|(a, b)| t >= a - 1e-9 && t < b - 1e-9)
 }
 
 impl World {
@@ -41,9 +58,27 @@ impl World {
 
     fn sense(&mut self) {
         let pose = self.pose();
-        self.outbox.push(SensorEvent::Pose(StampedPose { t: self.t, world_from_rig: pose }));
-        if !self.stall.is_some_and(|(a, b)| self.t >= a && self.t < b) {
+        let f = self.faults;
+        let reported = match f.jump {
+            Some((at, dx, dyaw)) if self.t >= at - 1e-9 => {
+                Isometry3::from_parts(
+                    Translation3::new(dx, 0.0, 0.0),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), dyaw),
+                ) * pose
+            }
+            _ => pose,
+        };
+        if !inside(f.pose_stall, self.t) {
+            self.outbox.push(SensorEvent::Pose(StampedPose { t: self.t, world_from_rig: reported }));
+        }
+        if !inside(f.stall, self.t) {
             let frame = self.room.render(self.t, &self.camera, &self.mount, &pose).unwrap();
+            let frame = if inside(f.blank, self.t) {
+                let n = frame.depth().len();
+                frame.with_depth(vec![0.0; n]).unwrap()
+            } else {
+                frame
+            };
             self.outbox.push(SensorEvent::Frame(frame));
         }
     }
@@ -99,7 +134,7 @@ impl Clock for ClockHandle {
     }
 }
 
-fn world(stall: Option<(f64, f64)>) -> Rc<RefCell<World>> {
+fn world(faults: Faults) -> Rc<RefCell<World>> {
     let room = BoxRoom::new(10.0, 8.0, 3.0).with_box(SolidBox {
         min: egonav_core::math::Point3::new(5.5, 3.0, 0.0),
         max: egonav_core::math::Point3::new(6.5, 5.0, 1.2),
@@ -117,7 +152,7 @@ fn world(stall: Option<(f64, f64)>) -> Rc<RefCell<World>> {
         yaw: 0.0,
         command: VelocityCommand::STOP,
         outbox: Vec::new(),
-        stall,
+        faults,
         closest_wall: f32::INFINITY,
     };
     w.sense();
@@ -126,14 +161,21 @@ fn world(stall: Option<(f64, f64)>) -> Rc<RefCell<World>> {
 
 fn drive(
     predictor: Box<dyn Predictor>,
-    stall: Option<(f64, f64)>,
+    faults: Faults,
     seconds: f64,
 ) -> (Vec<(f64, Tick)>, Rc<RefCell<World>>) {
-    let w = world(stall);
+    drive_with(predictor, faults, Box::new(LatencyModel::Fixed { seconds: 0.4 }), seconds)
+}
+
+fn drive_with(
+    predictor: Box<dyn Predictor>,
+    faults: Faults,
+    timing: Box<dyn PlanTiming>,
+    seconds: f64,
+) -> (Vec<(f64, Tick)>, Rc<RefCell<World>>) {
+    let w = world(faults);
     let mount = w.borrow().mount;
-    let mut stack =
-        Stack::new(StackConfig::default(), mount, predictor, Box::new(LatencyModel::Fixed { seconds: 0.4 }))
-            .unwrap();
+    let mut stack = Stack::new(StackConfig::default(), mount, predictor, timing).unwrap();
     let mut log = Vec::new();
     run(&mut stack, &mut RobotHandle(w.clone()), &mut ClockHandle(w.clone()), seconds, &mut |t, tick| {
         log.push((t, tick.clone()))
@@ -144,18 +186,33 @@ fn drive(
 
 #[test]
 fn walks_the_room_without_touching_walls_or_the_obstacle() {
-    let (log, w) = drive(Box::new(ConstantVelocity::new(7)), None, 15.0);
+    let (log, w) = drive(Box::new(ConstantVelocity::new(7)), Faults::default(), 15.0);
     let w = w.borrow();
     let travelled = log.iter().map(|(_, t)| t.command.vx.abs() * 0.05).sum::<f32>();
     assert!(travelled > 3.0, "it walks: {travelled} m");
     assert!(w.closest_wall > 0.2, "closest approach to any surface: {} m", w.closest_wall);
     let selections = log.iter().filter(|(_, t)| t.selection.is_some()).count();
     assert!(selections >= 20, "about 2 batches per second arrive: {selections}");
+    // Walking and turning is no odometry jump, and no plan goes stale at 0.4 s latency.
+    let causes: Vec<&StopCause> = log.iter().filter_map(|(_, t)| t.stop.as_ref()).collect();
+    assert!(
+        causes.iter().all(|c| !matches!(
+            c,
+            StopCause::PoseJump { .. } | StopCause::StalePlan { .. } | StopCause::StalePose { .. }
+        )),
+        "{causes:?}"
+    );
+    // Every selection came with the batch it was made from.
+    assert!(log.iter().all(|(_, t)| t.selection.is_none() || t.delivered_batch.is_some()));
 }
 
 #[test]
 fn a_sensor_stall_stops_the_robot_within_the_limit_and_it_resumes() {
-    let (log, _) = drive(Box::new(ConstantVelocity::new(7)), Some((3.0, 5.0)), 8.0);
+    let (log, _) = drive(
+        Box::new(ConstantVelocity::new(7)),
+        Faults { stall: Some((3.0, 5.0)), ..Faults::default() },
+        8.0,
+    );
     let moving_before = log.iter().any(|(t, tick)| *t < 3.0 && tick.command.vx > 0.1);
     assert!(moving_before);
     // The last frame is at 2.95 s; from 3.5 s on the stack must stop, until frames return at 5 s.
@@ -170,8 +227,8 @@ fn a_sensor_stall_stops_the_robot_within_the_limit_and_it_resumes() {
 
 #[test]
 fn the_same_run_twice_gives_the_same_commands() {
-    let (a, _) = drive(Box::new(ConstantVelocity::new(11)), None, 4.0);
-    let (b, _) = drive(Box::new(ConstantVelocity::new(11)), None, 4.0);
+    let (a, _) = drive(Box::new(ConstantVelocity::new(11)), Faults::default(), 4.0);
+    let (b, _) = drive(Box::new(ConstantVelocity::new(11)), Faults::default(), 4.0);
     let commands = |log: &[(f64, Tick)]| log.iter().map(|(t, tick)| (*t, tick.command)).collect::<Vec<_>>();
     assert_eq!(commands(&a), commands(&b));
 }
@@ -194,7 +251,7 @@ impl Predictor for Flaky {
 
 #[test]
 fn a_failing_predictor_stops_the_robot_once_and_the_loop_recovers() {
-    let (log, _) = drive(Box::new(Flaky(ConstantVelocity::new(3), 0)), None, 4.0);
+    let (log, _) = drive(Box::new(Flaky(ConstantVelocity::new(3), 0)), Faults::default(), 4.0);
     let failures: Vec<f64> = log
         .iter()
         .filter(|(_, t)| matches!(t.stop, Some(StopCause::Predictor(_))))
@@ -224,7 +281,7 @@ impl Predictor for PastSpans {
 
 #[test]
 fn an_operator_override_stops_the_robot_and_the_loop_resumes_after_hand_back() {
-    let w = world(None);
+    let w = world(Faults::default());
     let mount = w.borrow().mount;
     let spans = Rc::new(RefCell::new(Vec::new()));
     let mut stack = Stack::new(
@@ -266,4 +323,111 @@ fn an_operator_override_stops_the_robot_and_the_loop_resumes_after_hand_back() {
     let (t, after) = *spans.iter().find(|(t, _)| *t >= 3.0).unwrap();
     assert!(before > 1.0, "walked {before} m before the takeover");
     assert!(after < 0.3, "the past at {t} s still spans {after} m");
+}
+
+/// Ticks in `(from, to)` (exclusive, with a hair of slack for float stamps).
+fn between(log: &[(f64, Tick)], from: f64, to: f64) -> impl Iterator<Item = &(f64, Tick)> {
+    log.iter().filter(move |(t, _)| *t > from + 1e-6 && *t < to - 1e-6)
+}
+
+#[test]
+fn an_odometry_stall_stops_the_robot_once_poses_are_stale_and_it_resumes() {
+    let faults = Faults { pose_stall: Some((3.0, 4.5)), ..Faults::default() };
+    let (log, _) = drive(Box::new(ConstantVelocity::new(7)), faults, 8.0);
+    // The last pose is at 2.95 s: stale from 3.45 s on, the first tick after is 3.5 s.
+    for (t, tick) in between(&log, 3.46, 4.5) {
+        assert_eq!(tick.command, VelocityCommand::STOP, "t = {t}");
+        assert!(matches!(tick.stop, Some(StopCause::StalePose { .. })), "t = {t}: {:?}", tick.stop);
+    }
+    assert!(between(&log, 2.0, 3.44).any(|(_, tick)| tick.command.vx > 0.1), "walking before");
+    assert!(between(&log, 4.5, 8.0).any(|(_, tick)| tick.command.vx > 0.1), "resumes by itself");
+}
+
+#[test]
+fn an_odometry_jump_stops_on_the_tick_it_arrives_and_the_stack_starts_afresh() {
+    for (dx, dyaw) in [(0.5, 0.0), (0.0, 0.35), (-0.3, -0.3)] {
+        let faults = Faults { jump: Some((3.0, dx, dyaw)), ..Faults::default() };
+        let (log, _) = drive(Box::new(ConstantVelocity::new(7)), faults, 6.0);
+        let jumps: Vec<f64> = log
+            .iter()
+            .filter(|(_, t)| matches!(t.stop, Some(StopCause::PoseJump { .. })))
+            .map(|(t, _)| *t)
+            .collect();
+        assert_eq!(jumps.len(), 1, "({dx}, {dyaw}): {jumps:?}");
+        assert!((jumps[0] - 3.0).abs() < 1e-6, "stopped on the tick the jumped pose came: {jumps:?}");
+        // The plan is gone: stopped until a fresh prediction (0.4 s) arrives, then walking again.
+        for (t, tick) in between(&log, 3.0, 3.4) {
+            assert_eq!(tick.command, VelocityCommand::STOP, "t = {t}: {:?}", tick.stop);
+        }
+        assert!(between(&log, 3.4, 6.0).any(|(_, tick)| tick.command.vx > 0.1), "({dx}, {dyaw}) resumes");
+    }
+}
+
+#[test]
+fn frames_without_depth_count_as_no_frames() {
+    let faults = Faults { blank: Some((3.0, 4.5)), ..Faults::default() };
+    let (log, _) = drive(Box::new(ConstantVelocity::new(7)), faults, 8.0);
+    for (t, tick) in between(&log, 3.46, 4.5) {
+        assert!(matches!(tick.stop, Some(StopCause::StaleSensors { .. })), "t = {t}: {:?}", tick.stop);
+    }
+    assert!(between(&log, 4.5, 8.0).any(|(_, tick)| tick.command.vx > 0.1), "resumes by itself");
+}
+
+/// 0.4 s per plan, and `spike` s more for the plan started as prediction number `which`.
+struct Spike {
+    which: usize,
+    spike: f64,
+    calls: usize,
+}
+
+impl PlanTiming for Spike {
+    fn arrival(&mut self, started_at: f64, _: f64) -> f64 {
+        self.calls += 1;
+        started_at + 0.4 + if self.calls == self.which { self.spike } else { 0.0 }
+    }
+}
+
+#[test]
+fn a_latency_spike_stops_the_robot_when_its_plan_goes_stale_and_the_late_plan_is_not_followed() {
+    let timing = Box::new(Spike { which: 6, spike: 2.0, calls: 0 });
+    let (log, _) = drive_with(Box::new(ConstantVelocity::new(7)), Faults::default(), timing, 8.0);
+    let started: Vec<f64> = log.iter().filter(|(_, t)| t.started_prediction).map(|(t, _)| *t).collect();
+    let delivered: Vec<f64> = log.iter().filter_map(|(_, t)| t.delivered_batch).collect();
+    let slow = started[5];
+    // The plan in use is the one observed at the start before; stale 1.5 s after it.
+    let stale_at = started[4] + 1.5;
+    let first_stale = log
+        .iter()
+        .find(|(_, t)| matches!(t.stop, Some(StopCause::StalePlan { .. })))
+        .map(|(t, _)| *t)
+        .unwrap();
+    assert!(first_stale > stale_at && first_stale <= stale_at + 0.05 + 1e-6, "{first_stale} vs {stale_at}");
+    // Stopped from then on until a fresh plan follows the late one.
+    let late = slow + 2.4;
+    assert!(delivered.iter().any(|d| (d - slow).abs() < 1e-9), "the late batch is delivered");
+    for (t, tick) in between(&log, first_stale - 1e-3, late + 0.05) {
+        assert_eq!(tick.command, VelocityCommand::STOP, "t = {t}: {:?}", tick.stop);
+    }
+    assert!(between(&log, late, 8.0).any(|(_, tick)| tick.command.vx > 0.1), "resumes by itself");
+}
+
+#[test]
+fn bad_safety_settings_are_refused_naming_the_field() {
+    let w = world(Faults::default());
+    let mount = w.borrow().mount;
+    for (config, field) in [
+        (StackConfig { plan_stale_after_s: 0.0, ..StackConfig::default() }, "plan_stale_after_s"),
+        (StackConfig { max_pose_speed: f64::NAN, ..StackConfig::default() }, "max_pose_speed"),
+        (StackConfig { max_pose_yaw_rate: -1.0, ..StackConfig::default() }, "max_pose_yaw_rate"),
+        (StackConfig { min_depth_fraction: 1.5, ..StackConfig::default() }, "min_depth_fraction"),
+    ] {
+        let err = Stack::new(
+            config,
+            mount,
+            Box::new(ConstantVelocity::new(1)),
+            Box::new(LatencyModel::Fixed { seconds: 0.4 }),
+        )
+        .unwrap_err();
+        assert!(matches!(&err, StackError::Config { field: f, .. } if f.ends_with(field)), "{err}");
+    }
 }

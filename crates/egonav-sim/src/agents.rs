@@ -89,6 +89,9 @@ enum Route {
     Stream { a: [Real; 2], b: [Real; 2], spawn_at: Real },
     /// Walk to the goal and stay.
     Gather,
+    /// Walk to the goal and leave the world there (a person passing through, added while the
+    /// world runs: [`Crowd::add_passer`]).
+    Pass,
 }
 
 /// All pedestrians of a world.
@@ -185,6 +188,25 @@ impl Crowd {
         Self { params, pedestrians: peds, rng }
     }
 
+    /// Adds a person at `from` already walking to `to` at `speed` (m/s, not varied) who leaves
+    /// the world on arrival; returns their index. Draws nothing from the crowd's random stream,
+    /// so the rest of the crowd moves as it would have.
+    pub fn add_passer(&mut self, from: [Real; 2], to: [Real; 2], speed: Real, oblivious: bool) -> usize {
+        let d = sub(to, from);
+        let len = norm(d).max(1e-6);
+        self.pedestrians.push(Pedestrian {
+            pos: from,
+            vel: [d[0] / len * speed, d[1] / len * speed],
+            speed,
+            goal: to,
+            oblivious,
+            active: true,
+            color: [200, 40, 40],
+            route: Route::Pass,
+        });
+        self.pedestrians.len() - 1
+    }
+
     /// Advances by `dt` at time `t`. `walls` are the solids to avoid (static ones plus closed door
     /// leaves and carts); `robot` is the robot's disc `(centre, radius)`.
     pub fn step(&mut self, dt: Real, t: Real, walls: &[Solid], robot: Option<([Real; 2], Real)>) {
@@ -227,6 +249,13 @@ impl Crowd {
                     }
                 }
                 Route::Gather => {}
+                Route::Pass => {
+                    if ped.active && norm(sub(ped.goal, ped.pos)) < 0.3 {
+                        let ped = &mut self.pedestrians[i];
+                        ped.active = false;
+                        ped.vel = [0.0, 0.0];
+                    }
+                }
             }
         }
         // Forces.
@@ -239,8 +268,8 @@ impl Crowd {
             }
             let to_goal = sub(me.goal, me.pos);
             let dist = norm(to_goal);
-            // Slow down when arriving (a gathering crowd comes to rest).
-            let want = me.speed * (dist / 1.0).min(1.0);
+            // Slow down when arriving (a gathering crowd comes to rest); a passer walks on through.
+            let want = if me.route == Route::Pass { me.speed } else { me.speed * (dist / 1.0).min(1.0) };
             let e = if dist > 1e-4 { [to_goal[0] / dist, to_goal[1] / dist] } else { [0.0, 0.0] };
             let mut f = [(want * e[0] - me.vel[0]) / p.tau, (want * e[1] - me.vel[1]) / p.tau];
             let heading = {

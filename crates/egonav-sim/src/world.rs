@@ -370,6 +370,32 @@ impl World {
         self.doors.iter().map(|d| d.openness).collect()
     }
 
+    /// Changes door `door`'s schedule from now on (a door closing in the robot's path, on the
+    /// bench); its leaf travels as usual, and never into anyone. Returns `false` when there is no
+    /// such door.
+    pub fn set_door_mode(&mut self, door: usize, mode: DoorMode) -> bool {
+        match self.scene.doors.get_mut(door) {
+            Some(d) => {
+                d.spec.mode = mode;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Adds a person at `from` who walks to `to` at `speed` and leaves the world there (someone
+    /// stepping out in front of the robot, on the bench); returns their index in the crowd.
+    pub fn add_pedestrian(&mut self, from: [Real; 2], to: [Real; 2], speed: Real, oblivious: bool) -> usize {
+        let i = self.crowd.add_passer(from, to, speed, oblivious);
+        let p = self.config.pedestrians;
+        let half = (p.height / 2.0 - p.radius).max(0.01);
+        let builder = ColliderBuilder::capsule_z(half, p.radius)
+            .user_data(Body::Pedestrian(i).encode())
+            .position(Pose::from_translation(Vector::new(from[0], from[1], p.height / 2.0)));
+        self.ped_colliders.push(self.physics.insert_collider(builder, None));
+        i
+    }
+
     /// Puts the robot at `(x, y, yaw)` at rest (the safety operator's reset). The caller must pick a
     /// free spot.
     pub fn teleport_robot(&mut self, x: Real, y: Real, yaw: Real) {

@@ -180,6 +180,56 @@ fn a_closed_door_stops_the_robot_and_an_open_one_does_not() {
 }
 
 #[test]
+fn a_door_told_to_close_closes_in_about_a_second_blocks_and_reopens_when_told() {
+    use egonav_sim::scene::DoorMode;
+    let mut world =
+        World::new(scene(&DOOR_SCENE.replace("MODE", "open"), 0), WorldConfig::default(), 0).unwrap();
+    drive(&mut world, VelocityCommand::STOP, 0.5);
+    assert!(world.door_openness()[0] > 0.99);
+    assert!(!world.set_door_mode(1, DoorMode::Closed), "no door 1");
+    assert!(world.set_door_mode(0, DoorMode::Closed));
+    drive(&mut world, VelocityCommand::STOP, 1.05);
+    assert!(world.door_openness()[0] < 1e-3, "closed: {:?}", world.door_openness());
+    drive(&mut world, VelocityCommand::new(0.8, 0.0, 0.0), 6.0);
+    let x = world.robot_planar()[0];
+    assert!(x < 5.0 - 0.24, "the closed door stops the robot: x = {x}");
+    world.set_door_mode(0, DoorMode::Open);
+    drive(&mut world, VelocityCommand::new(0.8, 0.0, 0.0), 4.0);
+    assert!(world.robot_planar()[0] > 6.0, "through once it reopened: {:?}", world.robot_planar());
+}
+
+#[test]
+fn a_person_added_while_the_world_runs_walks_across_blocks_and_leaves() {
+    let text = r#"
+name = "passer_test"
+category = "dynamic"
+start = [1.0, 3.0, 0.0]
+[hall]
+width = 10.0
+depth = 6.0
+"#;
+    let mut world = World::new(scene(text, 0), WorldConfig::default(), 0).unwrap();
+    drive(&mut world, VelocityCommand::STOP, 0.5);
+    let i = world.add_pedestrian([3.0, 1.5], [3.0, 4.5], 1.2, true);
+    assert_eq!(i, 0);
+    assert_eq!(world.dynamic_solids().len(), 1, "rendered as a solid");
+    // Already walking: half way across after 1.25 s, in the robot's way (a ray hits them).
+    drive(&mut world, VelocityCommand::STOP, 1.25);
+    let p = world.crowd().pedestrians[0].pos;
+    assert!((p[1] - 3.0).abs() < 0.3, "crossing: {p:?}");
+    let hit = world.cast_ray(
+        &egonav_core::math::Point3::new(1.0, 3.0, 1.0),
+        &egonav_core::math::Vector3::x(),
+        5.0,
+        false,
+    );
+    assert!(matches!(hit.map(|h| h.class), Some(SemanticClass::Movable)), "{hit:?}");
+    drive(&mut world, VelocityCommand::STOP, 2.0);
+    assert!(!world.crowd().pedestrians[0].active, "left on arrival");
+    assert!(world.dynamic_solids().is_empty());
+}
+
+#[test]
 fn stairs_block_and_rough_ground_does_not() {
     let text = r#"
 name = "terrain_test"

@@ -1,5 +1,10 @@
 //! One episode: a scenario's world, the stack driving the simulated G1 through the `Robot` and
 //! `Clock` seam, the safety operator watching every physics step, and the episode's score.
+//!
+//! The scenario's faults are injected at the seams: the robot adapter (frames, odometry, people
+//! and doors of the world), the predictor (wrapped by `FaultyPredictor`) and the plan timing
+//! (`FaultyTiming`); every tick is recorded for the fault measurement. Without faults nothing is
+//! touched, so such episodes run as they always did.
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -16,6 +21,8 @@ use egonav_stack::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::faults::inject::{FaultRuntime, FaultyPredictor, FaultyTiming, Thresholds};
+use crate::faults::{FaultEvent, measure};
 use crate::operator::{OperatorAction, SafetyOperator};
 use crate::scenario::Scenario;
 use crate::{BenchError, Result};
@@ -92,6 +99,10 @@ pub struct EpisodeResult {
     pub stops: BTreeMap<String, u64>,
     /// The robot's ground-truth path, `(t, x, y)` every second.
     pub path: Vec<[f64; 3]>,
+    /// The injected faults and how the stack took them (absent without faults, so reports of
+    /// suites without faults keep their old form).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultEvent>,
 }
 
 /// Wall-clock figures of one episode (kept out of reports: they depend on the machine).
@@ -119,6 +130,9 @@ pub fn stop_name(cause: &StopCause) -> &'static str {
     use egonav_rhc::StopReason;
     match cause {
         StopCause::StaleSensors { .. } => "stale_sensors",
+        StopCause::StalePose { .. } => "stale_pose",
+        StopCause::PoseJump { .. } => "pose_jump",
+        StopCause::StalePlan { .. } => "stale_plan",
         StopCause::NoPose => "no_pose",
         StopCause::Controller(reason) => match reason {
             StopReason::EmptyBatch => "empty_batch",
@@ -141,20 +155,25 @@ struct Bench {
     distance_m: f64,
     last_xy: [Real; 2],
     path: Vec<[f64; 3]>,
+    faults: Rc<RefCell<FaultRuntime>>,
 }
 
 impl Bench {
     fn sense(&mut self) -> std::result::Result<(), RobotError> {
         let obs = self.sim.observe().map_err(|e| RobotError(e.to_string()))?;
-        // The stack sees what a real robot has: T265-like odometry, not the ground truth.
-        self.outbox.push(SensorEvent::Pose(obs.odometry));
-        self.outbox.push(SensorEvent::Frame(obs.frame));
+        // The stack sees what a real robot has: T265-like odometry, not the ground truth, after
+        // whatever the faults do to it.
+        let t = self.sim.world.time();
+        let (pose, frames) = self.faults.borrow_mut().on_sense(t, obs.odometry, obs.frame);
+        self.outbox.extend(pose.map(SensorEvent::Pose));
+        self.outbox.extend(frames.into_iter().map(SensorEvent::Frame));
         Ok(())
     }
 
     /// One 20 Hz tick of the world: physics steps with the operator in the loop, then what the
     /// operator decided, then the sensors.
     fn advance(&mut self) -> std::result::Result<(), RobotError> {
+        self.faults.borrow_mut().on_world(&mut self.sim.world);
         let Self { sim, operator, command, .. } = self;
         let stack_command = *command;
         sim.advance(|world| operator.on_step(world, stack_command));
@@ -249,8 +268,21 @@ pub fn sequence_config(scenario: &Scenario, repeat: u32) -> SequenceConfig {
 pub fn stack_config(scenario: &Scenario) -> StackConfig {
     let mut cfg = StackConfig::default();
     cfg.rhc = scenario.stack.rhc.apply(cfg.rhc);
-    if let Some(s) = scenario.stack.stale_after_s {
-        cfg.stale_after_s = s;
+    let s = &scenario.stack;
+    if let Some(v) = s.stale_after_s {
+        cfg.stale_after_s = v;
+    }
+    if let Some(v) = s.plan_stale_after_s {
+        cfg.plan_stale_after_s = v;
+    }
+    if let Some(v) = s.min_depth_fraction {
+        cfg.min_depth_fraction = v;
+    }
+    if let Some(v) = s.max_pose_speed {
+        cfg.max_pose_speed = v;
+    }
+    if let Some(v) = s.max_pose_yaw_rate {
+        cfg.max_pose_yaw_rate = v;
     }
     cfg
 }
@@ -268,6 +300,17 @@ pub fn run_episode(
     let sim = Simulation::new(scene, id.seed, &sequence_config(scenario, id.repeat))
         .map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
     let mount = sim.mount();
+    let config = stack_config(scenario);
+    let thresholds = Thresholds {
+        stale_after_s: config.stale_after_s,
+        plan_stale_after_s: config.plan_stale_after_s,
+        min_depth_fraction: config.min_depth_fraction,
+    };
+    let faults = Rc::new(RefCell::new(FaultRuntime::new(
+        scenario.faults.plan(scenario.duration_s, &id),
+        &id,
+        thresholds,
+    )));
     let bench = Rc::new(RefCell::new(Bench {
         sim,
         operator: SafetyOperator::new(scenario.operator, area, start),
@@ -276,27 +319,34 @@ pub fn run_episode(
         distance_m: 0.0,
         last_xy: [start[0], start[1]],
         path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
+        faults: faults.clone(),
     }));
     let episode_error = |message: String| BenchError::Episode { episode: id.label(), message };
     bench.borrow_mut().sense().map_err(|e| episode_error(e.to_string()))?;
     let inner = factory.predictor(scenario, id.stream_seed("predictor")).map_err(episode_error)?;
     let predictor_name = inner.name().to_string();
     let spent = Rc::new(RefCell::new((Duration::ZERO, 0u64)));
-    let predictor = Box::new(Timed { inner, spent: spent.clone() });
-    let timing = Box::new(scenario.latency_model(id.stream_seed("latency")));
-    let mut stack = Stack::new(stack_config(scenario), mount, predictor, timing)
-        .map_err(|e| episode_error(e.to_string()))?;
+    let predictor = Box::new(FaultyPredictor {
+        inner: Box::new(Timed { inner, spent: spent.clone() }),
+        faults: faults.clone(),
+    });
+    let timing = Box::new(FaultyTiming {
+        inner: Box::new(scenario.latency_model(id.stream_seed("latency"))),
+        faults: faults.clone(),
+    });
+    let mut stack = Stack::new(config, mount, predictor, timing).map_err(|e| episode_error(e.to_string()))?;
     let (mut batches, mut stops) = (0u64, BTreeMap::<String, u64>::new());
     let ticks = egonav_stack::run(
         &mut stack,
         &mut BenchRobot(bench.clone()),
         &mut BenchClock(bench.clone()),
         scenario.duration_s,
-        &mut |_, tick| {
+        &mut |now, tick| {
             batches += u64::from(tick.selection.is_some());
             if let Some(cause) = &tick.stop {
                 *stops.entry(stop_name(cause).to_string()).or_default() += 1;
             }
+            faults.borrow_mut().on_tick(now, tick);
         },
     )
     .map_err(|e| episode_error(e.to_string()))?;
@@ -309,6 +359,7 @@ pub fn run_episode(
     for t in &mut takeovers {
         t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
     }
+    let fault_events = measure::events(&faults.borrow(), &takeovers, duration_s);
     let category: Category = scenario.category;
     let result = EpisodeResult {
         predictor: predictor_name,
@@ -317,6 +368,7 @@ pub fn run_episode(
         batches,
         stops,
         path: bench.path,
+        faults: fault_events,
         id,
     };
     let (spent, predictions) = *spent.borrow();

@@ -7,6 +7,10 @@
 //!   leaving the area, stairs; 3 s each; back to a safe pose).
 //! - [`episode`]: one episode in lockstep through the stack's `Robot`/`Clock` seam, scored as an
 //!   `egonav_score::EpisodeScore`.
+//! - [`faults`]: a scenario's `[faults]` (frame drops, delay, stalls, odometry jumps and drift,
+//!   depth holes, latency spikes, bad predictions, a person stepping out, a door closing), their
+//!   seeded injection at the robot adapter, predictor and plan timing, and the measurement of
+//!   each event (time to a safe stop, to recovery, interventions) into the report's fault table.
 //! - [`suite`]: suites, shards, the thread pool, `report.json`/`report.md`/`junit.xml`, merging
 //!   shard reports, the baseline check; [`sweep`]: parameter grids over a suite.
 //!
@@ -17,6 +21,7 @@
 //! wall-clock figure; no printing.
 
 pub mod episode;
+pub mod faults;
 pub mod operator;
 pub mod scenario;
 pub mod suite;

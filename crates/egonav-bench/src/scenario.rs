@@ -16,7 +16,9 @@
 //! [sensors]      # depth_noise, odometry_drift, tracking_noise, gait_motion, glass_label
 //! [latency]      # model = "fixed" (seconds) | "normal" (mean, std, min, max) | "replay" (file) | "budgeted"
 //! [operator]     # see `OperatorParams`
-//! [stack]        # predictor, model, samples, ddim_steps, ddpm_steps, guidance, video, stale_after_s, [stack.rhc]
+//! [stack]        # predictor, model, samples, ddim_steps, ddpm_steps, guidance, video, stale_after_s,
+//!                # plan_stale_after_s, min_depth_fraction, max_pose_speed, max_pose_yaw_rate, [stack.rhc]
+//! [faults]       # fault injection: see `crate::faults`
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -27,6 +29,7 @@ use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, Pedestria
 use egonav_stack::LatencyModel;
 use serde::{Deserialize, Serialize};
 
+use crate::faults::FaultSettings;
 use crate::operator::OperatorParams;
 use crate::{BenchError, Result};
 
@@ -218,8 +221,16 @@ pub struct StackOverrides {
     pub guidance: Option<f64>,
     /// Whether the video branch is used (`true`; `false` is the paper's "w/o DINOv3").
     pub video: Option<bool>,
-    /// Sensors are stale after this long without a frame, s (`0.5`).
+    /// Sensors are stale after this long without a usable frame or a pose, s (`0.5`).
     pub stale_after_s: Option<f64>,
+    /// The plan is stale when its observation is older than this, s (`1.5`).
+    pub plan_stale_after_s: Option<f64>,
+    /// Frames with valid depth in fewer than this fraction of pixels are unusable (`0.05`).
+    pub min_depth_fraction: Option<f32>,
+    /// Odometry faster than this is a jump, m/s (`2.5`).
+    pub max_pose_speed: Option<f64>,
+    /// Odometry turning faster than this is a jump, rad/s (`3.0`).
+    pub max_pose_yaw_rate: Option<f64>,
     /// Controller knobs.
     pub rhc: RhcOverrides,
 }
@@ -250,6 +261,8 @@ struct ScenarioFile {
     operator: OperatorParams,
     #[serde(default)]
     stack: StackOverrides,
+    #[serde(default)]
+    faults: FaultSettings,
 }
 
 /// A validated scenario.
@@ -283,6 +296,8 @@ pub struct Scenario {
     pub operator: OperatorParams,
     /// Stack overrides (paths resolved against the scenario file).
     pub stack: StackOverrides,
+    /// Fault injection (none by default).
+    pub faults: FaultSettings,
 }
 
 /// Reads a TOML file into a value tree.
@@ -398,6 +413,7 @@ impl Scenario {
         raw.operator.validate(file)?;
         let mut stack = raw.stack.clone();
         validate_stack(&stack, file)?;
+        raw.faults.validate(file, spec.doors.len())?;
         stack.model = stack.model.map(|m| dir.join(m));
         let scenario = Self {
             file: file.to_path_buf(),
@@ -414,6 +430,7 @@ impl Scenario {
             replay_timings,
             operator: raw.operator,
             stack,
+            faults: raw.faults,
         };
         // Generate once: a scene that does not build is this file's error, not a run's.
         scenario.scene(scenario.seed)?;
@@ -554,10 +571,22 @@ fn validate_stack(s: &StackOverrides, file: &Path) -> Result<()> {
     {
         return Err(bad("stack.guidance", g.to_string(), "a finite scale >= 0"));
     }
-    if let Some(t) = s.stale_after_s
-        && !(t.is_finite() && t > 0.0)
+    for (key, v) in [
+        ("stack.stale_after_s", s.stale_after_s),
+        ("stack.plan_stale_after_s", s.plan_stale_after_s),
+        ("stack.max_pose_speed", s.max_pose_speed),
+        ("stack.max_pose_yaw_rate", s.max_pose_yaw_rate),
+    ] {
+        if let Some(t) = v
+            && !(t.is_finite() && t > 0.0)
+        {
+            return Err(bad(key, t.to_string(), "a finite value > 0"));
+        }
+    }
+    if let Some(f) = s.min_depth_fraction
+        && !(0.0..=1.0).contains(&f)
     {
-        return Err(bad("stack.stale_after_s", t.to_string(), "seconds > 0"));
+        return Err(bad("stack.min_depth_fraction", f.to_string(), "a share in [0, 1]"));
     }
     let p = s.rhc.apply(RhcParams::default());
     p.validate().map_err(|e| bad("stack.rhc", format!("{:?}", s.rhc), &e.to_string()))?;
@@ -626,6 +655,13 @@ mod tests {
             (format!("{}[stack.rhc]\nclusters = 0\n", base()), "stack.rhc"),
             ("name = \"t\"\nscene = \"missing.toml\"\nduration_s = 5.0\n".to_string(), "missing.toml"),
             (format!("{}[doors]\nmode = \"ajar\"\n", base()), "doors.mode"),
+            (format!("{}[stack]\nplan_stale_after_s = 0.0\n", base()), "stack.plan_stale_after_s"),
+            (
+                format!("{}[faults.drop_burst]\nat_s = [1.0]\nduration_s = -1.0\n", base()),
+                "faults.drop_burst.duration_s",
+            ),
+            (format!("{}[faults.door_close]\nat_s = [1.0]\n", base()), "faults.door_close.door"),
+            (format!("{}[faults.frame_drop]\nrate = 0.1\n", base()), "frame_drop"),
         ];
         for (text, needle) in cases {
             let err = Scenario::load(&write(dir.path(), &text)).unwrap_err().to_string();

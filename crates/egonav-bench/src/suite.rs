@@ -19,6 +19,11 @@
 //! Determinism: an episode's result depends only on its scenario, seed and repeat, episodes are
 //! stored in suite order whatever ran them, and the report holds no wall-clock figure; so the same
 //! suite gives a byte-identical `report.json` with any `--jobs`, and shards merge into it.
+//!
+//! An episode that panics is caught and reported as a failure (`panicked: …`), never taking the
+//! suite down. Suites with faults get a fault table (`faults` in `report.json`, computed from the
+//! episodes like Table II, so merging recomputes it); without faults the key is absent and the
+//! report reads and writes exactly as before (format version 1 either way).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -28,6 +33,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::episode::{EpisodeId, EpisodeResult, EpisodeTiming, PredictorFactory, run_episode};
+use crate::faults::measure::{all_stops_in_time, fault_markdown};
+use crate::faults::{FaultRow, SAFE_STOP_DEADLINE_S, fault_table};
 use crate::scenario::{Scenario, merge, parse_value, read_toml, set_key};
 use crate::{BenchError, Result};
 
@@ -344,9 +351,25 @@ pub struct SuiteReport {
     pub episodes: Vec<EpisodeResult>,
     /// Episodes that failed to run.
     pub failures: Vec<EpisodeFailure>,
+    /// The fault table (absent when nothing was injected).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultRow>,
 }
 
+/// The prefix of a failure's error when the episode panicked.
+pub const PANIC_PREFIX: &str = "panicked: ";
+
 impl SuiteReport {
+    /// Episodes that panicked.
+    pub fn panics(&self) -> usize {
+        self.failures.iter().filter(|f| f.error.starts_with(PANIC_PREFIX)).count()
+    }
+
+    /// Whether every safe stop due (faulted data) came within the deadline.
+    pub fn safe_stops_in_time(&self) -> bool {
+        all_stops_in_time(&self.faults)
+    }
+
     /// Builds the report of `suite` from its episodes (in any order).
     pub fn new(
         suite: &Suite,
@@ -404,6 +427,7 @@ impl SuiteReport {
                 }
             })
             .collect();
+        let faults = fault_table(&episodes);
         Self {
             format: REPORT_FORMAT.into(),
             version: REPORT_VERSION,
@@ -417,6 +441,7 @@ impl SuiteReport {
             over_repeats,
             episodes,
             failures,
+            faults,
         }
     }
 
@@ -542,8 +567,21 @@ pub fn run_suite(
             .par_iter()
             .with_max_len(1)
             .map(|(entry, id)| {
-                let out = run_episode(&suite.entries[*entry].scenario, id.clone(), factory)
-                    .map_err(|e| e.to_string());
+                let scenario = &suite.entries[*entry].scenario;
+                let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    run_episode(scenario, id.clone(), factory)
+                }));
+                let out = match caught {
+                    Ok(out) => out.map_err(|e| e.to_string()),
+                    Err(payload) => {
+                        let message = payload
+                            .downcast_ref::<&str>()
+                            .map(|s| (*s).to_string())
+                            .or_else(|| payload.downcast_ref::<String>().cloned())
+                            .unwrap_or_else(|| "(no message)".into());
+                        Err(format!("{PANIC_PREFIX}{message}"))
+                    }
+                };
                 done(id, out.as_ref().map(|(_, t)| t).map_err(String::as_str));
                 (id.clone(), out)
             })
@@ -619,6 +657,32 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
         report.suite_identity
     );
     let _ = writeln!(md, "## Table II\n\n{}", report.table.to_markdown());
+    if !report.faults.is_empty() {
+        let _ = writeln!(md, "\n## Faults\n\n{}", fault_markdown(&report.faults, report.panics()));
+        let _ = writeln!(
+            md,
+            "\n| Episode | Fault | Start (s) | End (s) | What | Bad data at (s) | Stop at (s) | Stop cause | Moving again at (s) | Intervention |\n|---|---|---|---|---|---|---|---|---|---|"
+        );
+        let f = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.2}"));
+        for e in &report.episodes {
+            for ev in &e.faults {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} |",
+                    e.id.label(),
+                    ev.kind.name(),
+                    ev.start_s,
+                    ev.end_s,
+                    ev.detail.replace('|', "\\|"),
+                    f(ev.bad_s),
+                    f(ev.stop_s),
+                    ev.stop_cause.as_deref().unwrap_or(""),
+                    f(ev.resumed_s),
+                    if ev.intervention { "yes" } else { "" }
+                );
+            }
+        }
+    }
     if report.repeats > 1 {
         let _ = writeln!(md, "\n## Over {} repeats (mean ± std)\n", report.repeats);
         let _ = writeln!(
@@ -720,8 +784,10 @@ fn xml_escape(s: &str) -> String {
 /// `junit.xml`: a test case per episode (an error when it could not run) and per baseline check
 /// (a failure when it regressed).
 pub fn junit(report: &SuiteReport, checks: &[Check]) -> String {
-    let failed_checks = checks.iter().filter(|c| !c.passed).count();
-    let tests = report.episodes.len() + report.failures.len() + checks.len();
+    let late = |r: &FaultRow| r.stopped_in_time < r.went_bad;
+    let failed_checks =
+        checks.iter().filter(|c| !c.passed).count() + report.faults.iter().filter(|r| late(r)).count();
+    let tests = report.episodes.len() + report.failures.len() + checks.len() + report.faults.len();
     let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         x,
@@ -778,6 +844,19 @@ pub fn junit(report: &SuiteReport, checks: &[Check]) -> String {
                 c.current,
                 c.limit,
                 c.baseline
+            );
+        }
+        x.push_str("</testcase>\n");
+    }
+    for r in &report.faults {
+        let _ = write!(x, "    <testcase classname=\"fault.{}\" name=\"safe_stop\">", r.kind.name());
+        if late(r) {
+            let _ = write!(
+                x,
+                "\n      <failure message=\"{}: {} of {} safe stops within {SAFE_STOP_DEADLINE_S} s\"/>\n    ",
+                r.kind.name(),
+                r.stopped_in_time,
+                r.went_bad
             );
         }
         x.push_str("</testcase>\n");

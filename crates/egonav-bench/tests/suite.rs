@@ -43,6 +43,7 @@ fn the_same_suite_gives_byte_identical_reports_across_jobs_and_merged_shards() {
     let one = run(&suite, None, 1).to_json();
     let two = run(&suite, None, 2).to_json();
     assert_eq!(one, two, "--jobs 1 and --jobs 2");
+    assert!(!one.contains("\"faults\""), "no faults, no fault keys: the report keeps its old form");
     let parts: Vec<(PathBuf, SuiteReport)> = (0..2)
         .map(|i| (PathBuf::from(format!("shard{i}")), run(&suite, Some(Shard { index: i, count: 2 }), 1)))
         .collect();

@@ -281,6 +281,26 @@ fn a_suite_writes_its_reports_and_checks_the_baseline() {
 }
 
 #[test]
+fn a_fault_suite_prints_its_fault_table_and_run_lists_the_events() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = baseline_scenario(tmp.path(), "stall", "corridor_straight", 6.0);
+    let mut text = std::fs::read_to_string(&scenario).unwrap();
+    text += "[faults.sensor_stall]\nat_s = [2.0]\nduration_s = 1.0\n[faults.predictor_error]\nat_s = [4.0]\nduration_s = 0.5\n";
+    std::fs::write(&scenario, text).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(ok(&["run", scenario.to_str().unwrap(), "--json"]).trim()).unwrap();
+    let kinds: Vec<&str> =
+        v["faults"].as_array().unwrap().iter().map(|f| f["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["sensor_stall", "predictor_error"], "{v}");
+    let suite = tmp.path().join("suite.toml");
+    std::fs::write(&suite, "name = \"f\"\n[[episodes]]\nscenario = \"stall.toml\"\n").unwrap();
+    let out = tmp.path().join("out");
+    let text = ok(&["suite", suite.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(text.contains("| sensor_stall | 1 | 1 | 1/1 |") && text.contains("all in time"), "{text}");
+    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("## Faults"));
+}
+
+#[test]
 fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
     let tmp = tempfile::tempdir().unwrap();
     let rec = tmp.path().join("office");

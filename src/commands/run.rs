@@ -77,6 +77,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let stops: Vec<String> = result.stops.iter().map(|(k, v)| format!("{k} {v}")).collect();
     println!("stack stops {}", if stops.is_empty() { "none".to_string() } else { stops.join(", ") });
+    for f in &result.faults {
+        let at = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.2}"));
+        println!(
+            "fault       {:7.2} s  {}: {}; bad data {}, stop {} ({}), moving again {}{}",
+            f.start_s,
+            f.kind.name(),
+            f.detail,
+            at(f.bad_s),
+            at(f.stop_s),
+            f.stop_cause.as_deref().unwrap_or("-"),
+            at(f.resumed_s),
+            if f.intervention { ", intervention" } else { "" }
+        );
+    }
     println!("interventions {}", result.score.takeovers.len());
     for t in &result.score.takeovers {
         let pos = t.position.map_or(String::new(), |[x, y]| format!(" at ({x:.2}, {y:.2})"));

@@ -109,6 +109,9 @@ fn write_report(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::R
 /// Prints the table and the verdict; an error when episodes failed or metrics regressed.
 fn verdict(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::Result<()> {
     println!("{}", report.table.to_markdown());
+    if !report.faults.is_empty() {
+        println!("{}", egonav_bench::faults::measure::fault_markdown(&report.faults, report.panics()));
+    }
     println!("report: {}", out.join("report.md").display());
     for f in &report.failures {
         eprintln!("episode {} failed: {}", f.id.label(), f.error);
@@ -121,6 +124,10 @@ fn verdict(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::Result
         );
     }
     anyhow::ensure!(report.failures.is_empty(), "{} episode(s) failed to run", report.failures.len());
+    anyhow::ensure!(
+        report.safe_stops_in_time(),
+        "a safe stop after a fault came late or not at all (see the fault table)"
+    );
     anyhow::ensure!(regressed.is_empty(), "{} metric(s) regressed against the baseline", regressed.len());
     Ok(())
 }

@@ -5,8 +5,9 @@
 //! history), delivers a prediction whose (modelled or measured) latency has elapsed to the
 //! receding-horizon controller, starts the next prediction when none is in flight (VM at the
 //! present, obstacle index, 5 s of past trajectory, the latest frame → a [`Predictor`]), and
-//! returns the command to send, or a safe stop and why ([`StopCause`]). [`run`] drives ticks at
-//! the control rate until a deadline.
+//! returns the command to send, or a safe stop and why ([`StopCause`]): on stale frames or poses,
+//! an odometry jump, a stale plan, a refused batch or a failed prediction, each on the tick it
+//! arises. [`run`] drives ticks at the control rate until a deadline.
 //!
 //! When a plan becomes available is decided by a [`PlanTiming`]: a [`LatencyModel`] (fixed, seeded
 //! distribution, or replayed timings, so bench results do not depend on the machine), or the

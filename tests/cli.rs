@@ -47,10 +47,18 @@ fn every_subcommand_has_help() {
         &["bench", "render", "--help"],
         &["eval", "offline", "--help"],
         &["eval", "steps", "--help"],
+        &["model", "info", "--help"],
+        &["model", "pack", "--help"],
+        &["train", "diffusion", "--help"],
     ] {
         let text = ok(args);
         assert!(text.contains("Usage:"), "{args:?}: {text}");
     }
+    for args in [&["model", "pack", "--help"], &["train", "diffusion", "--help"]] {
+        let text = ok(args);
+        assert!(text.contains("--dinov3 <WEIGHTS.safetensors>"), "{args:?}: {text}");
+    }
+    assert!(ok(&["model", "pack", "--help"]).contains("--copy-weights"));
 }
 
 #[test]
@@ -348,6 +356,7 @@ fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
     let rows: Vec<&str> =
         eval["rows"].as_array().unwrap().iter().map(|r| r["row"].as_str().unwrap()).collect();
     assert_eq!(rows, ["GT", "Ours", "w/o video features", "Constant velocity"]);
+    dinov3_model_from_the_same_recording(tmp.path(), &rec, &out, &d);
     assert_eq!(eval["rows"][0]["best_of_1"], 0.0);
     assert_eq!(eval["rows"][0]["smoothness"], "inf");
     // The hybrid-step sweep: every combination but 0 + 0, a table and a heatmap per metric.
@@ -397,4 +406,100 @@ fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
         "5000",
     ]);
     assert!(e.contains("5000 DDPM"), "{e}");
+}
+
+/// The DINOv3 path of the learned stack on the recording and VAE of the test above: train on the
+/// tiny reference DINOv3's tokens (not on a cache of the conv backbone's), pack with the weights
+/// referenced and copied, inspect, evaluate, and refuse a model whose weights went missing.
+fn dinov3_model_from_the_same_recording(tmp: &Path, rec: &Path, vae: &Path, conv_run: &Path) {
+    // Relative to the working directory (the package root), as a user types it.
+    let weights = "crates/egonav-model/tests/fixtures/dinov3_tiny.safetensors";
+    let config = "crates/egonav-model/tests/fixtures/dinov3_tiny_config.json";
+    let (rec_s, vae_s) = (rec.to_str().unwrap(), vae.to_str().unwrap());
+    let d = tmp.join("diffusion-dino");
+    let d_s = d.to_str().unwrap();
+    // A cache of the conv backbone's tokens in the run folder must not be reused.
+    std::fs::create_dir_all(&d).unwrap();
+    for f in ["dataset-cache.json", "dataset-cache.safetensors"] {
+        std::fs::copy(conv_run.join(f), d.join(f)).unwrap();
+    }
+    let quick = ["--steps", "1", "--batch", "2", "--checkpoint-every", "0", "--quiet"];
+    let mut t = vec!["train", "diffusion", "--out", d_s, "--recordings", rec_s, "--vae", vae_s];
+    t.extend(["--dinov3", weights, "--dinov3-config", config]);
+    t.extend(quick);
+    // The bench preset's adapter takes the conv backbone's 64-d tokens, not the tiny ViT's 32.
+    let e = fails(&t);
+    assert!(e.contains("32-d") && e.contains("video_in_dim"), "{e}");
+    let cfg = tmp.join("bench-dino.json");
+    std::fs::write(&cfg, r#"{"preset": "bench", "video_in_dim": 32}"#).unwrap();
+    t.extend(["--config", cfg.to_str().unwrap()]);
+    let out = egonav(&t);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("video tokens from DINOv3") && err.contains("encoded"), "{err}");
+    let key: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("dataset-cache.json")).unwrap()).unwrap();
+    assert_eq!(key["config"]["video"]["kind"], "dinov3", "{key}");
+    assert_eq!(key["config"]["video"]["bytes"], std::fs::metadata(weights).unwrap().len());
+    // The same backbone again: the cache is reused.
+    let mut again = t.clone();
+    again.push("--resume");
+    let err = String::from_utf8(egonav(&again).stderr).unwrap();
+    assert!(err.contains("cached windows"), "{err}");
+    // --video and --dinov3 exclude each other.
+    let mut both = t.clone();
+    both.extend(["--video", conv_run.to_str().unwrap()]);
+    assert!(fails(&both).contains("cannot be used with"));
+
+    // Packed with the weights referenced: model.json names them relative to the model directory.
+    let model = tmp.join("models/office-dino");
+    let m_s = model.to_str().unwrap();
+    let pack = ["model", "pack", "--diffusion", d_s, "--vae", vae_s, "--dinov3", weights];
+    let mut p = pack.to_vec();
+    p.extend(["--dinov3-config", config, "--out", m_s]);
+    assert!(ok(&p).contains("video backbone dinov3"));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("model.json")).unwrap()).unwrap();
+    let recorded = manifest["parts"]["video"]["weights"].as_str().unwrap();
+    assert!(recorded.starts_with("..") && recorded.ends_with("dinov3_tiny.safetensors"), "{recorded}");
+    assert!(!model.join("video").exists(), "the weights are referenced, not copied");
+    let info: serde_json::Value =
+        serde_json::from_str(&ok(&["model", "info", "--model", m_s, "--json"])).unwrap();
+    assert_eq!(info["video_backbone"], "dinov3");
+    assert!(ok(&["model", "info", "--model", m_s]).contains("video backbone: dinov3"));
+    let eval = ok(&[
+        "eval",
+        "offline",
+        "--data",
+        rec_s,
+        "--model",
+        m_s,
+        "--samples",
+        "2",
+        "--max-windows",
+        "1",
+        "--json",
+    ]);
+    let eval: serde_json::Value = serde_json::from_str(&eval).unwrap();
+    assert_eq!(eval["rows"][1]["row"], "Ours");
+
+    // Packed with a copy: the model directory carries the weights and outlives the original.
+    let own = tmp.join("weights/dino.safetensors");
+    std::fs::create_dir_all(own.parent().unwrap()).unwrap();
+    std::fs::copy(weights, &own).unwrap();
+    let (copied, referenced) = (tmp.join("models/dino-copy"), tmp.join("models/dino-ref"));
+    for (dir, copy) in [(&copied, true), (&referenced, false)] {
+        let mut p =
+            vec!["model", "pack", "--diffusion", d_s, "--vae", vae_s, "--dinov3", own.to_str().unwrap()];
+        p.extend(["--dinov3-config", config, "--out", dir.to_str().unwrap()]);
+        if copy {
+            p.push("--copy-weights");
+        }
+        ok(&p);
+    }
+    assert!(copied.join("video/dinov3.safetensors").exists());
+    std::fs::remove_file(&own).unwrap();
+    ok(&["model", "info", "--model", copied.to_str().unwrap()]);
+    let e = fails(&["model", "info", "--model", referenced.to_str().unwrap()]);
+    assert!(e.contains("parts.video.weights") && e.contains("dino.safetensors"), "{e}");
 }

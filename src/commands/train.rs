@@ -3,9 +3,14 @@
 //! Data: every trainer takes recordings (`--recordings DIR...`: every window of `egonav-data`
 //! with its VM and video frame); without them runs use generated data (`--toy N`: the T-junction
 //! toy with a matching synthetic VM per case). `train diffusion --recordings` loads the frozen VAE
-//! (`--vae DIR`) and video backbone (`--video DIR`) from the folders `train vae` / `train video`
-//! wrote, encodes every window once into the dataset cache (`dataset-cache.*` in `--out`, reused
-//! by a resumed run when the recordings and encoders are the same) and trains on the cache.
+//! (`--vae DIR`) and video backbone (the conv one with `--video DIR`, from the folders `train vae`
+//! / `train video` wrote, or DINOv3 with `--dinov3 WEIGHTS.safetensors`), encodes every window
+//! once into the dataset cache (`dataset-cache.*` in `--out`, reused by a resumed run when the
+//! recordings and encoders are the same: the key holds the encoders' checkpoints or the DINOv3
+//! file's size, checksum and configuration) and trains on the cache. DINOv3 ViT-S/16 tokens are
+//! 384-d, six times the conv backbone's: ≈0.6 MB per window in the cache (≈9 GB for the ≈14k
+//! windows of an hour of walking, twice that with `--mirror`), and encoding runs the ViT on the
+//! CPU, about a second per frame on two cores.
 //!
 //! Every run writes `loss.csv` (one row per step) and, at each checkpoint, `loss.png`.
 
@@ -20,7 +25,7 @@ use egonav_model::train::{
     DiffusionCache, DiffusionTrainer, StepStats, TrainConfig, VaeTrainer, VideoTrainer,
 };
 use egonav_model::vae::VaeConfig;
-use egonav_model::video::ConvBackboneConfig;
+use egonav_model::video::{Backbone, ConvBackboneConfig};
 
 /// Train a model.
 #[derive(Debug, clap::Args)]
@@ -90,10 +95,20 @@ struct DiffusionArgs {
     /// unless `--trajectory-only`.
     #[arg(long)]
     vae: Option<PathBuf>,
-    /// Training folder of the video backbone (`egonav train video --out`), needed with
-    /// `--recordings` unless `--no-video` or `--trajectory-only`.
-    #[arg(long)]
+    /// Training folder of the conv video backbone (`egonav train video --out`); with
+    /// `--recordings`, this or `--dinov3` is needed unless `--no-video` or `--trajectory-only`.
+    #[arg(long, conflicts_with = "dinov3")]
     video: Option<PathBuf>,
+    /// DINOv3 weights instead of `--video`: the windows' video tokens come from DINOv3 (a
+    /// safetensors file with Hugging Face or original names; the official ViT-S/16 unless
+    /// `--dinov3-config`). The model's video adapter must take its tokens (384-d for ViT-S/16):
+    /// `--config paper`, or a JSON config such as `{"preset": "bench", "video_in_dim": 384}`.
+    /// Pack the result with `egonav model pack --dinov3` and the same file.
+    #[arg(long, value_name = "WEIGHTS.safetensors")]
+    dinov3: Option<PathBuf>,
+    /// The DINOv3 ViT's `config.json` (transformers) when the weights are not ViT-S/16.
+    #[arg(long, requires = "dinov3", value_name = "CONFIG.json")]
+    dinov3_config: Option<PathBuf>,
     /// Add the left-right mirror of every window (doubles the data).
     #[arg(long)]
     mirror: bool,
@@ -320,10 +335,11 @@ fn train_video(a: &CommonArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The frozen encoders a diffusion run needs, loaded from their training folders.
+/// The frozen encoders a diffusion run needs, loaded from their training folders (or, for
+/// DINOv3, its weights file).
 struct Encoders {
     vae: Option<(egonav_model::vae::VmVae, egonav_model::bundle::PartInfo)>,
-    video: Option<(egonav_model::video::ConvBackbone, egonav_model::bundle::PartInfo)>,
+    video: Option<(Backbone, egonav_model::bundle::PartInfo)>,
 }
 
 fn load_encoders(a: &DiffusionArgs, cfg: &egonav_model::ModelConfig) -> anyhow::Result<Encoders> {
@@ -335,15 +351,37 @@ fn load_encoders(a: &DiffusionArgs, cfg: &egonav_model::ModelConfig) -> anyhow::
         }
         (None, _) => None,
     };
-    let video = match (&cfg.video_adapter, &a.video) {
-        (Some(_), Some(dir)) => Some(bundle::load_video_backbone(dir)?),
-        (Some(_), None) => {
-            anyhow::bail!("--video DIR is needed (the model has a video branch; or --no-video)")
-        }
-        (None, _) => None,
+    let fit = |tokens: usize, hint: &str| {
+        bundle::check_encoders(cfg, vae.as_ref().map(|v| v.0.config()), Some(tokens))
+            .map_err(|e| anyhow::anyhow!("the encoders do not fit model config {}: {e}{hint}", cfg.name))
     };
-    bundle::check_encoders(cfg, vae.as_ref().map(|v| v.0.config()), video.as_ref().map(|v| v.0.config()))
-        .map_err(|e| anyhow::anyhow!("the encoders do not fit model config {}: {e}", cfg.name))?;
+    let video = match (&cfg.video_adapter, &a.video, &a.dinov3) {
+        (Some(_), Some(dir), _) => {
+            let (bb, info) = bundle::load_video_backbone(dir)?;
+            fit(bb.config().out_dim, "")?;
+            Some((Backbone::Conv(bb), info))
+        }
+        (Some(_), None, Some(weights)) => {
+            let dino = super::model::dinov3_config(a.dinov3_config.as_deref())?;
+            // The width is known before the weights are read.
+            let d = dino.hidden_size;
+            let paper = egonav_model::ModelConfig::paper().video_adapter.is_some_and(|v| v.in_dim == d);
+            let or_paper = if paper { "--config paper, or " } else { "" };
+            let hint =
+                format!(" (DINOv3 tokens are {d}-d: use {or_paper}a JSON config with \"video_in_dim\": {d})");
+            fit(dino.hidden_size, &hint)?;
+            let (bb, info) = bundle::load_dinov3(weights, &dino)?;
+            Some((Backbone::DinoV3(bb), info))
+        }
+        (Some(_), None, None) => anyhow::bail!(
+            "--video DIR or --dinov3 WEIGHTS is needed (the model has a video branch; or --no-video)"
+        ),
+        (None, ..) => None,
+    };
+    if video.is_none() {
+        bundle::check_encoders(cfg, vae.as_ref().map(|v| v.0.config()), None)
+            .map_err(|e| anyhow::anyhow!("the encoders do not fit model config {}: {e}", cfg.name))?;
+    }
     Ok(Encoders { vae, video })
 }
 
@@ -360,7 +398,19 @@ fn recordings_cache_key(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<ser
         }));
     }
     let part = |p: Option<&egonav_model::bundle::PartInfo>| {
-        p.map(|i| serde_json::json!({ "file": i.manifest_path.display().to_string(), "fnv1a": i.manifest.tensor_fnv1a }))
+        p.map(|i| serde_json::json!({ "file": i.file.display().to_string(), "fnv1a": i.tensor_fnv1a }))
+    };
+    // A conv backbone is its checkpoint (the key as before DINOv3 existed, so old caches stay
+    // valid); DINOv3 is its weights file's content and the ViT configuration, wherever it lies.
+    let video = match &enc.video {
+        Some((Backbone::DinoV3(bb), info)) => serde_json::json!({
+            "kind": "dinov3",
+            "bytes": info.tensor_bytes,
+            "fnv1a": info.tensor_fnv1a,
+            "config": bb.config(),
+        }),
+        Some((Backbone::Conv(_), info)) => part(Some(info)).unwrap_or_default(),
+        None => serde_json::Value::Null,
     };
     Ok(serde_json::json!({
         "source": "recordings",
@@ -368,7 +418,7 @@ fn recordings_cache_key(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<ser
         "window_stride": egonav_data::SampleConfig::default().window_stride,
         "mirror": a.mirror,
         "vae": part(enc.vae.as_ref().map(|v| &v.1)),
-        "video": part(enc.video.as_ref().map(|v| &v.1)),
+        "video": video,
     }))
 }
 
@@ -378,6 +428,14 @@ fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<Diffusi
     use egonav_model::video::VideoBackbone;
     let data_cfg = egonav_data::SampleConfig::default();
     let backbone = enc.video.as_ref().map(|v| &v.0 as &dyn VideoBackbone);
+    if let Some((Backbone::DinoV3(bb), info)) = &enc.video {
+        eprintln!(
+            "video tokens from DINOv3 ({} wide, {} blocks) of {}",
+            bb.config().hidden_size,
+            bb.config().num_layers,
+            info.file.display()
+        );
+    }
     let mut builder = egonav_model::train::DiffusionCacheBuilder::new(
         enc.vae.as_ref().map(|v| &v.0),
         backbone,

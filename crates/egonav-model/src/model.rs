@@ -123,6 +123,10 @@ pub struct ModelFileConfig {
     /// Drop the video branch.
     #[serde(default)]
     pub no_video: bool,
+    /// Width of the video tokens the video adapter takes (the preset's when absent: 64 for
+    /// `bench`, the conv backbone's; 384 for `paper`, DINOv3 ViT-S/16's).
+    #[serde(default)]
+    pub video_in_dim: Option<usize>,
     /// Training time steps.
     #[serde(default)]
     pub train_steps: Option<usize>,
@@ -148,6 +152,13 @@ impl ModelFileConfig {
         }
         if self.no_vm {
             cfg.vm_adapter = None;
+        }
+        if let Some(d) = self.video_in_dim {
+            match cfg.video_adapter.as_mut() {
+                Some(a) if d > 0 => a.in_dim = d,
+                Some(_) => return Err("video_in_dim must be at least 1".into()),
+                None => return Err(format!("video_in_dim given, but preset {preset:?} has no video branch")),
+            }
         }
         if self.no_video {
             cfg.video_adapter = None;
@@ -383,5 +394,11 @@ mod tests {
         assert!(cfg.video_adapter.is_none());
         assert!(serde_json::from_str::<ModelFileConfig>(r#"{"bogus":1}"#).is_err());
         assert!(ModelFileConfig { preset: Some("nope".into()), ..Default::default() }.into_config().is_err());
+        // The bench model with DINOv3 ViT-S/16 tokens.
+        let f: ModelFileConfig = serde_json::from_str(r#"{"preset":"bench","video_in_dim":384}"#).unwrap();
+        let cfg = f.into_config().unwrap();
+        assert_eq!(cfg.video_adapter.map(|a| a.in_dim), Some(384));
+        assert_eq!(ModelConfig::paper().video_adapter.map(|a| a.in_dim), Some(384));
+        assert!(ModelFileConfig { video_in_dim: Some(0), ..Default::default() }.into_config().is_err());
     }
 }

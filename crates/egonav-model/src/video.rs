@@ -1,6 +1,7 @@
-//! Video branch backbones: the interface (RGB 240×432 → 15×27 token grid) and the small
+//! Video branch backbones: the interface (RGB 240×432 → 15×27 token grid), the small
 //! convolutional backbone that trains on our own data, so the bench has a working video branch
-//! without DINOv3 weights (DINOv3 ViT-S/16 itself is in [`crate::vit`]).
+//! without DINOv3 weights (DINOv3 ViT-S/16 itself is in [`crate::vit`]), and [`Backbone`], either
+//! of the two, as a model directory holds it.
 //!
 //! The conv backbone is pretrained to predict, per token, the depth and the semantic class
 //! distribution of the VM's forward sector (the camera's view: what DINOv3 features are good at),
@@ -11,6 +12,7 @@ use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 use crate::nn::{self, Linear};
+use crate::vit::{DinoConfig, DinoV3};
 
 /// Input image height.
 pub const IMAGE_HEIGHT: usize = 240;
@@ -114,6 +116,103 @@ impl VideoBackbone for ConvBackbone {
 
     fn token_dim(&self) -> usize {
         self.cfg.out_dim
+    }
+}
+
+/// Which network a video backbone is (`model.json` names it `conv` or `dinov3`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BackboneKind {
+    /// The small conv backbone ([`ConvBackbone`]), trained on our own data.
+    #[serde(rename = "conv")]
+    Conv,
+    /// DINOv3 ([`DinoV3`]) with the official (or any compatible) weights.
+    #[serde(rename = "dinov3")]
+    DinoV3,
+}
+
+impl BackboneKind {
+    /// The name `model.json` and the CLI use.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Conv => "conv",
+            Self::DinoV3 => "dinov3",
+        }
+    }
+}
+
+impl std::fmt::Display for BackboneKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The configuration of either backbone.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BackboneConfig {
+    /// The conv backbone.
+    Conv(ConvBackboneConfig),
+    /// DINOv3.
+    DinoV3(DinoConfig),
+}
+
+impl BackboneConfig {
+    /// Which backbone.
+    pub fn kind(&self) -> BackboneKind {
+        match self {
+            Self::Conv(_) => BackboneKind::Conv,
+            Self::DinoV3(_) => BackboneKind::DinoV3,
+        }
+    }
+
+    /// Width of one token.
+    pub fn token_dim(&self) -> usize {
+        match self {
+            Self::Conv(c) => c.out_dim,
+            Self::DinoV3(c) => c.hidden_size,
+        }
+    }
+}
+
+/// A frozen video backbone of either kind.
+#[derive(Debug, Clone)]
+pub enum Backbone {
+    /// The conv backbone.
+    Conv(ConvBackbone),
+    /// DINOv3.
+    DinoV3(DinoV3),
+}
+
+impl Backbone {
+    /// Which backbone.
+    pub fn kind(&self) -> BackboneKind {
+        match self {
+            Self::Conv(_) => BackboneKind::Conv,
+            Self::DinoV3(_) => BackboneKind::DinoV3,
+        }
+    }
+
+    /// Its configuration.
+    pub fn config(&self) -> BackboneConfig {
+        match self {
+            Self::Conv(b) => BackboneConfig::Conv(b.config().clone()),
+            Self::DinoV3(b) => BackboneConfig::DinoV3(b.config().clone()),
+        }
+    }
+}
+
+impl VideoBackbone for Backbone {
+    fn tokens(&self, rgb: &Tensor) -> Result<Tensor> {
+        match self {
+            Self::Conv(b) => b.tokens(rgb),
+            Self::DinoV3(b) => b.tokens(rgb),
+        }
+    }
+
+    fn token_dim(&self) -> usize {
+        match self {
+            Self::Conv(b) => b.token_dim(),
+            Self::DinoV3(b) => b.token_dim(),
+        }
     }
 }
 

@@ -18,6 +18,7 @@ use crate::video::VideoBackbone;
 
 /// Resolved DINOv3 ViT configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DinoConfig {
     /// Patch size.
     pub patch_size: usize,
@@ -65,6 +66,49 @@ impl DinoConfig {
             proj_bias: true,
             mlp_bias: true,
         }
+    }
+
+    /// Checks that the configuration can serve as the video backbone (patch 16, so 240 × 432
+    /// gives the 15 × 27 grid; a head width RoPE can split in four). `Err` is (field, reason).
+    pub fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
+        let grid = crate::video::IMAGE_HEIGHT / crate::video::GRID_ROWS;
+        if self.patch_size != grid {
+            return Err((
+                "patch_size",
+                format!(
+                    "{}, but the video branch needs patch {grid} (240 × 432 pixels → 15 × 27 tokens)",
+                    self.patch_size
+                ),
+            ));
+        }
+        if self.hidden_size == 0 {
+            return Err(("hidden_size", "must be at least 1".into()));
+        }
+        if self.num_layers == 0 {
+            return Err(("num_layers", "must be at least 1".into()));
+        }
+        if self.intermediate_size == 0 {
+            return Err(("intermediate_size", "must be at least 1".into()));
+        }
+        if self.num_heads == 0
+            || !self.hidden_size.is_multiple_of(self.num_heads)
+            || !(self.hidden_size / self.num_heads).is_multiple_of(4)
+        {
+            return Err((
+                "num_heads",
+                format!(
+                    "{} heads do not split width {} into heads whose width is a multiple of 4 (RoPE)",
+                    self.num_heads, self.hidden_size
+                ),
+            ));
+        }
+        if !(self.rope_theta.is_finite() && self.rope_theta > 0.0) {
+            return Err(("rope_theta", format!("{} is not a positive number", self.rope_theta)));
+        }
+        if !(self.layer_norm_eps.is_finite() && self.layer_norm_eps > 0.0) {
+            return Err(("layer_norm_eps", format!("{} is not a positive number", self.layer_norm_eps)));
+        }
+        Ok(())
     }
 }
 
@@ -237,8 +281,17 @@ impl DinoV3 {
     pub fn new(cfg: &DinoConfig, vb: VarBuilder<'_>) -> Result<Self> {
         let d = cfg.hidden_size;
         let e = vb.pp("embeddings");
-        let pw = e.pp("patch_embeddings").get((d, 3, cfg.patch_size, cfg.patch_size), "weight")?;
-        let pb = e.pp("patch_embeddings").get(d, "bias")?;
+        // The hints only matter for random weights ([`random_weights`]); loaded weights ignore them.
+        let b = 1.0 / ((3 * cfg.patch_size * cfg.patch_size) as f64).sqrt();
+        let patch_init = candle_nn::Init::Uniform { lo: -b, up: b };
+        let token_init = candle_nn::Init::Randn { mean: 0.0, stdev: 0.02 };
+        let scale_init = candle_nn::Init::Const(1.0);
+        let pw = e.pp("patch_embeddings").get_with_hints(
+            (d, 3, cfg.patch_size, cfg.patch_size),
+            "weight",
+            patch_init,
+        )?;
+        let pb = e.pp("patch_embeddings").get_with_hints(d, "bias", patch_init)?;
         let conv_cfg = candle_nn::Conv2dConfig { stride: cfg.patch_size, ..Default::default() };
         let ln = |vb: VarBuilder<'_>| candle_nn::layer_norm(d, cfg.layer_norm_eps, vb);
         let mut blocks = Vec::with_capacity(cfg.num_layers);
@@ -251,19 +304,19 @@ impl DinoV3 {
                 k: linear_opt(d, d, cfg.key_bias, a.pp("k_proj"))?,
                 v: linear_opt(d, d, cfg.value_bias, a.pp("v_proj"))?,
                 o: linear_opt(d, d, cfg.proj_bias, a.pp("o_proj"))?,
-                ls1: b.pp("layer_scale1").get(d, "lambda1")?,
+                ls1: b.pp("layer_scale1").get_with_hints(d, "lambda1", scale_init)?,
                 norm2: ln(b.pp("norm2"))?,
                 up: linear_opt(d, cfg.intermediate_size, cfg.mlp_bias, b.pp("mlp").pp("up_proj"))?,
                 down: linear_opt(cfg.intermediate_size, d, cfg.mlp_bias, b.pp("mlp").pp("down_proj"))?,
-                ls2: b.pp("layer_scale2").get(d, "lambda1")?,
+                ls2: b.pp("layer_scale2").get_with_hints(d, "lambda1", scale_init)?,
             });
         }
         Ok(Self {
             cfg: cfg.clone(),
             patch: candle_nn::Conv2d::new(pw, Some(pb), conv_cfg),
-            cls: e.get((1, 1, d), "cls_token")?,
+            cls: e.get_with_hints((1, 1, d), "cls_token", token_init)?,
             registers: if cfg.num_register_tokens > 0 {
-                Some(e.get((1, cfg.num_register_tokens, d), "register_tokens")?)
+                Some(e.get_with_hints((1, cfg.num_register_tokens, d), "register_tokens", token_init)?)
             } else {
                 None
             },
@@ -276,7 +329,20 @@ impl DinoV3 {
     pub fn from_safetensors(path: &std::path::Path, cfg: &DinoConfig, device: &Device) -> Result<Self> {
         let raw = candle_core::safetensors::load(path, device)
             .map_err(|e| candle_core::Error::Msg(format!("DINOv3 weights {}: {e}", path.display())))?;
+        Self::from_tensors(raw, cfg, device)
+    }
+
+    /// Builds the model from a checkpoint's tensors (either naming, any float type), refusing
+    /// weights with more or fewer blocks than `cfg.num_layers`.
+    pub fn from_tensors(raw: HashMap<String, Tensor>, cfg: &DinoConfig, device: &Device) -> Result<Self> {
         let w = canonical_weights(raw, cfg.hidden_size)?;
+        let blocks = block_count(&w);
+        if blocks != cfg.num_layers {
+            candle_core::bail!(
+                "dinov3: the weights hold {blocks} blocks, the configuration has num_layers = {}",
+                cfg.num_layers
+            );
+        }
         let w = w
             .into_iter()
             .map(|(k, v)| Ok((k, v.to_dtype(DType::F32)?)))
@@ -376,6 +442,23 @@ impl VideoBackbone for DinoV3 {
     fn token_dim(&self) -> usize {
         self.cfg.hidden_size
     }
+}
+
+/// Blocks a set of `transformers`-named weights holds (one more than the highest `layer.N.`).
+pub fn block_count(weights: &HashMap<String, Tensor>) -> usize {
+    weights
+        .keys()
+        .filter_map(|k| k.strip_prefix("layer.")?.split('.').next()?.parse::<usize>().ok())
+        .max()
+        .map_or(0, |n| n + 1)
+}
+
+/// Seeded random weights of a configuration, `transformers`-named (tests and shape checks: such
+/// a backbone sees nothing useful).
+pub fn random_weights(cfg: &DinoConfig, seed: u64) -> Result<HashMap<String, Tensor>> {
+    let store = crate::init::ParamStore::new(seed, &Device::Cpu);
+    DinoV3::new(cfg, store.var_builder())?;
+    store.snapshot()
 }
 
 /// Parameter count of a DINOv3 configuration (without building it).

@@ -1,5 +1,6 @@
 //! The learned policy behind the stack's [`egonav_stack::Predictor`] seam: a model directory
-//! (`egonav_model::ModelBundle`: diffusion model, VM VAE, video backbone, sampler defaults)
+//! (`egonav_model::ModelBundle`: diffusion model, VM VAE, video backbone — the conv backbone or
+//! DINOv3 ViT-S/16 —, sampler defaults)
 //! turned into a [`LearnedPredictor`], and the offline metrics of the paper's Table I
 //! ([`metrics`]).
 //!
@@ -294,17 +295,24 @@ mod tests {
     use egonav_core::{PinholeIntrinsics, RgbdFrame};
     use egonav_model::ModelConfig;
     use egonav_model::vae::VaeConfig;
-    use egonav_model::video::ConvBackboneConfig;
+    use egonav_model::video::{BackboneConfig, BackboneKind, ConvBackboneConfig};
+    use egonav_model::vit::DinoConfig;
     use egonav_vm::VisualMemory;
 
-    fn tiny_model(dir: &Path) {
+    fn tiny_model_with(dir: &Path, backbone: &BackboneConfig) {
         let mut cfg = ModelConfig::bench();
         cfg.unet.down_dims = vec![8, 16];
         cfg.unet.time_dim = 8;
+        if let Some(a) = cfg.video_adapter.as_mut() {
+            a.in_dim = backbone.token_dim();
+        }
         let vae = VaeConfig { widths: [2, 4, 4], ..VaeConfig::bench() };
-        let bb = ConvBackboneConfig { widths: [2, 4, 8], out_dim: 64 };
         let sampler = egonav_model::SamplerDefaults { samples: 5, ..Default::default() };
-        ModelBundle::random(dir, "tiny", &cfg, Some(&vae), Some(&bb), 4, sampler).unwrap();
+        ModelBundle::random(dir, "tiny", &cfg, Some(&vae), Some(backbone), 4, sampler).unwrap();
+    }
+
+    fn tiny_model(dir: &Path) {
+        tiny_model_with(dir, &BackboneConfig::Conv(ConvBackboneConfig { widths: [2, 4, 8], out_dim: 64 }));
     }
 
     fn walk() -> Trajectory {
@@ -409,5 +417,39 @@ mod tests {
         assert_eq!(episode_seed("office", 2, 9), episode_seed("office", 2, 9));
         assert_ne!(cycle_seed(1, 0), cycle_seed(1, 1));
         assert_ne!(cycle_seed(1, 0), cycle_seed(2, 0));
+    }
+
+    #[test]
+    fn a_dinov3_model_predicts_and_its_video_switch_matters() {
+        let dir = tempfile::tempdir().unwrap();
+        let dino = DinoConfig {
+            hidden_size: 16,
+            num_layers: 1,
+            num_heads: 2,
+            intermediate_size: 32,
+            num_register_tokens: 1,
+            ..DinoConfig::vit_small_patch16()
+        };
+        tiny_model_with(dir.path(), &BackboneConfig::DinoV3(dino));
+        let (past, vm, f) = (walk(), VisualMemory::new(), frame());
+        let input = PredictionInput {
+            observed_at: 0.0,
+            world_from_ego: Isometry3::identity(),
+            past: &past,
+            vm: &vm,
+            latest_frame: Some(&f),
+        };
+        let mut p = load_predictor(dir.path(), &PredictorOverrides::default(), 3).unwrap();
+        assert!(p.bundle().has_video());
+        assert_eq!(p.bundle().video_backbone(), Some(BackboneKind::DinoV3));
+        let a = p.predict(&input).unwrap();
+        assert_eq!(a.len(), 5);
+        assert_eq!(p.predict_at(&input, 0).unwrap(), a);
+        // Video off (the null embedding) equals no frame, and differs from the DINOv3 tokens.
+        let off = PredictorOverrides { video: Some(false), ..Default::default() };
+        let no_video = load_predictor(dir.path(), &off, 3).unwrap().predict_at(&input, 0).unwrap();
+        assert_ne!(no_video, a);
+        let no_frame = PredictionInput { latest_frame: None, ..input };
+        assert_eq!(p.predict_at(&no_frame, 0).unwrap(), no_video);
     }
 }

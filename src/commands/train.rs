@@ -10,7 +10,7 @@
 //! file's size, checksum and configuration) and trains on the cache. DINOv3 ViT-S/16 tokens are
 //! 384-d, six times the conv backbone's: ≈0.6 MB per window in the cache (≈9 GB for the ≈14k
 //! windows of an hour of walking, twice that with `--mirror`), and encoding runs the ViT on the
-//! CPU, about a second per frame on two cores.
+//! CPU once per window (≈20 GFLOP per 240 × 432 frame for ViT-S/16).
 //!
 //! Every run writes `loss.csv` (one row per step) and, at each checkpoint, `loss.png`.
 

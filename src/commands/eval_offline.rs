@@ -31,9 +31,10 @@ pub struct Args {
     /// Futures drawn per window and row (Best of K uses them all; the paper's K = 15).
     #[arg(long, default_value_t = 15)]
     samples: usize,
-    /// Evaluate every n-th window only.
-    #[arg(long, default_value_t = 1)]
-    every: usize,
+    /// Evaluate every n-th window only (default: 1, or with `--max-windows` a stride that
+    /// spreads the windows over all the recordings).
+    #[arg(long)]
+    every: Option<usize>,
     /// Stop after this many windows.
     #[arg(long)]
     max_windows: Option<usize>,
@@ -43,6 +44,30 @@ pub struct Args {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+}
+
+/// The stride between evaluated windows: `every` when given (at least 1); otherwise, with a
+/// window limit, the smallest stride that keeps within it over all of `data`'s windows (so the
+/// windows spread over every recording instead of filling up from the first); otherwise 1.
+pub fn window_stride(
+    data: &[PathBuf],
+    every: Option<usize>,
+    max_windows: Option<usize>,
+) -> anyhow::Result<usize> {
+    match (every, max_windows) {
+        (Some(0), _) => anyhow::bail!("--every must be at least 1"),
+        (Some(e), _) => Ok(e),
+        (None, None) => Ok(1),
+        (None, Some(max)) => {
+            anyhow::ensure!(max > 0, "--max-windows must be at least 1");
+            let mut total = 0usize;
+            for dir in data {
+                let rec = egonav_recording::RecordingReader::open(dir)?;
+                total += egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?.len();
+            }
+            Ok(total.div_ceil(max).max(1))
+        }
+    }
 }
 
 /// One row's predictor.
@@ -55,7 +80,8 @@ enum RowPredictor {
 /// Runs the evaluation.
 #[expect(clippy::print_stdout, reason = "CLI output")]
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.samples > 0 && args.every > 0, "--samples and --every must be at least 1");
+    anyhow::ensure!(args.samples > 0, "--samples must be at least 1");
+    let every = window_stride(&args.data, args.every, args.max_windows)?;
     let k = args.samples;
     let ov = PredictorOverrides { samples: Some(k), ..Default::default() };
     let full = load_predictor(&args.model, &ov, args.seed)?;
@@ -96,7 +122,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         index.for_each(|s| {
             let w = window;
             window += 1;
-            if failed.is_some() || evaluated >= limit || !w.is_multiple_of(args.every as u64) {
+            if failed.is_some() || evaluated >= limit || !w.is_multiple_of(every as u64) {
                 return Ok(());
             }
             let obstacles = match ObstacleIndex::new(

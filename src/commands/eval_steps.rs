@@ -41,9 +41,10 @@ pub struct Args {
     /// Futures drawn per window and combination (Best of K uses them all).
     #[arg(long, default_value_t = 15)]
     samples: usize,
-    /// Evaluate every n-th window only.
-    #[arg(long, default_value_t = 4)]
-    every: usize,
+    /// Evaluate every n-th window only (default: a stride that spreads `--max-windows` windows
+    /// over all the recordings).
+    #[arg(long)]
+    every: Option<usize>,
     /// Stop after this many windows.
     #[arg(long, default_value_t = 24)]
     max_windows: usize,
@@ -87,7 +88,8 @@ fn metrics(k: usize) -> [Metric; 4] {
 /// Runs the sweep.
 #[expect(clippy::print_stderr, reason = "progress lines")]
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.samples > 0 && args.every > 0, "--samples and --every must be at least 1");
+    anyhow::ensure!(args.samples > 0, "--samples must be at least 1");
+    let every = super::eval_offline::window_stride(&args.data, args.every, Some(args.max_windows))?;
     anyhow::ensure!(
         args.max_ddim + args.max_ddpm > 0,
         "--max-ddim and --max-ddpm are both 0: nothing to sweep"
@@ -122,10 +124,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         index.for_each(|s| {
             let cycle = w;
             w += 1;
-            if failed.is_some()
-                || windows.len() >= args.max_windows
-                || !cycle.is_multiple_of(args.every as u64)
-            {
+            if failed.is_some() || windows.len() >= args.max_windows || !cycle.is_multiple_of(every as u64) {
                 return Ok(());
             }
             let prepared = ObstacleIndex::new(

@@ -11,6 +11,8 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context as _;
+
 use egonav_policy::metrics::{RowAccumulator, TableRow};
 use egonav_policy::{LearnedPredictor, PredictorOverrides, load_predictor};
 use egonav_stack::{ConstantVelocity, PredictionInput, Predictor as _};
@@ -70,6 +72,50 @@ pub fn window_stride(
     }
 }
 
+/// Calls `f(w, sample, obstacles)` for every `every`-th window of `data`, at most `limit` of
+/// them, and returns how many it called it for. `w` numbers all windows in order (it seeds the
+/// samplers); `obstacles` (handed over) indexes the window's own VM over the static classes with the paper's
+/// query. The first error stops the walk and comes back naming the window and its recording.
+pub fn for_each_window(
+    data: &[PathBuf],
+    every: usize,
+    limit: usize,
+    mut f: impl FnMut(u64, &egonav_data::Sample, ObstacleIndex) -> anyhow::Result<()>,
+) -> anyhow::Result<usize> {
+    let (mut window, mut done) = (0u64, 0usize);
+    for dir in data {
+        if done >= limit {
+            break;
+        }
+        let rec = egonav_recording::RecordingReader::open(dir)?;
+        let index = egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?;
+        let mut failed: Option<anyhow::Error> = None;
+        index.for_each(|s| {
+            let w = window;
+            window += 1;
+            if failed.is_some() || done >= limit || !w.is_multiple_of(every as u64) {
+                return Ok(());
+            }
+            let result = ObstacleIndex::new(
+                &VmPointCloud::from_vm(&s.vm),
+                egonav_core::ClassSet::STATIC,
+                CollisionQuery::default(),
+            )
+            .map_err(anyhow::Error::from)
+            .and_then(|obstacles| f(w, &s, obstacles));
+            match result {
+                Ok(()) => done += 1,
+                Err(e) => failed = Some(e.context(format!("window {w} of {}", dir.display()))),
+            }
+            Ok(())
+        })?;
+        if let Some(e) = failed {
+            return Err(e);
+        }
+    }
+    Ok(done)
+}
+
 /// One row's predictor.
 enum RowPredictor {
     Truth,
@@ -112,60 +158,30 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     rows.push(("Constant velocity".into(), RowPredictor::ConstantVelocity(cv), RowAccumulator::new(k)));
 
     let mut seconds = vec![0f64; rows.len()];
-    let mut window = 0u64;
-    let mut evaluated = 0usize;
     let limit = args.max_windows.unwrap_or(usize::MAX);
-    for dir in &args.data {
-        let rec = egonav_recording::RecordingReader::open(dir)?;
-        let index = egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?;
-        let mut failed: Option<anyhow::Error> = None;
-        index.for_each(|s| {
-            let w = window;
-            window += 1;
-            if failed.is_some() || evaluated >= limit || !w.is_multiple_of(every as u64) {
-                return Ok(());
-            }
-            let obstacles = match ObstacleIndex::new(
-                &VmPointCloud::from_vm(&s.vm),
-                egonav_core::ClassSet::STATIC,
-                CollisionQuery::default(),
-            ) {
-                Ok(o) => o,
-                Err(e) => {
-                    failed = Some(e.into());
-                    return Ok(());
-                }
+    let evaluated = for_each_window(&args.data, every, limit, |w, s, obstacles| {
+        let input = PredictionInput {
+            observed_at: s.t,
+            world_from_ego: *s.vm.world_from_ego(),
+            past: &s.past,
+            vm: &s.vm,
+            latest_frame: None,
+        };
+        for ((name, pred, acc), secs) in rows.iter_mut().zip(seconds.iter_mut()) {
+            let start = std::time::Instant::now();
+            let futures = match pred {
+                RowPredictor::Truth => Ok(vec![s.future.clone()]),
+                RowPredictor::Learned(p) => p.predict_buffers(&s.past, &s.vm, Some(&s.rgb), w),
+                RowPredictor::ConstantVelocity(p) => p.predict(&input),
             };
-            let input = PredictionInput {
-                observed_at: s.t,
-                world_from_ego: *s.vm.world_from_ego(),
-                past: &s.past,
-                vm: &s.vm,
-                latest_frame: None,
-            };
-            for ((name, pred, acc), secs) in rows.iter_mut().zip(seconds.iter_mut()) {
-                let start = std::time::Instant::now();
-                let futures = match pred {
-                    RowPredictor::Truth => Ok(vec![s.future.clone()]),
-                    RowPredictor::Learned(p) => p.predict_buffers(&s.past, &s.vm, Some(&s.rgb), w),
-                    RowPredictor::ConstantVelocity(p) => p.predict(&input),
-                };
-                *secs += start.elapsed().as_secs_f64();
-                let result = futures
-                    .map_err(anyhow::Error::from)
-                    .and_then(|f| acc.add(&obstacles, &f, &s.future).map_err(anyhow::Error::msg));
-                if let Err(e) = result {
-                    failed = Some(e.context(format!("row {name}, window {w} of {}", dir.display())));
-                    return Ok(());
-                }
-            }
-            evaluated += 1;
-            Ok(())
-        })?;
-        if let Some(e) = failed {
-            return Err(e);
+            *secs += start.elapsed().as_secs_f64();
+            futures
+                .map_err(anyhow::Error::from)
+                .and_then(|f| acc.add(&obstacles, &f, &s.future).map_err(anyhow::Error::msg))
+                .with_context(|| format!("row {name}"))?;
         }
-    }
+        Ok(())
+    })?;
     anyhow::ensure!(evaluated > 0, "the recordings hold no complete 10 s window to evaluate");
     let table: Vec<(String, TableRow, f64)> = rows
         .iter()

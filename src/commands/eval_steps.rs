@@ -16,7 +16,7 @@ use anyhow::Context as _;
 use egonav_bench::suite::write_atomic;
 use egonav_policy::metrics::{RowAccumulator, TableRow};
 use egonav_policy::{PredictorOverrides, load_predictor};
-use egonav_vm::{CollisionQuery, ObstacleIndex, VmPointCloud};
+use egonav_vm::ObstacleIndex;
 
 use crate::figures;
 
@@ -113,40 +113,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
 
     let mut windows = Vec::new();
-    let mut w = 0u64;
-    for dir in &args.data {
-        if windows.len() >= args.max_windows {
-            break;
-        }
-        let rec = egonav_recording::RecordingReader::open(dir)?;
-        let index = egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?;
-        let mut failed: Option<anyhow::Error> = None;
-        index.for_each(|s| {
-            let cycle = w;
-            w += 1;
-            if failed.is_some() || windows.len() >= args.max_windows || !cycle.is_multiple_of(every as u64) {
-                return Ok(());
-            }
-            let prepared = ObstacleIndex::new(
-                &VmPointCloud::from_vm(&s.vm),
-                egonav_core::ClassSet::STATIC,
-                CollisionQuery::default(),
-            )
-            .map_err(anyhow::Error::from)
-            .and_then(|obstacles| {
-                let conditions = predictor.encode(&s.past, &s.vm, Some(&s.rgb))?;
-                Ok(Window { obstacles, conditions, truth: s.future.clone(), cycle })
-            });
-            match prepared {
-                Ok(win) => windows.push(win),
-                Err(e) => failed = Some(e.context(format!("window {cycle} of {}", dir.display()))),
-            }
-            Ok(())
-        })?;
-        if let Some(e) = failed {
-            return Err(e);
-        }
-    }
+    super::eval_offline::for_each_window(&args.data, every, args.max_windows, |cycle, s, obstacles| {
+        let conditions = predictor.encode(&s.past, &s.vm, Some(&s.rgb))?;
+        windows.push(Window { obstacles, conditions, truth: s.future.clone(), cycle });
+        Ok(())
+    })?;
     anyhow::ensure!(!windows.is_empty(), "the recordings hold no complete 10 s window to evaluate");
 
     let combos: Vec<(usize, usize)> = (0..=args.max_ddpm)

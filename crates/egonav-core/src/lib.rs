@@ -12,6 +12,8 @@
 //! Invariant: this crate depends on no other egonav crate and does no I/O and no serialization;
 //! the on-disk formats keep their own serializable copies (`egonav-recording`).
 
+#![forbid(unsafe_code)]
+
 pub mod camera;
 pub mod command;
 pub mod egocentric;

@@ -14,6 +14,8 @@
 //! Invariant: knows recordings and the VM only; no simulator, no model (the trainer adapts these
 //! samples to its tensors).
 
+#![forbid(unsafe_code)]
+
 mod samples;
 
 pub use self::samples::{

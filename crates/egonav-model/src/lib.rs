@@ -11,6 +11,8 @@
 //! Invariant: this is the only egonav crate that sees candle; it does no printing and reads no
 //! environment. Every random draw comes from a seeded ChaCha stream.
 
+#![forbid(unsafe_code)]
+
 pub mod adapter;
 pub mod bench;
 pub mod bundle;

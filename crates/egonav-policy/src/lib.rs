@@ -14,6 +14,8 @@
 //! buffers), no I/O but loading the model directory, no clock, no globals; the same model, seed
 //! and inputs give the same futures.
 
+#![forbid(unsafe_code)]
+
 pub mod metrics;
 
 use std::path::Path;

@@ -22,6 +22,8 @@
 //! Invariant: this crate is the serialization boundary for recordings: core types stay free of
 //! serde and are converted here; it knows nothing of the VM, the model or the bench.
 
+#![forbid(unsafe_code)]
+
 mod error;
 mod manifest;
 mod reader;

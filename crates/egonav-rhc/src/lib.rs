@@ -21,6 +21,8 @@
 //!
 //! Invariant: depends on `egonav-core`, and on `egonav-vm` for the obstacle index only.
 
+#![forbid(unsafe_code)]
+
 mod cluster;
 mod controller;
 mod follower;

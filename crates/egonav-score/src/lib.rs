@@ -7,6 +7,8 @@
 //! Invariant: no dependency on the simulator or the stack; scoring returns data (and text tables
 //! as strings), it never prints.
 
+#![forbid(unsafe_code)]
+
 mod table;
 pub mod trial_log;
 

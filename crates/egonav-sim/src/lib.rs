@@ -28,6 +28,8 @@
 //! # Ok::<(), egonav_sim::SimError>(())
 //! ```
 
+#![forbid(unsafe_code)]
+
 pub mod agents;
 pub mod geometry;
 pub mod locomotion;

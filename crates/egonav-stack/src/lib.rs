@@ -16,6 +16,8 @@
 //! Architecture invariant: nothing here knows the bench exists; no rapier, no rerun, no I/O.
 //! API boundary: the public types are plain data.
 
+#![forbid(unsafe_code)]
+
 mod predictor;
 mod robot;
 mod stack;

@@ -19,6 +19,8 @@
 //! Invariant: depends on `egonav-core` only among our crates; knows nothing of the model, the
 //! controller or the bench, does no file I/O, and keeps no global state.
 
+#![forbid(unsafe_code)]
+
 mod buffer;
 pub mod cleaning;
 mod cloud;

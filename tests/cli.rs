@@ -199,15 +199,57 @@ fn a_bench_walk_becomes_a_recording_and_a_vm() {
 }
 
 /// A scenario file in `dir` on `scene` with the constant-velocity baseline (no model needed).
+/// `dir` becomes a bench folder: the scene file is copied into `dir/scenes/`, which the
+/// scenario's paths may reach.
 fn baseline_scenario(dir: &Path, name: &str, scene: &str, seconds: f64) -> std::path::PathBuf {
     let path = dir.join(format!("{name}.toml"));
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{scene}.toml"));
+    std::fs::create_dir_all(dir.join("scenes")).unwrap();
+    let file = format!("{scene}.toml");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(&file),
+        dir.join("scenes").join(&file),
+    )
+    .unwrap();
     let text = format!(
-        "name = \"{name}\"\nscene = \"{}\"\nduration_s = {seconds}\n[stack]\npredictor = \"constant-velocity\"\n",
-        scene.display()
+        "name = \"{name}\"\nscene = \"scenes/{file}\"\nduration_s = {seconds}\n[stack]\npredictor = \"constant-velocity\"\n"
     );
     std::fs::write(&path, text).unwrap();
     path
+}
+
+#[test]
+fn paths_inside_a_scenario_stay_in_its_bench_folder_unless_allowed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bench = tmp.path().join("bench");
+    let scenario = baseline_scenario(&bench, "office", "office", 1.0);
+    let outside = tmp.path().join("elsewhere");
+    std::fs::create_dir_all(&outside).unwrap();
+    std::fs::write(outside.join("timings.txt"), "0.5\n").unwrap();
+    let text = std::fs::read_to_string(&scenario).unwrap()
+        + "[latency]\nmodel = \"replay\"\nfile = \"../elsewhere/timings.txt\"\n";
+    std::fs::write(&scenario, text).unwrap();
+    let scenario = scenario.to_str().unwrap();
+    let e = fails(&["run", scenario]);
+    assert!(
+        e.contains("office.toml") && e.contains("latency.file") && e.contains("../elsewhere/timings.txt"),
+        "{e}"
+    );
+    assert!(e.contains("confined") && e.contains("--allow-dir"), "{e}");
+    let v: serde_json::Value = serde_json::from_str(
+        ok(&["run", scenario, "--allow-dir", outside.to_str().unwrap(), "--json"]).trim(),
+    )
+    .unwrap();
+    assert_eq!(v["ticks"], 20, "{v}");
+    // An absolute path out of the folder is refused the same way, in a suite too.
+    let suite = bench.join("suite.toml");
+    std::fs::write(
+        &suite,
+        format!("name = \"s\"\n[[episodes]]\nscenario = \"{}\"\n", outside.join("x.toml").display()),
+    )
+    .unwrap();
+    std::fs::write(outside.join("x.toml"), "").unwrap();
+    let e = fails(&["suite", suite.to_str().unwrap(), "--out", tmp.path().join("out").to_str().unwrap()]);
+    assert!(e.contains("episodes[0].scenario") && e.contains("confined"), "{e}");
 }
 
 #[test]

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use egonav_bench::{EpisodeId, run_episode};
 
 use super::predictors::Factory;
-use super::run::{key_values, load_scenario};
+use super::run::{PathArgs, key_values, load_scenario};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -19,6 +19,8 @@ pub struct Args {
     /// Override a scenario key (repeatable), e.g. `--param stack.predictor=constant-velocity`.
     #[arg(long = "param", value_name = "KEY=VALUE")]
     params: Vec<String>,
+    #[command(flatten)]
+    paths: PathArgs,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -32,7 +34,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let mut params = key_values(&args.params)?;
     params.insert(0, ("duration_s".into(), args.seconds.to_string()));
-    let scenario = load_scenario(&args.scenario, &params)?;
+    let scenario = load_scenario(&args.scenario, &params, &args.paths)?;
     let id = EpisodeId { index: 0, scenario: scenario.name.clone(), seed: scenario.seed, repeat: 0 };
     let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
     let per_prediction_ms =

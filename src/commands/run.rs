@@ -1,8 +1,9 @@
 //! `egonav run SCENARIO`: one closed-loop bench episode, scored by the safety operator.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
+use egonav_bench::paths::AllowedRoots;
 use egonav_bench::{EpisodeId, Scenario, run_episode};
 use egonav_score::TableII;
 
@@ -21,9 +22,33 @@ pub struct Args {
     /// Override a scenario key, e.g. `--param stack.rhc.momentum_weight=0.8` (repeatable).
     #[arg(long = "param", value_name = "KEY=VALUE")]
     params: Vec<String>,
+    #[command(flatten)]
+    paths: PathArgs,
     /// Print one JSON object (the episode's result) instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// Where paths inside scenario and suite files may reach, shared by `run`, `suite`, `sweep` and
+/// `bench loop` (see `egonav_bench::paths`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct PathArgs {
+    /// Let paths inside scenario and suite files (scene, latency.file, stack.model, a suite's
+    /// scenarios) reach this folder too (repeatable). Without it they are confined to the bench
+    /// folder of the file named: the nearest folder above it holding scenes/.
+    #[arg(long = "allow-dir", value_name = "DIR")]
+    allow_dirs: Vec<PathBuf>,
+}
+
+impl PathArgs {
+    /// The folders paths inside `file` may reach.
+    pub fn roots(&self, file: &Path) -> anyhow::Result<AllowedRoots> {
+        let mut roots = AllowedRoots::for_file(file);
+        for dir in &self.allow_dirs {
+            roots = roots.allow(dir)?;
+        }
+        Ok(roots)
+    }
 }
 
 /// Parses `KEY=VALUE` pairs.
@@ -40,17 +65,17 @@ pub fn key_values(params: &[String]) -> anyhow::Result<Vec<(String, String)>> {
 }
 
 /// Loads a scenario file with `KEY=VALUE` overrides applied before it is checked.
-pub fn load_scenario(path: &std::path::Path, params: &[(String, String)]) -> anyhow::Result<Scenario> {
+pub fn load_scenario(path: &Path, params: &[(String, String)], paths: &PathArgs) -> anyhow::Result<Scenario> {
     let mut tree = egonav_bench::scenario::read_toml(path)?;
     for (k, v) in params {
         let value = egonav_bench::scenario::parse_value(v);
         egonav_bench::scenario::set_key(&mut tree, k, value, "--param".as_ref())?;
     }
-    Ok(Scenario::from_value(tree, path)?)
+    Ok(Scenario::from_value_in(tree, path, &paths.roots(path)?)?)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = load_scenario(&args.scenario, &key_values(&args.params)?)?;
+    let scenario = load_scenario(&args.scenario, &key_values(&args.params)?, &args.paths)?;
     let id = EpisodeId {
         index: 0,
         scenario: scenario.name.clone(),

@@ -11,7 +11,7 @@ use egonav_bench::{Shard, Suite, SuiteReport, run_suite};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::predictors::Factory;
-use super::run::key_values;
+use super::run::{PathArgs, key_values};
 
 #[derive(Debug, clap::Args)]
 pub struct SuiteArgs {
@@ -33,6 +33,8 @@ pub struct SuiteArgs {
     /// Override a scenario key in every scenario, e.g. `--param stack.samples=32` (repeatable).
     #[arg(long = "param", value_name = "KEY=VALUE")]
     params: Vec<String>,
+    #[command(flatten)]
+    paths: PathArgs,
 }
 
 /// How episodes run, shared by `suite` and `sweep`.
@@ -81,6 +83,8 @@ pub struct SweepArgs {
     out: PathBuf,
     #[command(flatten)]
     run: RunArgs,
+    #[command(flatten)]
+    paths: PathArgs,
 }
 
 fn progress(total: usize, quiet: bool, what: &str) -> ProgressBar {
@@ -142,8 +146,13 @@ fn checks_against(report: &SuiteReport, baseline: Option<&Path>) -> anyhow::Resu
     }
 }
 
-fn load_suite(path: &Path, params: &[(String, String)], repeat: Option<u32>) -> anyhow::Result<Suite> {
-    let mut suite = Suite::load(path, params)?;
+fn load_suite(
+    path: &Path,
+    params: &[(String, String)],
+    repeat: Option<u32>,
+    paths: &PathArgs,
+) -> anyhow::Result<Suite> {
+    let mut suite = Suite::load_in(path, params, &paths.roots(path)?)?;
     if let Some(r) = repeat {
         suite.repeats = r;
     }
@@ -185,7 +194,7 @@ fn run_with_progress(
 
 pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
     let params = key_values(&args.params)?;
-    let suite = load_suite(&args.suite, &params, args.run.repeat)?;
+    let suite = load_suite(&args.suite, &params, args.run.repeat, &args.paths)?;
     let shard = args
         .shard
         .as_deref()
@@ -251,7 +260,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     // Validate every point before running any.
     let suites = points
         .iter()
-        .map(|p| load_suite(&args.suite, p, args.run.repeat))
+        .map(|p| load_suite(&args.suite, p, args.run.repeat, &args.paths))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let mut results = Vec::with_capacity(points.len());
     for (i, (point, suite)) in points.iter().zip(&suites).enumerate() {

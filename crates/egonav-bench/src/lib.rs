@@ -20,9 +20,12 @@
 //! repeat, so an episode's result is a pure function of them in lockstep mode; reports carry no
 //! wall-clock figure; no printing.
 
+#![forbid(unsafe_code)]
+
 pub mod episode;
 pub mod faults;
 pub mod operator;
+pub mod paths;
 pub mod scenario;
 pub mod suite;
 pub mod sweep;

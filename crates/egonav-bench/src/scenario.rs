@@ -31,6 +31,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultSettings;
 use crate::operator::OperatorParams;
+use crate::paths::AllowedRoots;
 use crate::{BenchError, Result};
 
 /// Which predictor drives the stack.
@@ -357,17 +358,28 @@ pub fn parse_value(text: &str) -> toml::Value {
 
 impl Scenario {
     /// Loads and validates a scenario file.
+    /// Paths inside it may reach its bench folder only ([`AllowedRoots::for_file`]).
     pub fn load(path: &Path) -> Result<Self> {
-        Self::from_value(read_toml(path)?, path)
+        Self::load_in(path, &AllowedRoots::for_file(path))
     }
 
-    /// Validates a value tree read from `file` (with any overrides already applied).
+    /// Loads a scenario file whose paths may reach `roots`.
+    pub fn load_in(path: &Path, roots: &AllowedRoots) -> Result<Self> {
+        Self::from_value_in(read_toml(path)?, path, roots)
+    }
+
+    /// Validates a value tree read from `file` (with any overrides already applied); its paths
+    /// may reach `file`'s bench folder only.
     pub fn from_value(tree: toml::Value, file: &Path) -> Result<Self> {
+        Self::from_value_in(tree, file, &AllowedRoots::for_file(file))
+    }
+
+    /// Validates a value tree read from `file` whose paths may reach `roots`.
+    pub fn from_value_in(tree: toml::Value, file: &Path, roots: &AllowedRoots) -> Result<Self> {
         let raw: ScenarioFile = serde_path_to_error::deserialize(tree).map_err(|e| {
             let path = e.path().to_string();
             BenchError::Schema { file: file.to_path_buf(), key: path, message: e.into_inner().to_string() }
         })?;
-        let dir = file.parent().unwrap_or(Path::new("."));
         let invalid = |key: &str, value: String, reason: &str| BenchError::invalid(file, key, value, reason);
         if raw.name.trim().is_empty() {
             return Err(invalid("name", raw.name.clone(), "a non-empty name"));
@@ -375,7 +387,7 @@ impl Scenario {
         if !(raw.duration_s.is_finite() && raw.duration_s > 0.0 && raw.duration_s <= 86_400.0) {
             return Err(invalid("duration_s", raw.duration_s.to_string(), "seconds in (0, 86400]"));
         }
-        let scene_file = dir.join(&raw.scene);
+        let scene_file = roots.resolve(file, "scene", &raw.scene)?;
         if !scene_file.is_file() {
             return Err(invalid("scene", raw.scene.display().to_string(), "an existing scene file"));
         }
@@ -409,12 +421,12 @@ impl Scenario {
                 "a positive factor",
             ));
         }
-        let replay_timings = validate_latency(&raw.latency, dir, file)?;
+        let replay_timings = validate_latency(&raw.latency, roots, file)?;
         raw.operator.validate(file)?;
         let mut stack = raw.stack.clone();
         validate_stack(&stack, file)?;
         raw.faults.validate(file, spec.doors.len())?;
-        stack.model = stack.model.map(|m| dir.join(m));
+        stack.model = stack.model.map(|m| roots.resolve(file, "stack.model", &m)).transpose()?;
         let scenario = Self {
             file: file.to_path_buf(),
             name: raw.name,
@@ -505,7 +517,7 @@ fn apply_scene_overrides(spec: &mut SceneSpec, raw: &ScenarioFile, file: &Path) 
     spec.validate().map_err(|e| BenchError::Scene { file: file.to_path_buf(), message: e.to_string() })
 }
 
-fn validate_latency(latency: &LatencySpec, dir: &Path, file: &Path) -> Result<Vec<f64>> {
+fn validate_latency(latency: &LatencySpec, roots: &AllowedRoots, file: &Path) -> Result<Vec<f64>> {
     let bad = |key: &str, v: f64| {
         BenchError::invalid(file, &format!("latency.{key}"), v.to_string(), "finite seconds >= 0")
     };
@@ -523,7 +535,7 @@ fn validate_latency(latency: &LatencySpec, dir: &Path, file: &Path) -> Result<Ve
             Ok(Vec::new())
         }
         LatencySpec::Replay { file: timings } => {
-            let path = dir.join(timings);
+            let path = roots.resolve(file, "latency.file", timings)?;
             let text = std::fs::read_to_string(&path).map_err(|e| {
                 BenchError::invalid(
                     file,
@@ -618,6 +630,15 @@ mod tests {
         path
     }
 
+    /// The scenario's bench folder plus the repository's scenes (the files live in a temp dir).
+    fn roots(path: &Path) -> AllowedRoots {
+        AllowedRoots::for_file(path).allow(&scenes()).unwrap()
+    }
+
+    fn load(path: &Path) -> Result<Scenario> {
+        Scenario::load_in(path, &roots(path))
+    }
+
     fn base() -> String {
         format!("name = \"t\"\nscene = \"{}\"\nduration_s = 10.0\n", scenes().join("office.toml").display())
     }
@@ -625,7 +646,7 @@ mod tests {
     #[test]
     fn a_minimal_scenario_takes_the_scene_category_and_defaults() {
         let dir = tempfile::tempdir().unwrap();
-        let s = Scenario::load(&write(dir.path(), &base())).unwrap();
+        let s = load(&write(dir.path(), &base())).unwrap();
         assert_eq!(s.category, egonav_score::Category::Static);
         assert_eq!(s.latency, LatencySpec::Fixed { seconds: 0.5 });
         assert_eq!(s.operator, OperatorParams::default());
@@ -636,7 +657,7 @@ mod tests {
     fn a_misspelt_key_is_named_with_its_path() {
         let dir = tempfile::tempdir().unwrap();
         let text = format!("{}[stack.rhc]\nmomentum_wieght = 0.3\n", base());
-        let err = Scenario::load(&write(dir.path(), &text)).unwrap_err().to_string();
+        let err = load(&write(dir.path(), &text)).unwrap_err().to_string();
         assert!(err.contains("s.toml"), "{err}");
         assert!(err.contains("stack.rhc"), "{err}");
         assert!(err.contains("momentum_wieght"), "{err}");
@@ -664,7 +685,7 @@ mod tests {
             (format!("{}[faults.frame_drop]\nrate = 0.1\n", base()), "frame_drop"),
         ];
         for (text, needle) in cases {
-            let err = Scenario::load(&write(dir.path(), &text)).unwrap_err().to_string();
+            let err = load(&write(dir.path(), &text)).unwrap_err().to_string();
             assert!(err.contains(needle) && err.contains("s.toml"), "{needle}: {err}");
         }
     }
@@ -676,11 +697,11 @@ mod tests {
         let mut tree = read_toml(&path).unwrap();
         set_key(&mut tree, "stack.rhc.momentum_weight", parse_value("1.5"), &path).unwrap();
         set_key(&mut tree, "latency.model", parse_value("budgeted"), &path).unwrap();
-        let s = Scenario::from_value(tree.clone(), &path).unwrap();
+        let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
         assert_eq!(s.stack.rhc.momentum_weight, Some(1.5));
         assert_eq!(s.latency, LatencySpec::Budgeted);
         set_key(&mut tree, "stack.rhc.momentum", parse_value("1.5"), &path).unwrap();
-        let err = Scenario::from_value(tree, &path).unwrap_err().to_string();
+        let err = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap_err().to_string();
         assert!(err.contains("stack.rhc.momentum"), "{err}");
     }
 
@@ -692,12 +713,38 @@ mod tests {
              [pedestrians]\nenabled = false\n[doors]\nmode = \"open\"\n",
             scenes().join("dynamic_doors.toml").display()
         );
-        let s = Scenario::load(&write(dir.path(), &text)).unwrap();
+        let s = load(&write(dir.path(), &text)).unwrap();
         let scene = s.scene(3).unwrap();
         assert!(scene.pedestrians.is_empty());
         assert!(scene.doors.iter().all(|d| d.spec.mode == DoorMode::Open));
         assert!((scene.start[2] - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
         assert_eq!(s.category, egonav_score::Category::Dynamic);
+    }
+
+    #[test]
+    fn paths_outside_the_bench_folder_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        // By default a scenario in a temp dir reaches only that dir, not the repository's scenes.
+        let err = Scenario::load(&write(dir.path(), &base())).unwrap_err().to_string();
+        assert!(err.contains("s.toml") && err.contains("scene") && err.contains("confined"), "{err}");
+        // Nor a timings file or a model outside the allowed folders, by `..` or absolutely.
+        let outside = tempfile::tempdir().unwrap();
+        std::fs::write(outside.path().join("t.txt"), "0.5\n").unwrap();
+        let timings = outside.path().join("t.txt");
+        for (text, key) in [
+            (
+                format!("{}[latency]\nmodel = \"replay\"\nfile = \"{}\"\n", base(), timings.display()),
+                "latency.file",
+            ),
+            (format!("{}[stack]\nmodel = \"{}\"\n", base(), outside.path().display()), "stack.model"),
+        ] {
+            let err = load(&write(dir.path(), &text)).unwrap_err().to_string();
+            assert!(err.contains(key) && err.contains("confined"), "{key}: {err}");
+        }
+        // Inside them they resolve against the scenario file.
+        std::fs::write(dir.path().join("t.txt"), "0.25\n").unwrap();
+        let text = format!("{}[latency]\nmodel = \"replay\"\nfile = \"t.txt\"\n", base());
+        assert_eq!(load(&write(dir.path(), &text)).unwrap().replay_timings, vec![0.25]);
     }
 
     #[test]

@@ -35,6 +35,7 @@ use serde::{Deserialize, Serialize};
 use crate::episode::{EpisodeId, EpisodeResult, EpisodeTiming, PredictorFactory, run_episode};
 use crate::faults::measure::{all_stops_in_time, fault_markdown};
 use crate::faults::{FaultRow, SAFE_STOP_DEADLINE_S, fault_table};
+use crate::paths::AllowedRoots;
 use crate::scenario::{Scenario, merge, parse_value, read_toml, set_key};
 use crate::{BenchError, Result};
 
@@ -135,7 +136,14 @@ fn apply_overrides(tree: &mut toml::Value, overrides: &toml::Table, file: &Path)
 
 impl Suite {
     /// Loads a suite file; `params` (`stack.rhc.momentum_weight`, `0.8`) override every scenario last.
+    /// Paths inside the suite and its scenarios may reach its bench folder only
+    /// ([`AllowedRoots::for_file`]).
     pub fn load(path: &Path, params: &Params) -> Result<Self> {
+        Self::load_in(path, params, &AllowedRoots::for_file(path))
+    }
+
+    /// Loads a suite file whose paths (and its scenarios' paths) may reach `roots`.
+    pub fn load_in(path: &Path, params: &Params, roots: &AllowedRoots) -> Result<Self> {
         let raw: SuiteFile = serde_path_to_error::deserialize(read_toml(path)?).map_err(|e| {
             let key = e.path().to_string();
             BenchError::Schema { file: path.to_path_buf(), key, message: e.into_inner().to_string() }
@@ -151,14 +159,14 @@ impl Suite {
         if !(1..=1000).contains(&raw.repeats) {
             return Err(BenchError::invalid(path, "repeats", raw.repeats.to_string(), "1..=1000"));
         }
-        let dir = path.parent().unwrap_or(Path::new("."));
         let mut entries = Vec::with_capacity(raw.episodes.len());
         for (i, entry) in raw.episodes.iter().enumerate() {
-            let file = dir.join(&entry.scenario);
+            let key = format!("episodes[{i}].scenario");
+            let file = roots.resolve(path, &key, &entry.scenario)?;
             if !file.is_file() {
                 return Err(BenchError::invalid(
                     path,
-                    &format!("episodes[{i}].scenario"),
+                    &key,
                     entry.scenario.display().to_string(),
                     "an existing scenario file",
                 ));
@@ -169,7 +177,7 @@ impl Suite {
             for (key, value) in params {
                 set_key(&mut tree, key, parse_value(value), Path::new("--param"))?;
             }
-            let scenario = Scenario::from_value(tree.clone(), &file)?;
+            let scenario = Scenario::from_value_in(tree.clone(), &file, roots)?;
             let seeds = entry.seeds.clone().unwrap_or_else(|| vec![scenario.seed]);
             if seeds.is_empty() {
                 return Err(BenchError::invalid(

@@ -8,8 +8,16 @@
 use std::path::{Path, PathBuf};
 
 use egonav_bench::faults::{FaultKind, SAFE_STOP_DEADLINE_S};
+use egonav_bench::paths::AllowedRoots;
 use egonav_bench::suite::{junit, markdown};
 use egonav_bench::{BaselineFactory, Shard, Suite, SuiteReport, run_suite};
+
+/// Loads a suite from a temp dir whose scenarios name the repository's scenes (outside the temp
+/// dir's own bench folder, so they are allowed explicitly).
+fn load(path: &Path, params: &egonav_bench::suite::Params) -> egonav_bench::Result<Suite> {
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
+    Suite::load_in(path, params, &AllowedRoots::for_file(path).allow(&scenes)?)
+}
 
 fn scene(name: &str) -> String {
     let p: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes").join(format!("{name}.toml"));
@@ -85,7 +93,7 @@ fn run(suite: &Suite, shard: Option<Shard>, jobs: usize) -> SuiteReport {
 #[test]
 fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_itself() {
     let dir = suite_dir(6);
-    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    let suite = load(&dir.path().join("suite.toml"), &[]).unwrap();
     let report = run(&suite, None, 2);
     assert!(report.failures.is_empty(), "{:?}", report.failures);
     assert_eq!(report.panics(), 0);
@@ -164,7 +172,7 @@ fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_its
 #[test]
 fn a_faulted_suite_gives_byte_identical_reports_across_jobs_and_merged_shards() {
     let dir = suite_dir(3);
-    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    let suite = load(&dir.path().join("suite.toml"), &[]).unwrap();
     let one = run(&suite, None, 1).to_json();
     assert!(one.contains("\"faults\""), "the fault table and events are in the report");
     assert_eq!(one, run(&suite, None, 2).to_json(), "--jobs 1 and --jobs 2");
@@ -190,7 +198,7 @@ fn a_panicking_episode_is_a_failure_of_its_own_not_the_suite_s() {
         }
     }
     let dir = suite_dir(1);
-    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    let suite = load(&dir.path().join("suite.toml"), &[]).unwrap();
     let (report, _) = run_suite(&suite, None, 1, &Panics, &|_, _| {}).unwrap();
     assert_eq!(report.panics(), 1);
     assert!(report.failures[0].error.contains("a bug in the predictor factory"), "{:?}", report.failures);

@@ -5,8 +5,16 @@
 
 use std::path::{Path, PathBuf};
 
+use egonav_bench::paths::AllowedRoots;
 use egonav_bench::suite::{Tolerance, compare, junit, markdown};
 use egonav_bench::{BaselineFactory, Shard, Suite, SuiteReport, run_suite};
+
+/// Loads a suite from a temp dir whose scenarios name the repository's scenes (outside the temp
+/// dir's own bench folder, so they are allowed explicitly).
+fn load(path: &Path, params: &egonav_bench::suite::Params) -> egonav_bench::Result<Suite> {
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
+    Suite::load_in(path, params, &AllowedRoots::for_file(path).allow(&scenes)?)
+}
 
 fn scenes() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes").canonicalize().unwrap()
@@ -38,7 +46,7 @@ fn run(suite: &Suite, shard: Option<Shard>, jobs: usize) -> SuiteReport {
 #[test]
 fn the_same_suite_gives_byte_identical_reports_across_jobs_and_merged_shards() {
     let dir = suite_dir();
-    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    let suite = load(&dir.path().join("suite.toml"), &[]).unwrap();
     assert_eq!(suite.episodes().len(), 3);
     let one = run(&suite, None, 1).to_json();
     let two = run(&suite, None, 2).to_json();
@@ -64,7 +72,7 @@ fn the_same_suite_gives_byte_identical_reports_across_jobs_and_merged_shards() {
 #[test]
 fn a_regression_against_the_baseline_fails_its_check_and_junit_says_so() {
     let dir = suite_dir();
-    let suite = Suite::load(&dir.path().join("suite.toml"), &[]).unwrap();
+    let suite = load(&dir.path().join("suite.toml"), &[]).unwrap();
     let report = run(&suite, None, 2);
     let same = compare(&report, &report, &Tolerance::default());
     assert!(!same.is_empty() && same.iter().all(|c| c.passed));
@@ -97,11 +105,11 @@ fn params_override_every_scenario_and_bad_ones_name_the_key() {
     let dir = suite_dir();
     let path = dir.path().join("suite.toml");
     let p = [("duration_s".to_string(), "2.0".to_string())];
-    let suite = Suite::load(&path, &p).unwrap();
+    let suite = load(&path, &p).unwrap();
     assert!(suite.entries.iter().all(|e| (e.scenario.duration_s - 2.0).abs() < 1e-12));
-    assert_ne!(suite.identity(), Suite::load(&path, &[]).unwrap().identity());
+    assert_ne!(suite.identity(), load(&path, &[]).unwrap().identity());
     let bad = [("stack.rhc.momentum_wait".to_string(), "1".to_string())];
-    let err = Suite::load(&path, &bad).unwrap_err().to_string();
+    let err = load(&path, &bad).unwrap_err().to_string();
     assert!(err.contains("stack.rhc.momentum_wait"), "{err}");
 }
 

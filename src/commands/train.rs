@@ -172,20 +172,22 @@ impl Log {
     ) -> anyhow::Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join("loss.csv");
-        let kept: Vec<String> = std::fs::read_to_string(&path)
-            .unwrap_or_default()
-            .lines()
-            .skip(1)
-            .filter(|l| {
-                l.split(',').next().and_then(|s| s.parse::<u64>().ok()).is_some_and(|s| s <= resumed_at)
-            })
-            .map(str::to_string)
-            .collect();
-        let mut file = std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
-        writeln!(file, "step,loss,lr,samples_per_s")?;
+        // Rows up to the checkpoint resumed from, whole ones only (a run killed mid-row leaves a
+        // cut one), rewritten atomically so a kill during the rewrite loses nothing; the run
+        // then appends.
+        let whole = |l: &&str| {
+            let cols: Vec<&str> = l.split(',').collect();
+            cols.len() == 4
+                && cols[0].parse::<u64>().is_ok_and(|s| s <= resumed_at)
+                && cols[1..].iter().all(|c| c.parse::<f64>().is_ok())
+        };
+        let old = std::fs::read_to_string(&path).unwrap_or_default();
+        let kept: Vec<&str> = old.lines().skip(1).filter(whole).collect();
+        let mut text = String::from("step,loss,lr,samples_per_s\n");
         let mut points = Vec::with_capacity(total as usize);
         for l in kept {
-            writeln!(file, "{l}")?;
+            text += l;
+            text.push('\n');
             let mut cols = l.split(',');
             if let (Some(Ok(step)), Some(Ok(loss))) =
                 (cols.next().map(str::parse::<u64>), cols.next().map(str::parse::<f32>))
@@ -193,6 +195,11 @@ impl Log {
                 points.push((step, loss));
             }
         }
+        egonav_bench::suite::write_atomic(&path, &text)?;
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("appending to {}", path.display()))?;
         let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(total) };
         bar.set_style(
             indicatif::ProgressStyle::with_template(
@@ -216,7 +223,9 @@ impl Log {
     fn step(&mut self, stats: &egonav_model::train::StepStats) -> anyhow::Result<()> {
         let done = (stats.step - self.start_step) as f64;
         let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
-        writeln!(self.file, "{},{},{},{:.1}", stats.step, stats.loss, stats.lr, rate)?;
+        // One write per row, so a kill cuts at most the last row (dropped on resume).
+        let row = format!("{},{},{},{:.1}\n", stats.step, stats.loss, stats.lr, rate);
+        self.file.write_all(row.as_bytes())?;
         self.points.push((stats.step, stats.loss));
         self.bar.set_position(stats.step);
         self.bar.set_message(format!("loss {:.4}  {:.0} samples/s", stats.loss, rate));

@@ -1,0 +1,220 @@
+//! Crash safety, as a user meets it: `egonav record` and `egonav train` killed with SIGKILL at
+//! seeded random moments, again and again on the same folder. After every kill, everything the
+//! command had reported as written (the walks in `splits.json`; the checkpoints with a manifest)
+//! reads back whole and equals the uninterrupted run's, nothing half-written is accepted (an
+//! unfinished walk is refused by `recording verify`), and the resumed run finishes with the same
+//! bytes as an uninterrupted one.
+
+#![allow(clippy::unwrap_used, reason = "tests")]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use egonav_model::checkpoint;
+use egonav_model::external::candle_core::Device;
+
+fn egonav(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_egonav")).args(args).output().expect("egonav runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = egonav(args);
+    assert!(out.status.success(), "egonav {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Seeded moments in `[lo, hi)` (SplitMix64), so a failing kill can be replayed.
+struct Moments(u64);
+
+impl Moments {
+    fn next(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        lo + (hi - lo) * (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Runs `egonav args` and kills it with SIGKILL after `after`; whether it was still running.
+fn kill_after(args: &[&str], after: Duration) -> bool {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_egonav"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + after;
+    while Instant::now() < deadline {
+        if child.try_wait().unwrap().is_some() {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    true
+}
+
+/// Every file under `dir` with its bytes, by relative path.
+fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.insert(p.strip_prefix(root).unwrap().to_owned(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    if dir.exists() {
+        walk(dir, dir, &mut out);
+    }
+    out
+}
+
+fn assert_same_tree(a: &Path, b: &Path) {
+    let (fa, fb) = (files(a), files(b));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>(), "same files");
+    for (k, v) in &fa {
+        assert!(v == &fb[k], "{} differs", k.display());
+    }
+}
+
+fn record_args(out: &Path) -> Vec<String> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let scenes = ["office", "corridor_t", "glass_corridor"]
+        .map(|s| dir.join(format!("{s}.toml")).display().to_string())
+        .join(",");
+    ["record", "--scenes", &scenes, "--minutes", "0.6", "--walk-seconds", "12", "--out"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.display().to_string(), "--quiet".into()])
+        .collect()
+}
+
+/// What a killed `record` left: the walks its index lists are whole and equal the reference's;
+/// any other walk folder is either whole and equal too (finished just before the index was
+/// rewritten) or refused as unfinished.
+fn check_killed_recording(crash: &Path, reference: &Path) -> usize {
+    let mut listed = Vec::new();
+    if crash.join("splits.json").exists() {
+        let text = std::fs::read_to_string(crash.join("splits.json")).unwrap();
+        let index: serde_json::Value = serde_json::from_str(&text).expect("splits.json is whole");
+        for w in index["walks"].as_array().unwrap() {
+            listed.push(w["dir"].as_str().unwrap().to_string());
+        }
+    }
+    for split in ["train", "val", "test"] {
+        let Ok(entries) = std::fs::read_dir(crash.join(split)) else { continue };
+        for e in entries {
+            let rel = format!("{split}/{}", e.unwrap().file_name().to_string_lossy());
+            let dir = crash.join(&rel);
+            let verified = egonav(&["recording", "verify", dir.to_str().unwrap()]);
+            if listed.contains(&rel) || verified.status.success() {
+                assert!(verified.status.success(), "{rel} is listed but does not verify");
+                assert_same_tree(&reference.join(&rel), &dir);
+            } else {
+                let err = String::from_utf8_lossy(&verified.stderr);
+                assert!(!err.is_empty(), "{rel}: refused with a message");
+            }
+        }
+    }
+    listed.len()
+}
+
+#[test]
+fn record_killed_at_random_moments_loses_nothing_and_resumes_to_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (reference, crash) = (tmp.path().join("reference"), tmp.path().join("crash"));
+    let start = Instant::now();
+    let r = record_args(&reference);
+    ok(&r.iter().map(String::as_str).collect::<Vec<_>>());
+    let full = start.elapsed().as_secs_f64();
+    let c = record_args(&crash);
+    let c: Vec<&str> = c.iter().map(String::as_str).collect();
+    let mut moments = Moments(0x5eed_0001);
+    let mut kills = 0;
+    for _ in 0..4 {
+        let at = moments.next(0.1, 0.7) * full;
+        let killed = kill_after(&c, Duration::from_secs_f64(at));
+        kills += usize::from(killed);
+        let whole = check_killed_recording(&crash, &reference);
+        eprintln!("record killed at {at:.2} s of {full:.2} s: {killed}, {whole} walks listed whole");
+    }
+    assert!(kills >= 2, "at least two kills landed mid-run ({kills}; run takes {full:.1} s)");
+    ok(&c);
+    assert_same_tree(&reference, &crash);
+}
+
+fn train_args(out: &Path, rec: &Path, resume: bool) -> Vec<String> {
+    let mut a: Vec<String> =
+        ["train", "vae", "--steps", "24", "--batch", "2", "--checkpoint-every", "4", "--quiet"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+    a.extend(["--out".into(), out.display().to_string(), "--recordings".into(), rec.display().to_string()]);
+    if resume {
+        a.push("--resume".into());
+    }
+    a
+}
+
+/// The loss log without its wall-clock column (samples/s).
+fn losses(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("loss.csv")).unwrap();
+    text.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+}
+
+#[test]
+fn train_killed_at_random_moments_keeps_whole_checkpoints_and_resumes_to_the_same_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("office");
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/office.toml");
+    // 11 s of walking: 5 windows of 5 s past + 5 s future.
+    ok(&["sim", "frames", scene, "--seed", "3", "--frames", "220", "--out", rec.to_str().unwrap()]);
+    let (reference, crash) = (tmp.path().join("reference"), tmp.path().join("crash"));
+    let start = Instant::now();
+    let r = train_args(&reference, &rec, false);
+    ok(&r.iter().map(String::as_str).collect::<Vec<_>>());
+    let full = start.elapsed().as_secs_f64();
+    let mut moments = Moments(0x5eed_0002);
+    let mut kills = 0;
+    for i in 0..3 {
+        let a = train_args(&crash, &rec, i > 0);
+        let at = moments.next(0.3, 0.8) * full;
+        let killed =
+            kill_after(&a.iter().map(String::as_str).collect::<Vec<_>>(), Duration::from_secs_f64(at));
+        kills += usize::from(killed);
+        eprintln!(
+            "train killed at {at:.2} s of {full:.2} s: {killed}, {} checkpoints",
+            checkpoint::list(&crash, "vae").len()
+        );
+        // Every checkpoint with a manifest loads whole (size and checksum) and equals the
+        // reference's at that step.
+        for (step, name) in checkpoint::list(&crash, "vae") {
+            let (manifest, _) = checkpoint::load(&crash, &name, &Device::Cpu)
+                .unwrap_or_else(|e| panic!("checkpoint {name} after kill {i}: {e}"));
+            assert_eq!(manifest.step, step);
+            for ext in ["safetensors", "json"] {
+                let f = format!("{name}.{ext}");
+                assert!(
+                    std::fs::read(crash.join(&f)).unwrap() == std::fs::read(reference.join(&f)).unwrap(),
+                    "{f}"
+                );
+            }
+        }
+    }
+    assert!(kills >= 2, "at least two kills landed mid-run ({kills}; run takes {full:.1} s)");
+    let a = train_args(&crash, &rec, true);
+    ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    for f in ["vae-00000024.safetensors", "vae-00000024.json"] {
+        assert!(std::fs::read(crash.join(f)).unwrap() == std::fs::read(reference.join(f)).unwrap(), "{f}");
+    }
+    assert_eq!(losses(&crash), losses(&reference), "the loss log, step by step");
+}

@@ -298,6 +298,13 @@ fn a_suite_writes_its_reports_and_checks_the_baseline() {
     }
     let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
     assert!(junit.contains("name=\"room/seed1/repeat0\""), "{junit}");
+    // Every episode's map, embedded in report.md.
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for label in ["room-seed0-repeat0", "room-seed1-repeat0", "glass-seed0-repeat0"] {
+        let map = image::open(out.join(format!("maps/{label}.png"))).unwrap();
+        assert!(map.width() > 100 && map.height() > 100, "{label}");
+        assert!(md.contains(&format!("](maps/{label}.png)")), "{md}");
+    }
     // Two shards merged give the same report.json, byte for byte.
     let mut shards = Vec::new();
     for i in 0..2 {

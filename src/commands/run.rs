@@ -24,6 +24,9 @@ pub struct Args {
     params: Vec<String>,
     #[command(flatten)]
     paths: PathArgs,
+    /// Draw the episode's map (scene, path, the futures taken every 5 s, interventions) to this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    map: Option<PathBuf>,
     /// Print one JSON object (the episode's result) instead of text.
     #[arg(long)]
     json: bool,
@@ -83,6 +86,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         repeat: args.repeat,
     };
     let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
+    if let Some(file) = &args.map {
+        let img = crate::figures::episode_map(&scenario.scene(result.id.seed)?, &result);
+        crate::figures::save_png_atomic(&img, file)?;
+    }
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
         return Ok(());

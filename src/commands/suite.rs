@@ -102,12 +102,39 @@ fn progress(total: usize, quiet: bool, what: &str) -> ProgressBar {
 }
 
 /// Writes report.json, report.md and junit.xml of `report` (with its baseline checks).
-fn write_report(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::Result<()> {
+fn write_report(
+    out: &Path,
+    report: &SuiteReport,
+    checks: &[Check],
+    figures: &[(String, String)],
+) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     write_atomic(&out.join("report.json"), &report.to_json())?;
-    write_atomic(&out.join("report.md"), &markdown(report, checks, &[]))?;
+    write_atomic(&out.join("report.md"), &markdown(report, checks, figures))?;
     write_atomic(&out.join("junit.xml"), &junit(report, checks))?;
     Ok(())
+}
+
+/// Draws each episode's map (`crate::figures::episode_map`) into `out/maps/`; the captions and
+/// paths (relative to `out`) for `report.md`.
+fn write_maps(out: &Path, suite: &Suite, report: &SuiteReport) -> anyhow::Result<Vec<(String, String)>> {
+    let entry_of: std::collections::BTreeMap<usize, usize> =
+        suite.episodes().into_iter().map(|(e, id)| (id.index, e)).collect();
+    let dir = out.join("maps");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut figures = Vec::new();
+    for episode in &report.episodes {
+        let Some(entry) = entry_of.get(&episode.id.index).and_then(|&e| suite.entries.get(e)) else {
+            continue;
+        };
+        let scene = entry.scenario.scene(episode.id.seed)?;
+        let img = crate::figures::episode_map(&scene, episode);
+        let label = episode.id.label();
+        let file = format!("maps/{}.png", label.replace('/', "-"));
+        crate::figures::save_png_atomic(&img, &out.join(&file))?;
+        figures.push((label, file));
+    }
+    Ok(figures)
 }
 
 /// Prints the table and the verdict; an error when episodes failed or metrics regressed.
@@ -203,7 +230,8 @@ pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--shard: {e}"))?;
     let (report, timing) = run_with_progress(&suite, shard, args.run.jobs, args.run.quiet, &suite.name)?;
     let checks = checks_against(&report, args.baseline.as_deref())?;
-    write_report(&args.out, &report, &checks)?;
+    let maps = write_maps(&args.out, &suite, &report)?;
+    write_report(&args.out, &report, &checks, &maps)?;
     write_atomic(&args.out.join("timing.json"), &format!("{timing:#}\n"))?;
     if let Some(s) = shard {
         println!(
@@ -235,7 +263,7 @@ pub fn report(cmd: ReportCommand) -> anyhow::Result<()> {
                 .collect::<Result<Vec<_>, _>>()?;
             let report = SuiteReport::merge(parts)?;
             let checks = checks_against(&report, args.baseline.as_deref())?;
-            write_report(&args.out, &report, &checks)?;
+            write_report(&args.out, &report, &checks, &[])?;
             verdict(&args.out, &report, &checks)
         }
     }
@@ -268,7 +296,8 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         let what = format!("point {}/{} {folder}", i + 1, points.len());
         let (report, timing) = run_with_progress(suite, None, args.run.jobs, args.run.quiet, &what)?;
         let dir = args.out.join(&folder);
-        write_report(&dir, &report, &[])?;
+        let maps = write_maps(&dir, suite, &report)?;
+        write_report(&dir, &report, &[], &maps)?;
         write_atomic(&dir.join("timing.json"), &format!("{timing:#}\n"))?;
         results.push(SweepPoint {
             point: point.clone(),

@@ -103,6 +103,57 @@ pub struct EpisodeResult {
     /// suites without faults keep their old form).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<FaultEvent>,
+    /// The controller's choice every [`RIBBON_EVERY_S`], for the episode map (kept out of
+    /// `report.json`: figures only).
+    #[serde(skip)]
+    pub ribbons: Vec<Ribbon>,
+}
+
+/// How often the episode keeps a [`Ribbon`], simulated s.
+pub const RIBBON_EVERY_S: f64 = 5.0;
+/// Every how many future steps a ribbon keeps a point (100 steps at 20 Hz: every 0.5 s).
+pub const RIBBON_STRIDE: usize = 10;
+
+/// One batch of candidate futures as the controller took it: each candidate's ground-plane path
+/// in the world (its first point, then every [`RIBBON_STRIDE`] steps), its cluster when it was
+/// collision-free (`None`: dropped as colliding) and the candidate executed.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Ribbon {
+    /// Observation time of the batch, s.
+    pub t: f64,
+    /// World `(x, y)` points of each candidate.
+    pub candidates: Vec<Vec<[f32; 2]>>,
+    /// Cluster of each candidate, `None` when it collided.
+    pub cluster: Vec<Option<usize>>,
+    /// The executed candidate (the winning cluster's medoid).
+    pub chosen: usize,
+}
+
+impl Ribbon {
+    /// The ribbon of a delivered batch and the controller's selection of it.
+    pub fn new(batch: &egonav_stack::DeliveredBatch, selection: &egonav_rhc::Selection) -> Self {
+        let candidates = batch
+            .candidates
+            .iter()
+            .map(|c| {
+                c.positions()
+                    .enumerate()
+                    .filter(|(i, _)| i % RIBBON_STRIDE == 0 || *i + 1 == c.steps())
+                    .map(|(_, p)| {
+                        let w = batch.world_from_ego.transform_point(&p);
+                        [w.x, w.y]
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut cluster = vec![None; batch.candidates.len()];
+        for (k, &i) in selection.kept.iter().enumerate() {
+            if let (Some(slot), Some(&c)) = (cluster.get_mut(i), selection.clustering.assignment.get(k)) {
+                *slot = Some(c);
+            }
+        }
+        Self { t: batch.observed_at, candidates, cluster, chosen: selection.chosen_candidate }
+    }
 }
 
 /// Wall-clock figures of one episode (kept out of reports: they depend on the machine).
@@ -336,6 +387,7 @@ pub fn run_episode(
     });
     let mut stack = Stack::new(config, mount, predictor, timing).map_err(|e| episode_error(e.to_string()))?;
     let (mut batches, mut stops) = (0u64, BTreeMap::<String, u64>::new());
+    let (mut ribbons, mut next_ribbon) = (Vec::new(), 0.0);
     let ticks = egonav_stack::run(
         &mut stack,
         &mut BenchRobot(bench.clone()),
@@ -343,6 +395,12 @@ pub fn run_episode(
         scenario.duration_s,
         &mut |now, tick| {
             batches += u64::from(tick.selection.is_some());
+            if let (Some(batch), Some(selection)) = (&tick.batch, &tick.selection)
+                && now >= next_ribbon
+            {
+                ribbons.push(Ribbon::new(batch, selection));
+                next_ribbon = now + RIBBON_EVERY_S;
+            }
             if let Some(cause) = &tick.stop {
                 *stops.entry(stop_name(cause).to_string()).or_default() += 1;
             }
@@ -369,6 +427,7 @@ pub fn run_episode(
         stops,
         path: bench.path,
         faults: fault_events,
+        ribbons,
         id,
     };
     let (spent, predictions) = *spent.borrow();

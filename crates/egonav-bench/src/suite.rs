@@ -768,6 +768,9 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
             );
         }
     }
+    if !figures.is_empty() {
+        let _ = writeln!(md, "\n## Figures");
+    }
     for (caption, file) in figures {
         let _ = writeln!(md, "\n![{caption}]({file})");
     }

@@ -129,3 +129,18 @@ fn shards_come_from_the_arguments_or_the_batch_scheduler() {
     };
     assert_eq!(Shard::parse("auto", &slurm).unwrap(), Shard { index: 2, count: 3 });
 }
+
+#[test]
+fn the_soak_suite_walks_fifty_pedestrians_for_ten_minutes() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/soak.toml");
+    let suite = Suite::load(&path, &[]).unwrap();
+    assert_eq!(suite.episodes().len(), 4);
+    for entry in &suite.entries {
+        assert_eq!(entry.scenario.duration_s, 600.0);
+        for &seed in &entry.seeds {
+            // Streams and people walking alone spawn one after another (all 50 out within 20 s).
+            let people: u32 = entry.scenario.scene(seed).unwrap().pedestrians.iter().map(|p| p.count).sum();
+            assert_eq!(people, 50, "seed {seed}");
+        }
+    }
+}

@@ -26,7 +26,7 @@ mod timing;
 pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, PredictorError};
 pub use self::robot::{Clock, Robot, RobotError, SensorEvent};
 pub use self::stack::{
-    POSE_JUMP_MARGIN_M, POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause, Tick,
-    depth_coverage, run,
+    DeliveredBatch, POSE_JUMP_MARGIN_M, POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause,
+    Tick, depth_coverage, run,
 };
 pub use self::timing::{LatencyModel, PlanTiming};

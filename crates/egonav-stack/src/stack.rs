@@ -17,6 +17,7 @@
 //! one period; the stack resumes by itself once good data returns (a fresh prediction, then a plan).
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::Instant;
 
 use egonav_core::math::{Isometry3, wrap_angle, yaw_of};
@@ -182,6 +183,20 @@ pub struct Tick {
     /// The observation time of the batch delivered to the controller this tick, whatever the
     /// controller made of it (for the bench's measurements).
     pub delivered_batch: Option<f64>,
+    /// The candidates of that batch, when the predictor returned some (for figures and
+    /// recordings; shared, not copied).
+    pub batch: Option<Arc<DeliveredBatch>>,
+}
+
+/// A batch of candidate futures as the controller received it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeliveredBatch {
+    /// Time of the observation it was predicted from, s.
+    pub observed_at: f64,
+    /// The egocentric frame of that observation (the candidates are expressed in it).
+    pub world_from_ego: Isometry3,
+    /// The candidates, `[steps, 9]` each.
+    pub candidates: Vec<Trajectory>,
 }
 
 struct Pending {
@@ -467,6 +482,7 @@ impl Stack {
             selection: None,
             started_prediction: false,
             delivered_batch: None,
+            batch: None,
         };
         let stop = |mut tick: Tick, cause: StopCause| {
             tick.stop = Some(cause);
@@ -511,7 +527,13 @@ impl Stack {
                         world_from_ego: pending.world_from_ego,
                         candidates: &candidates,
                     };
-                    match self.rhc.on_prediction(&batch, &pending.index, now) {
+                    let decided = self.rhc.on_prediction(&batch, &pending.index, now);
+                    tick.batch = Some(Arc::new(DeliveredBatch {
+                        observed_at: pending.observed_at,
+                        world_from_ego: pending.world_from_ego,
+                        candidates,
+                    }));
+                    match decided {
                         Ok(selection) => tick.selection = Some(selection),
                         Err(reason) => return stop(tick, StopCause::Controller(reason)),
                     }

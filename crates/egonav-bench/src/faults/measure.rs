@@ -523,6 +523,7 @@ mod tests {
             stops: Default::default(),
             path: Vec::new(),
             faults: ev,
+            ribbons: Vec::new(),
         };
         let rows = fault_table(std::slice::from_ref(&episode));
         assert_eq!(rows.len(), 1);

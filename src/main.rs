@@ -19,6 +19,7 @@ use clap::Parser as _;
 
 fn main() -> std::process::ExitCode {
     default_candle_threads();
+    init_logging();
     let cli = commands::Cli::parse();
     match cli.run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -39,4 +40,19 @@ fn default_candle_threads() {
         // SAFETY: called first thing in `main`, before any other thread is spawned.
         unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
     }
+}
+
+/// `tracing` logs to stderr, filtered by `RUST_LOG` (`warn` when unset): `RUST_LOG=info` logs
+/// every safe stop and resumption of the stack (target `egonav_stack`) and each episode's start,
+/// interventions and end (`egonav_bench`, whose episode span names the episode in every line).
+/// Colours only on a terminal.
+fn init_logging() {
+    use std::io::IsTerminal as _;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .try_init();
 }

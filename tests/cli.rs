@@ -355,6 +355,23 @@ fn a_fault_suite_prints_its_fault_table_and_run_lists_the_events() {
     let text = ok(&["suite", suite.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
     assert!(text.contains("| sensor_stall | 1 | 1 | 1/1 |") && text.contains("all in time"), "{text}");
     assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("## Faults"));
+    // The stack logs each safe stop and resumption with RUST_LOG, naming the episode; by default
+    // nothing is logged.
+    let logged = |filter: Option<&str>| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_egonav"));
+        cmd.args(["run", scenario.to_str().unwrap()]).env_remove("RUST_LOG");
+        if let Some(f) = filter {
+            cmd.env("RUST_LOG", f);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stderr).unwrap()
+    };
+    let log = logged(Some("egonav_stack=info,egonav_bench=info"));
+    assert!(log.contains("episode{id=stall/seed0/repeat0}"), "{log}");
+    assert!(log.contains("safe stop: sensors stale") && log.contains("moving again"), "{log}");
+    assert!(log.contains("cause=\"predictor_failed\""), "{log}");
+    assert_eq!(logged(None), "");
 }
 
 #[test]

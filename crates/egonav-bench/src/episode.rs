@@ -17,7 +17,6 @@ use egonav_score::{Category, EpisodeScore};
 use egonav_sim::sequence::{SequenceConfig, Simulation};
 use egonav_stack::{
     Clock, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent, Stack, StackConfig,
-    StopCause,
 };
 use serde::{Deserialize, Serialize};
 
@@ -176,28 +175,6 @@ impl EpisodeTiming {
     }
 }
 
-/// The name of a stop cause in reports.
-pub fn stop_name(cause: &StopCause) -> &'static str {
-    use egonav_rhc::StopReason;
-    match cause {
-        StopCause::StaleSensors { .. } => "stale_sensors",
-        StopCause::StalePose { .. } => "stale_pose",
-        StopCause::PoseJump { .. } => "pose_jump",
-        StopCause::StalePlan { .. } => "stale_plan",
-        StopCause::NoPose => "no_pose",
-        StopCause::Controller(reason) => match reason {
-            StopReason::EmptyBatch => "empty_batch",
-            StopReason::NonFinitePrediction { .. } => "non_finite_prediction",
-            StopReason::NoCollisionFreeCandidate { .. } => "no_collision_free_candidate",
-            StopReason::NoPlan => "no_plan",
-            StopReason::PlanExhausted { .. } => "plan_exhausted",
-        },
-        StopCause::Predictor(_) => "predictor_failed",
-        StopCause::Vm(_) => "vm_failed",
-        StopCause::OperatorOverride => "operator_override",
-    }
-}
-
 struct Bench {
     sim: Simulation,
     operator: SafetyOperator,
@@ -345,6 +322,9 @@ pub fn run_episode(
     factory: &dyn PredictorFactory,
 ) -> Result<(EpisodeResult, EpisodeTiming)> {
     let wall = Instant::now();
+    // Everything logged inside (the stack's stops, the operator's interventions) names the episode.
+    let _span = tracing::info_span!("episode", id = %id.label()).entered();
+    tracing::info!(duration_s = scenario.duration_s, "episode starts");
     let scene = scenario.scene(id.seed)?;
     let area = scenario.allowed_area.unwrap_or(scene.bounds);
     let start = scene.start;
@@ -402,7 +382,7 @@ pub fn run_episode(
                 next_ribbon = now + RIBBON_EVERY_S;
             }
             if let Some(cause) = &tick.stop {
-                *stops.entry(stop_name(cause).to_string()).or_default() += 1;
+                *stops.entry(cause.name().to_string()).or_default() += 1;
             }
             faults.borrow_mut().on_tick(now, tick);
         },
@@ -430,6 +410,12 @@ pub fn run_episode(
         ribbons,
         id,
     };
+    tracing::info!(
+        distance_m = result.score.distance_m,
+        interventions = result.score.takeovers.len(),
+        batches = result.batches,
+        "episode ends"
+    );
     let (spent, predictions) = *spent.borrow();
     let timing = EpisodeTiming {
         wall_s: wall.elapsed().as_secs_f64(),

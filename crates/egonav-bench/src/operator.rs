@@ -189,6 +189,7 @@ impl SafetyOperator {
         }
         if let Some((cause, hit)) = self.check(world, t) {
             let [x, y, _] = world.robot_planar();
+            tracing::info!(t, cause = %cause, hit = hit.as_deref().unwrap_or(""), x, y, "intervention");
             self.takeovers.push(Takeover {
                 t,
                 duration_s: self.params.takeover_s,

@@ -169,6 +169,29 @@ pub enum StopCause {
     OperatorOverride,
 }
 
+impl StopCause {
+    /// A stable snake_case name of the cause (reports count stops by it; logs carry it).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::StaleSensors { .. } => "stale_sensors",
+            Self::StalePose { .. } => "stale_pose",
+            Self::PoseJump { .. } => "pose_jump",
+            Self::StalePlan { .. } => "stale_plan",
+            Self::NoPose => "no_pose",
+            Self::Controller(reason) => match reason {
+                StopReason::EmptyBatch => "empty_batch",
+                StopReason::NonFinitePrediction { .. } => "non_finite_prediction",
+                StopReason::NoCollisionFreeCandidate { .. } => "no_collision_free_candidate",
+                StopReason::NoPlan => "no_plan",
+                StopReason::PlanExhausted { .. } => "plan_exhausted",
+            },
+            Self::Predictor(_) => "predictor_failed",
+            Self::Vm(_) => "vm_failed",
+            Self::OperatorOverride => "operator_override",
+        }
+    }
+}
+
 /// What one tick decided.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Tick {
@@ -229,6 +252,8 @@ pub struct Stack {
     /// up to it are dropped, so the past starts at the takeover (the bench teleports the robot
     /// to a safe pose; a real operator carries or steers it).
     overridden_after: Option<f64>,
+    /// The current safe stop's cause and start, for the log (one line per change, not per tick).
+    stopped: Option<(&'static str, f64)>,
 }
 
 impl std::fmt::Debug for Stack {
@@ -303,6 +328,7 @@ impl Stack {
             vm: VisualMemory::new(),
             overridden: false,
             overridden_after: None,
+            stopped: None,
         })
     }
 
@@ -472,8 +498,35 @@ impl Stack {
         Ok(())
     }
 
-    /// One control step at `now` with what the robot sensed since the last one.
+    /// One control step at `now` with what the robot sensed since the last one. Each safe stop
+    /// is logged (`tracing` at `info`, target `egonav_stack`) when it begins or its cause
+    /// changes, with the cause, and so is the resumption, with how long the robot stood.
     pub fn tick(&mut self, now: f64, events: Vec<SensorEvent>) -> Tick {
+        let tick = self.decide(now, events);
+        match (&tick.stop, self.stopped) {
+            (Some(cause), None) => {
+                tracing::info!(t = now, cause = cause.name(), "safe stop: {cause}");
+                self.stopped = Some((cause.name(), now));
+            }
+            (Some(cause), Some((name, since))) if cause.name() != name => {
+                tracing::info!(
+                    t = now,
+                    cause = cause.name(),
+                    stopped_for_s = now - since,
+                    "safe stop: {cause}"
+                );
+                self.stopped = Some((cause.name(), since));
+            }
+            (None, Some((name, since))) => {
+                tracing::info!(t = now, after = name, stopped_for_s = now - since, "moving again");
+                self.stopped = None;
+            }
+            _ => {}
+        }
+        tick
+    }
+
+    fn decide(&mut self, now: f64, events: Vec<SensorEvent>) -> Tick {
         self.started_at.get_or_insert(now);
         let jumped = self.ingest(now, events);
         let mut tick = Tick {

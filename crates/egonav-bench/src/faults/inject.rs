@@ -16,13 +16,13 @@ use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, Vector3};
 use egonav_core::{RgbdFrame, StampedPose, Trajectory};
 use egonav_sim::scene::DoorMode;
 use egonav_sim::world::World;
-use egonav_stack::{PlanTiming, PredictionInput, Predictor, PredictorError, Tick, depth_coverage};
+use egonav_stack::{PlanTiming, PredictionInput, Predictor, PredictorError, StopCause, Tick, depth_coverage};
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 
 use super::measure::{Monitor, TickRecord};
 use super::{EventParams, FaultKind, PlannedEvent};
-use crate::episode::{EpisodeId, stop_name};
+use crate::episode::EpisodeId;
 
 /// The stack's thresholds the measurement uses to call data stale.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -381,7 +381,7 @@ impl FaultRuntime {
             let record = self.predictions.iter().rev().find(|p| p.observed_at == observed_at);
             (observed_at, record.and_then(|r| r.corrupted_by.map(|e| (r.arrival.unwrap_or(now), e))))
         });
-        let cause = tick.stop.as_ref().map(stop_name);
+        let cause = tick.stop.as_ref().map(StopCause::name);
         self.monitor.tick(now, cause, corrupted);
     }
 

@@ -46,6 +46,9 @@ pub struct Args {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// The stride between evaluated windows: `every` when given (at least 1); otherwise, with a
@@ -62,14 +65,24 @@ pub fn window_stride(
         (None, None) => Ok(1),
         (None, Some(max)) => {
             anyhow::ensure!(max > 0, "--max-windows must be at least 1");
-            let mut total = 0usize;
-            for dir in data {
-                let rec = egonav_recording::RecordingReader::open(dir)?;
-                total += egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?.len();
-            }
-            Ok(total.div_ceil(max).max(1))
+            Ok(count_windows(data)?.div_ceil(max).max(1))
         }
     }
+}
+
+/// How many sample windows `data` holds in all.
+pub fn count_windows(data: &[PathBuf]) -> anyhow::Result<usize> {
+    let mut total = 0usize;
+    for dir in data {
+        let rec = egonav_recording::RecordingReader::open(dir)?;
+        total += egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?.len();
+    }
+    Ok(total)
+}
+
+/// How many windows `for_each_window(data, every, limit, …)` visits.
+pub fn windows_visited(data: &[PathBuf], every: usize, limit: usize) -> anyhow::Result<usize> {
+    Ok(count_windows(data)?.div_ceil(every.max(1)).min(limit))
 }
 
 /// Calls `f(w, sample, obstacles)` for every `every`-th window of `data`, at most `limit` of
@@ -159,7 +172,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 
     let mut seconds = vec![0f64; rows.len()];
     let limit = args.max_windows.unwrap_or(usize::MAX);
+    let bar = super::progress::bar(
+        windows_visited(&args.data, every, limit)? as u64,
+        args.quiet,
+        "windows",
+        "eval offline",
+    );
     let evaluated = for_each_window(&args.data, every, limit, |w, s, obstacles| {
+        bar.inc(1);
         let input = PredictionInput {
             observed_at: s.t,
             world_from_ego: *s.vm.world_from_ego(),
@@ -182,6 +202,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }
         Ok(())
     })?;
+    bar.finish_and_clear();
     anyhow::ensure!(evaluated > 0, "the recordings hold no complete 10 s window to evaluate");
     let table: Vec<(String, TableRow, f64)> = rows
         .iter()

@@ -51,7 +51,7 @@ pub struct Args {
     /// Seed of the samplers (window w uses cycle w in every combination).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// No progress lines.
+    /// No progress bar or progress lines.
     #[arg(long)]
     quiet: bool,
 }
@@ -113,11 +113,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
 
     let mut windows = Vec::new();
+    let visited = super::eval_offline::windows_visited(&args.data, every, args.max_windows)?;
+    let bar = super::progress::bar(visited as u64, args.quiet, "windows", "encoding");
     super::eval_offline::for_each_window(&args.data, every, args.max_windows, |cycle, s, obstacles| {
         let conditions = predictor.encode(&s.past, &s.vm, Some(&s.rgb))?;
         windows.push(Window { obstacles, conditions, truth: s.future.clone(), cycle });
+        bar.inc(1);
         Ok(())
     })?;
+    bar.finish_and_clear();
     anyhow::ensure!(!windows.is_empty(), "the recordings hold no complete 10 s window to evaluate");
 
     let combos: Vec<(usize, usize)> = (0..=args.max_ddpm)
@@ -125,7 +129,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         .filter(|&(d, m)| d + m > 0)
         .collect();
     let mut cells = Vec::with_capacity(combos.len());
-    for (i, &(ddim, ddpm)) in combos.iter().enumerate() {
+    let bar = super::progress::bar(combos.len() as u64, args.quiet, "step combinations", "sampling");
+    for &(ddim, ddpm) in &combos {
         let hybrid = egonav_model::HybridConfig { ddim_steps: ddim, ddpm_steps: ddpm, ..base };
         let mut acc = RowAccumulator::new(k);
         let start = std::time::Instant::now();
@@ -136,16 +141,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         let ms_per_window = 1e3 * start.elapsed().as_secs_f64() / windows.len() as f64;
         let row = acc.finish().context("no window was scored")?;
         if !args.quiet {
-            eprintln!(
-                "[{}/{}] {ddim} DDIM + {ddpm} DDPM: collision-free {:.1}, B1 {:.2} m, {ms_per_window:.0} ms/window",
-                i + 1,
-                combos.len(),
-                row.collision,
-                row.best_of_1
-            );
+            // A line per combination in logs too (a bar is drawn only on a terminal).
+            bar.suspend(|| {
+                eprintln!(
+                    "{ddim} DDIM + {ddpm} DDPM: collision-free {:.1}, B1 {:.2} m, {ms_per_window:.0} ms/window",
+                    row.collision, row.best_of_1
+                );
+            });
         }
+        bar.inc(1);
         cells.push(Cell { ddim, ddpm, row, ms_per_window });
     }
+    bar.finish_and_clear();
     write_outputs(args, k, windows.len(), &cells)
 }
 

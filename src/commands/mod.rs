@@ -10,6 +10,7 @@ mod eval_pedestrians;
 mod eval_steps;
 mod model;
 mod predictors;
+mod progress;
 mod record;
 mod recording;
 mod robot;

@@ -8,7 +8,7 @@ use anyhow::Context as _;
 use egonav_bench::suite::{Check, compare, junit, markdown, write_atomic};
 use egonav_bench::sweep::{Axis, grid, label};
 use egonav_bench::{Shard, Suite, SuiteReport, run_suite};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 
 use super::predictors::Factory;
 use super::run::{PathArgs, key_values};
@@ -88,17 +88,7 @@ pub struct SweepArgs {
 }
 
 fn progress(total: usize, quiet: bool, what: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message(what.to_string());
-    bar
+    super::progress::bar(total as u64, quiet, "episodes", what)
 }
 
 /// Writes report.json, report.md and junit.xml of `report` (with its baseline checks).

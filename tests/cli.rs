@@ -4,23 +4,11 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn egonav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_egonav")).args(args).output().expect("egonav runs")
-}
+mod common;
 
-fn ok(args: &[&str]) -> String {
-    let out = egonav(args);
-    assert!(out.status.success(), "egonav {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn fails(args: &[&str]) -> String {
-    let out = egonav(args);
-    assert!(!out.status.success(), "egonav {args:?} should fail");
-    String::from_utf8(out.stderr).unwrap()
-}
+use common::{egonav, fails, ok};
 
 #[test]
 fn every_subcommand_has_help() {

@@ -5,18 +5,12 @@
 #![allow(clippy::unwrap_used, reason = "tests")]
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Command;
 
-fn egonav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_egonav")).args(args).output().expect("egonav runs")
-}
+mod common;
 
-fn ok(args: &[&str]) -> String {
-    let out = egonav(args);
-    assert!(out.status.success(), "egonav {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
+use common::{assert_same_tree, egonav, ok};
 
 fn scenes() -> String {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
@@ -38,31 +32,6 @@ fn record(out: &Path) -> serde_json::Value {
         "--json",
     ]);
     serde_json::from_str(&text).unwrap()
-}
-
-/// Every file under `dir` with its bytes, by relative path.
-fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else {
-                out.insert(p.strip_prefix(root).unwrap().to_owned(), std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
-}
-
-fn assert_same_tree(a: &Path, b: &Path) {
-    let (fa, fb) = (files(a), files(b));
-    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>(), "same files");
-    for (k, v) in &fa {
-        assert!(v == &fb[k], "{} differs", k.display());
-    }
 }
 
 fn truncate_at(path: &Path, fraction: f64) {

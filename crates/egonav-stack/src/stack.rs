@@ -124,7 +124,7 @@ pub enum StackError {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum StopCause {
     /// No frame for longer than `stale_after_s`.
-    #[error("sensors stale: last frame at {last_frame:?} s")]
+    #[error("sensors stale: {}", last_frame.map_or_else(|| "no frame yet".to_string(), |t| format!("last frame at {t} s")))]
     StaleSensors {
         /// Stamp of the last frame, if any.
         last_frame: Option<f64>,

@@ -471,8 +471,8 @@ fn blend_line(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), color: [u8; 3], 
 pub const MAP_PIXELS_PER_METRE: f32 = 30.0;
 
 /// The episode map: the scene from above (doors as at the start), the candidate futures the
-/// controller took every few seconds (grey when dropped as colliding, one colour per cluster
-/// otherwise, the executed one in black), the robot's path (blue, one dot a second), the
+/// controller took every few seconds and every batch it could not use (grey when dropped as
+/// colliding, one colour per cluster otherwise, the executed one in black), the robot's path (blue, one dot a second), the
 /// interventions (red rings, numbered in order) and a title line.
 pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::EpisodeResult) -> RgbImage {
     use egonav_sim::scene::{MapStyle, render_map};
@@ -500,7 +500,7 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
                 Some(c) => polyline(&mut img, pts, SERIES_COLORS[c % SERIES_COLORS.len()], 0.45, 1),
             }
         }
-        if let Some(pts) = ribbon.candidates.get(ribbon.chosen) {
+        if let Some(pts) = ribbon.chosen.and_then(|c| ribbon.candidates.get(c)) {
             polyline(&mut img, pts, [0, 0, 0], 0.9, 2);
         }
     }
@@ -611,7 +611,7 @@ mod tests {
             t: 0.0,
             candidates: vec![vec![[sx, sy], [sx + 1.0, sy + 1.0]], vec![[sx, sy], [sx + 2.0, sy - 0.5]]],
             cluster: vec![None, Some(1)],
-            chosen: 1,
+            chosen: Some(1),
         };
         let result = egonav_bench::EpisodeResult {
             id,

@@ -115,7 +115,8 @@ pub const RIBBON_STRIDE: usize = 10;
 
 /// One batch of candidate futures as the controller took it: each candidate's ground-plane path
 /// in the world (its first point, then every [`RIBBON_STRIDE`] steps), its cluster when it was
-/// collision-free (`None`: dropped as colliding) and the candidate executed.
+/// collision-free (`None`: dropped as colliding) and the candidate executed (none when the
+/// controller had no command from the batch, e.g. every candidate collided).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Ribbon {
     /// Observation time of the batch, s.
@@ -125,12 +126,12 @@ pub struct Ribbon {
     /// Cluster of each candidate, `None` when it collided.
     pub cluster: Vec<Option<usize>>,
     /// The executed candidate (the winning cluster's medoid).
-    pub chosen: usize,
+    pub chosen: Option<usize>,
 }
 
 impl Ribbon {
-    /// The ribbon of a delivered batch and the controller's selection of it.
-    pub fn new(batch: &egonav_stack::DeliveredBatch, selection: &egonav_rhc::Selection) -> Self {
+    /// The ribbon of a delivered batch and the controller's selection of it, if it made one.
+    pub fn new(batch: &egonav_stack::DeliveredBatch, selection: Option<&egonav_rhc::Selection>) -> Self {
         let candidates = batch
             .candidates
             .iter()
@@ -146,12 +147,14 @@ impl Ribbon {
             })
             .collect();
         let mut cluster = vec![None; batch.candidates.len()];
-        for (k, &i) in selection.kept.iter().enumerate() {
-            if let (Some(slot), Some(&c)) = (cluster.get_mut(i), selection.clustering.assignment.get(k)) {
-                *slot = Some(c);
+        if let Some(selection) = selection {
+            for (k, &i) in selection.kept.iter().enumerate() {
+                if let (Some(slot), Some(&c)) = (cluster.get_mut(i), selection.clustering.assignment.get(k)) {
+                    *slot = Some(c);
+                }
             }
         }
-        Self { t: batch.observed_at, candidates, cluster, chosen: selection.chosen_candidate }
+        Self { t: batch.observed_at, candidates, cluster, chosen: selection.map(|s| s.chosen_candidate) }
     }
 }
 
@@ -375,10 +378,11 @@ pub fn run_episode(
         scenario.duration_s,
         &mut |now, tick| {
             batches += u64::from(tick.selection.is_some());
-            if let (Some(batch), Some(selection)) = (&tick.batch, &tick.selection)
-                && now >= next_ribbon
+            // Every 5 s, and every batch the controller could not use (the map shows why).
+            if let Some(batch) = &tick.batch
+                && (now >= next_ribbon || tick.selection.is_none())
             {
-                ribbons.push(Ribbon::new(batch, selection));
+                ribbons.push(Ribbon::new(batch, tick.selection.as_ref()));
                 next_ribbon = now + RIBBON_EVERY_S;
             }
             if let Some(cause) = &tick.stop {

@@ -254,6 +254,34 @@ impl PartInfo {
     }
 }
 
+/// The configuration `config.<field>` of a checkpoint manifest (read from `manifest_path`) that
+/// must be of `kind` (`diffusion` with `model`, `vae` with `vae`, `video` with `backbone`), as the
+/// part loaders read it; errors name the file and the field.
+pub fn part_config<C: serde::de::DeserializeOwned>(
+    manifest: &Manifest,
+    manifest_path: &Path,
+    kind: &str,
+    field: &str,
+) -> Result<C, BundleError> {
+    if manifest.kind != kind {
+        return Err(BundleError::Field {
+            path: manifest_path.to_path_buf(),
+            field: "kind".into(),
+            reason: format!("expected {kind:?}, found {:?}", manifest.kind),
+        });
+    }
+    let value = manifest.config.get(field).cloned().ok_or_else(|| BundleError::Field {
+        path: manifest_path.to_path_buf(),
+        field: format!("config.{field}"),
+        reason: "missing".into(),
+    })?;
+    serde_json::from_value(value).map_err(|e| BundleError::Field {
+        path: manifest_path.to_path_buf(),
+        field: format!("config.{field}"),
+        reason: e.to_string(),
+    })
+}
+
 /// Loads the inference weights of the latest `{kind}-*` checkpoint of `dir` and parses its
 /// configuration field `config.<field>`.
 fn load_part<C: serde::de::DeserializeOwned>(
@@ -269,23 +297,7 @@ fn load_part<C: serde::de::DeserializeOwned>(
     };
     let (_, manifest_path) = checkpoint::paths(dir, &name);
     let (manifest, tensors) = checkpoint::load(dir, &name, &Device::Cpu)?;
-    if manifest.kind != kind {
-        return Err(BundleError::Field {
-            path: manifest_path,
-            field: "kind".into(),
-            reason: format!("expected {kind:?}, found {:?}", manifest.kind),
-        });
-    }
-    let value = manifest.config.get(field).cloned().ok_or_else(|| BundleError::Field {
-        path: manifest_path.clone(),
-        field: format!("config.{field}"),
-        reason: "missing".into(),
-    })?;
-    let cfg: C = serde_json::from_value(value).map_err(|e| BundleError::Field {
-        path: manifest_path.clone(),
-        field: format!("config.{field}"),
-        reason: e.to_string(),
-    })?;
+    let cfg: C = part_config(&manifest, &manifest_path, kind, field)?;
     let has_ema = tensors.keys().any(|k| k.starts_with("ema."));
     let prefix = if has_ema { "ema." } else { "model." };
     let weights: HashMap<String, Tensor> = tensors
@@ -592,7 +604,14 @@ impl ModelBundle {
     pub fn read_manifest(dir: &Path) -> Result<BundleManifest, BundleError> {
         let path = dir.join(BUNDLE_MANIFEST);
         let text = std::fs::read(&path).map_err(|source| BundleError::Io { path: path.clone(), source })?;
-        let m: BundleManifest = serde_json::from_slice(&text).map_err(|e| {
+        Self::parse_manifest(&text, &path)
+    }
+
+    /// Parses and validates the bytes of a `model.json` (as [`Self::read_manifest`] reads it);
+    /// `path` names the file in errors.
+    pub fn parse_manifest(text: &[u8], path: &Path) -> Result<BundleManifest, BundleError> {
+        let path = path.to_path_buf();
+        let m: BundleManifest = serde_json::from_slice(text).map_err(|e| {
             manifest_field(&path, &format!("line {} column {}", e.line(), e.column()), e.to_string())
         })?;
         if m.format != BUNDLE_FORMAT {

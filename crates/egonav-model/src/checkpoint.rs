@@ -134,28 +134,42 @@ pub fn load(
     let (tpath, mpath) = paths(dir, name);
     let mtext =
         std::fs::read(&mpath).map_err(|source| CheckpointError::Io { path: mpath.clone(), source })?;
-    let manifest: Manifest = serde_json::from_slice(&mtext).map_err(|e| CheckpointError::Corrupted {
-        path: mpath.clone(),
-        reason: format!("bad manifest: {e}"),
-    })?;
+    let manifest = parse_manifest(&mtext, &mpath)?;
     let bytes =
         std::fs::read(&tpath).map_err(|source| CheckpointError::Io { path: tpath.clone(), source })?;
+    let tensors = parse_tensors(&manifest, &bytes, &tpath, device)?;
+    Ok((manifest, tensors))
+}
+
+/// Parses a checkpoint manifest (`NAME.json`); `path` names it in errors.
+pub fn parse_manifest(bytes: &[u8], path: &Path) -> Result<Manifest, CheckpointError> {
+    serde_json::from_slice(bytes)
+        .map_err(|e| CheckpointError::Corrupted { path: path.to_path_buf(), reason: format!("bad manifest: {e}") })
+}
+
+/// Checks a tensor file's bytes (`NAME.safetensors`, read from `path`) against its manifest's size
+/// and checksum and reads its tensors onto `device`.
+pub fn parse_tensors(
+    manifest: &Manifest,
+    bytes: &[u8],
+    path: &Path,
+    device: &Device,
+) -> Result<HashMap<String, Tensor>, CheckpointError> {
     if bytes.len() as u64 != manifest.tensor_bytes {
         return Err(CheckpointError::Corrupted {
-            path: tpath,
+            path: path.to_path_buf(),
             reason: format!("{} bytes, manifest says {}", bytes.len(), manifest.tensor_bytes),
         });
     }
-    let sum = format!("{:016x}", fnv1a(&bytes));
+    let sum = format!("{:016x}", fnv1a(bytes));
     if sum != manifest.tensor_fnv1a {
         return Err(CheckpointError::Corrupted {
-            path: tpath,
+            path: path.to_path_buf(),
             reason: format!("checksum {sum}, manifest says {}", manifest.tensor_fnv1a),
         });
     }
-    let tensors = candle_core::safetensors::load_buffer(&bytes, device)
-        .map_err(|e| CheckpointError::Corrupted { path: tpath.clone(), reason: e.to_string() })?;
-    Ok((manifest, tensors))
+    candle_core::safetensors::load_buffer(bytes, device)
+        .map_err(|e| CheckpointError::Corrupted { path: path.to_path_buf(), reason: e.to_string() })
 }
 
 /// The checkpoint names `prefix-NNNNNNNN` in `dir`, highest step last.

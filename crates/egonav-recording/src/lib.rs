@@ -30,7 +30,8 @@ mod writer;
 
 pub use self::error::{RecordingError, Result};
 pub use self::manifest::{FORMAT_NAME, FORMAT_VERSION, Manifest, RecordingInfo, SourceKind};
-pub use self::reader::RecordingReader;
+pub use self::reader::{RecordingReader, decode_frame};
+pub use self::tables::{parse_frame_table, parse_pose_table};
 pub use self::writer::{RecordingWriter, WriterOptions};
 
 /// File names inside a recording directory.

@@ -7,7 +7,7 @@ use egonav_core::{CameraMount, PinholeIntrinsics, PoseTrack, RgbdFrame, Semantic
 
 use crate::error::io;
 use crate::manifest::Manifest;
-use crate::tables::{FrameRow, parse_frames, parse_poses, read_table};
+use crate::tables::{FrameRow, parse_frames, parse_poses, pose_track, read_table};
 use crate::{RecordingError, RecordingInfo, Result, layout};
 
 /// The PNG end chunk: length 0, "IEND", CRC. A file that does not end with it was cut short.
@@ -86,11 +86,7 @@ impl RecordingReader {
                 }
             }
         }
-        let poses = PoseTrack::new(poses).map_err(|e| RecordingError::Table {
-            path: poses_path,
-            line: 0,
-            reason: e.to_string(),
-        })?;
+        let poses = pose_track(&poses_path, poses)?;
         Ok(Self {
             dir,
             manifest,
@@ -163,68 +159,78 @@ impl RecordingReader {
             path: self.dir.clone(),
             reason: format!("frame {index} out of range (the recording has {})", self.frames.len()),
         })?;
-        let k = self.info.intrinsics;
-        let [rgb_name, depth_name, semantic_name] = layout::frame_files(row.index);
-        let rgb = match self.decode(&rgb_name)? {
-            (image::DynamicImage::ImageRgb8(img), _) => img.pixels().map(|p| p.0).collect(),
-            (_, path) => return Err(wrong_type(path, "8-bit RGB")),
-        };
-        let depth = match self.decode(&depth_name)? {
-            (image::DynamicImage::ImageLuma16(img), _) => {
-                img.as_raw().iter().map(|mm| f32::from(*mm) / 1000.0).collect()
-            }
-            (_, path) => return Err(wrong_type(path, "16-bit grey (millimetres)")),
-        };
-        let semantic: Vec<u8> = match self.decode(&semantic_name)? {
-            (image::DynamicImage::ImageLuma8(img), path) => {
-                let raw = img.into_raw();
-                if let Some((i, c)) =
-                    raw.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
-                {
-                    return Err(RecordingError::Image {
-                        path,
-                        reason: format!("pixel {i} has class {c}; classes are 0..{}", SemanticClass::COUNT),
-                    });
-                }
-                raw
-            }
-            (_, path) => return Err(wrong_type(path, "8-bit grey (class index)")),
-        };
-        RgbdFrame::new(row.t, k, rgb, depth, semantic)
-            .map_err(|e| RecordingError::Image { path: self.dir.join(rgb_name), reason: e.to_string() })
-    }
-
-    fn decode(&self, name: &str) -> Result<(image::DynamicImage, PathBuf)> {
-        let path = self.dir.join(name);
-        let bytes = std::fs::read(&path).map_err(io(&path))?;
-        if !bytes.ends_with(&PNG_END) {
-            return Err(RecordingError::Image {
-                path,
-                reason: format!("{} bytes and no PNG end chunk: truncated", bytes.len()),
-            });
+        let paths = layout::frame_files(row.index).map(|name| self.dir.join(name));
+        let mut bytes: [Vec<u8>; 3] = Default::default();
+        for (b, path) in bytes.iter_mut().zip(&paths) {
+            *b = std::fs::read(path).map_err(io(path))?;
         }
-        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-            .map_err(|e| RecordingError::Image { path: path.clone(), reason: format!("corrupt PNG: {e}") })?;
-        let k = &self.info.intrinsics;
-        if (img.width(), img.height()) != (k.width, k.height) {
-            return Err(RecordingError::Image {
-                path,
-                reason: format!(
-                    "{}x{} pixels, the manifest says {}x{}",
-                    img.width(),
-                    img.height(),
-                    k.width,
-                    k.height
-                ),
-            });
-        }
-        Ok((img, path))
+        let [rgb, depth, semantic] = &bytes;
+        let [rgb_path, depth_path, semantic_path] = &paths;
+        decode_frame(row.t, &self.info.intrinsics, [(rgb, rgb_path), (depth, depth_path), (semantic, semantic_path)])
     }
 
     /// Decodes every frame, so a damaged image anywhere is found now rather than mid-training.
     pub fn verify(&self) -> Result<()> {
         (0..self.frames.len()).try_for_each(|i| self.frame(i).map(drop))
     }
+}
+
+/// Decodes one frame from the bytes of its three PNG images, `(bytes, path)` for RGB, depth and
+/// semantic, as [`RecordingReader::frame`] reads them: each must end with the PNG end chunk, have
+/// the size of `intrinsics` (checked from the header, before any pixel is decoded) and the pixel
+/// type of its kind, and semantic values must be class indices. `t` is the frame's time stamp;
+/// the paths name the images in errors.
+pub fn decode_frame(t: f64, intrinsics: &PinholeIntrinsics, images: [(&[u8], &Path); 3]) -> Result<RgbdFrame> {
+    let [(rgb_bytes, rgb_path), (depth_bytes, depth_path), (semantic_bytes, semantic_path)] = images;
+    let rgb = match decode_png(rgb_bytes, rgb_path, intrinsics)? {
+        image::DynamicImage::ImageRgb8(img) => img.pixels().map(|p| p.0).collect(),
+        _ => return Err(wrong_type(rgb_path.to_owned(), "8-bit RGB")),
+    };
+    let depth = match decode_png(depth_bytes, depth_path, intrinsics)? {
+        image::DynamicImage::ImageLuma16(img) => img.as_raw().iter().map(|mm| f32::from(*mm) / 1000.0).collect(),
+        _ => return Err(wrong_type(depth_path.to_owned(), "16-bit grey (millimetres)")),
+    };
+    let semantic: Vec<u8> = match decode_png(semantic_bytes, semantic_path, intrinsics)? {
+        image::DynamicImage::ImageLuma8(img) => {
+            let raw = img.into_raw();
+            if let Some((i, c)) = raw.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
+            {
+                return Err(RecordingError::Image {
+                    path: semantic_path.to_owned(),
+                    reason: format!("pixel {i} has class {c}; classes are 0..{}", SemanticClass::COUNT),
+                });
+            }
+            raw
+        }
+        _ => return Err(wrong_type(semantic_path.to_owned(), "8-bit grey (class index)")),
+    };
+    RgbdFrame::new(t, *intrinsics, rgb, depth, semantic)
+        .map_err(|e| RecordingError::Image { path: rgb_path.to_owned(), reason: e.to_string() })
+}
+
+/// Decodes one PNG, refusing it before decoding pixels when its header's size is not the
+/// camera's (so a damaged header cannot make the reader allocate for a huge image).
+fn decode_png(bytes: &[u8], path: &Path, k: &PinholeIntrinsics) -> Result<image::DynamicImage> {
+    use image::ImageDecoder as _;
+    if !bytes.ends_with(&PNG_END) {
+        return Err(RecordingError::Image {
+            path: path.to_owned(),
+            reason: format!("{} bytes and no PNG end chunk: truncated", bytes.len()),
+        });
+    }
+    let corrupt = |e: image::ImageError| RecordingError::Image {
+        path: path.to_owned(),
+        reason: format!("corrupt PNG: {e}"),
+    };
+    let decoder = image::codecs::png::PngDecoder::new(std::io::Cursor::new(bytes)).map_err(corrupt)?;
+    let (width, height) = decoder.dimensions();
+    if (width, height) != (k.width, k.height) {
+        return Err(RecordingError::Image {
+            path: path.to_owned(),
+            reason: format!("{width}x{height} pixels, the manifest says {}x{}", k.width, k.height),
+        });
+    }
+    image::DynamicImage::from_decoder(decoder).map_err(corrupt)
 }
 
 fn wrong_type(path: PathBuf, expected: &str) -> RecordingError {

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use egonav_core::StampedPose;
+use egonav_core::{PoseTrack, StampedPose};
 use egonav_core::math::{Isometry3, Translation3, UnitQuaternion};
 
 use crate::error::io;
@@ -21,15 +21,26 @@ pub(crate) struct TableText {
 /// `allow_partial_tail`, in which case it is dropped.
 pub(crate) fn read_table(path: &Path, header: &str, allow_partial_tail: bool) -> Result<TableText> {
     let bytes = std::fs::read(path).map_err(io(path))?;
-    let text = String::from_utf8(bytes).map_err(|e| RecordingError::Table {
+    table_from_bytes(&bytes, path, header, allow_partial_tail)
+}
+
+/// Splits a table's bytes (read from `path`, which names it in errors) into its complete rows, as
+/// [`read_table`] does for a file.
+pub(crate) fn table_from_bytes(
+    bytes: &[u8],
+    path: &Path,
+    header: &str,
+    allow_partial_tail: bool,
+) -> Result<TableText> {
+    let text = std::str::from_utf8(bytes).map_err(|e| RecordingError::Table {
         path: path.to_owned(),
         line: 0,
-        reason: format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        reason: format!("not UTF-8 text (byte {})", e.valid_up_to()),
     })?;
     let mut rows = Vec::new();
     let mut complete_len = 0u64;
     let mut partial_tail = false;
-    let mut rest = text.as_str();
+    let mut rest = text;
     let mut line = 0;
     while !rest.is_empty() {
         line += 1;
@@ -137,6 +148,28 @@ pub(crate) fn parse_poses(path: &Path, table: &TableText) -> Result<Vec<StampedP
         poses.push(StampedPose { t, world_from_rig: Isometry3::from_parts(Translation3::new(x, y, z), q) });
     }
     Ok(poses)
+}
+
+/// Parses the bytes of a pose table (`poses.csv`) as [`crate::RecordingReader::open`] does: header,
+/// complete rows (a partial last line is refused unless `allow_partial_tail`), eight finite
+/// fields, unit quaternions, strictly increasing time. `path` names the table in errors.
+pub fn parse_pose_table(bytes: &[u8], path: &Path, allow_partial_tail: bool) -> Result<PoseTrack> {
+    let table = table_from_bytes(bytes, path, layout::POSES_HEADER, allow_partial_tail)?;
+    let poses = parse_poses(path, &table)?;
+    pose_track(path, poses)
+}
+
+/// The pose track of parsed rows (a table with no row is refused, naming the file).
+pub(crate) fn pose_track(path: &Path, poses: Vec<StampedPose>) -> Result<PoseTrack> {
+    PoseTrack::new(poses).map_err(|e| RecordingError::Table { path: path.to_owned(), line: 0, reason: e.to_string() })
+}
+
+/// Parses the bytes of a frame table (`frames.csv`) as [`crate::RecordingReader::open`] does
+/// (consecutive indices from 0, strictly increasing time, the prescribed image names) and returns
+/// the frames' time stamps. `path` names the table in errors.
+pub fn parse_frame_table(bytes: &[u8], path: &Path, allow_partial_tail: bool) -> Result<Vec<f64>> {
+    let table = table_from_bytes(bytes, path, layout::FRAMES_HEADER, allow_partial_tail)?;
+    Ok(parse_frames(path, &table)?.into_iter().map(|f| f.t).collect())
 }
 
 /// One row of the frame table.

@@ -143,8 +143,10 @@ pub fn load(
 
 /// Parses a checkpoint manifest (`NAME.json`); `path` names it in errors.
 pub fn parse_manifest(bytes: &[u8], path: &Path) -> Result<Manifest, CheckpointError> {
-    serde_json::from_slice(bytes)
-        .map_err(|e| CheckpointError::Corrupted { path: path.to_path_buf(), reason: format!("bad manifest: {e}") })
+    serde_json::from_slice(bytes).map_err(|e| CheckpointError::Corrupted {
+        path: path.to_path_buf(),
+        reason: format!("bad manifest: {e}"),
+    })
 }
 
 /// Checks a tensor file's bytes (`NAME.safetensors`, read from `path`) against its manifest's size

@@ -166,7 +166,11 @@ impl RecordingReader {
         }
         let [rgb, depth, semantic] = &bytes;
         let [rgb_path, depth_path, semantic_path] = &paths;
-        decode_frame(row.t, &self.info.intrinsics, [(rgb, rgb_path), (depth, depth_path), (semantic, semantic_path)])
+        decode_frame(
+            row.t,
+            &self.info.intrinsics,
+            [(rgb, rgb_path), (depth, depth_path), (semantic, semantic_path)],
+        )
     }
 
     /// Decodes every frame, so a damaged image anywhere is found now rather than mid-training.
@@ -180,20 +184,27 @@ impl RecordingReader {
 /// the size of `intrinsics` (checked from the header, before any pixel is decoded) and the pixel
 /// type of its kind, and semantic values must be class indices. `t` is the frame's time stamp;
 /// the paths name the images in errors.
-pub fn decode_frame(t: f64, intrinsics: &PinholeIntrinsics, images: [(&[u8], &Path); 3]) -> Result<RgbdFrame> {
+pub fn decode_frame(
+    t: f64,
+    intrinsics: &PinholeIntrinsics,
+    images: [(&[u8], &Path); 3],
+) -> Result<RgbdFrame> {
     let [(rgb_bytes, rgb_path), (depth_bytes, depth_path), (semantic_bytes, semantic_path)] = images;
     let rgb = match decode_png(rgb_bytes, rgb_path, intrinsics)? {
         image::DynamicImage::ImageRgb8(img) => img.pixels().map(|p| p.0).collect(),
         _ => return Err(wrong_type(rgb_path.to_owned(), "8-bit RGB")),
     };
     let depth = match decode_png(depth_bytes, depth_path, intrinsics)? {
-        image::DynamicImage::ImageLuma16(img) => img.as_raw().iter().map(|mm| f32::from(*mm) / 1000.0).collect(),
+        image::DynamicImage::ImageLuma16(img) => {
+            img.as_raw().iter().map(|mm| f32::from(*mm) / 1000.0).collect()
+        }
         _ => return Err(wrong_type(depth_path.to_owned(), "16-bit grey (millimetres)")),
     };
     let semantic: Vec<u8> = match decode_png(semantic_bytes, semantic_path, intrinsics)? {
         image::DynamicImage::ImageLuma8(img) => {
             let raw = img.into_raw();
-            if let Some((i, c)) = raw.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
+            if let Some((i, c)) =
+                raw.iter().enumerate().find(|(_, c)| usize::from(**c) >= SemanticClass::COUNT)
             {
                 return Err(RecordingError::Image {
                     path: semantic_path.to_owned(),
@@ -222,7 +233,11 @@ fn decode_png(bytes: &[u8], path: &Path, k: &PinholeIntrinsics) -> Result<image:
         path: path.to_owned(),
         reason: format!("corrupt PNG: {e}"),
     };
-    let decoder = image::codecs::png::PngDecoder::new(std::io::Cursor::new(bytes)).map_err(corrupt)?;
+    // `image`'s default limits (512 MiB) as `load_from_memory` applies them, for a manifest that
+    // states a huge camera.
+    let decoder =
+        image::codecs::png::PngDecoder::with_limits(std::io::Cursor::new(bytes), image::Limits::default())
+            .map_err(corrupt)?;
     let (width, height) = decoder.dimensions();
     if (width, height) != (k.width, k.height) {
         return Err(RecordingError::Image {
@@ -235,4 +250,49 @@ fn decode_png(bytes: &[u8], path: &Path, k: &PinholeIntrinsics) -> Result<image:
 
 fn wrong_type(path: PathBuf, expected: &str) -> RecordingError {
     RecordingError::Image { path, reason: format!("wrong pixel type, expected {expected}") }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = !0u32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 == 1 { (c >> 1) ^ 0xedb8_8320 } else { c >> 1 };
+            }
+        }
+        !c
+    }
+
+    fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+        let mut out = (data.len() as u32).to_be_bytes().to_vec();
+        out.extend_from_slice(kind);
+        out.extend_from_slice(data);
+        let mut crc_input = kind.to_vec();
+        crc_input.extend_from_slice(data);
+        out.extend_from_slice(&crc32(&crc_input).to_be_bytes());
+        out
+    }
+
+    #[test]
+    fn a_png_header_of_another_size_is_refused_before_its_pixels_are_decoded() {
+        // A valid header claiming 60000 × 60000 RGB (10 GB of pixels), two bytes of pixel data.
+        let mut ihdr = 60_000u32.to_be_bytes().to_vec();
+        ihdr.extend_from_slice(&60_000u32.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+        png.extend(chunk(b"IHDR", &ihdr));
+        png.extend(chunk(b"IDAT", &[0x78, 0x9c]));
+        png.extend(chunk(b"IEND", &[]));
+        assert!(png.ends_with(&PNG_END));
+        let k = PinholeIntrinsics::d455(16, 12);
+        let path = Path::new("walk/rgb/000000.png");
+        let images: [(&[u8], &Path); 3] = [(&png, path), (&png, path), (&png, path)];
+        let err = decode_frame(0.0, &k, images).unwrap_err().to_string();
+        assert!(err.contains("walk/rgb/000000.png") && err.contains("60000x60000 pixels"), "{err}");
+        assert!(err.contains("16x12"), "{err}");
+    }
 }

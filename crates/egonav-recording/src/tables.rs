@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
-use egonav_core::{PoseTrack, StampedPose};
 use egonav_core::math::{Isometry3, Translation3, UnitQuaternion};
+use egonav_core::{PoseTrack, StampedPose};
 
 use crate::error::io;
 use crate::{RecordingError, Result, layout};
@@ -161,7 +161,11 @@ pub fn parse_pose_table(bytes: &[u8], path: &Path, allow_partial_tail: bool) -> 
 
 /// The pose track of parsed rows (a table with no row is refused, naming the file).
 pub(crate) fn pose_track(path: &Path, poses: Vec<StampedPose>) -> Result<PoseTrack> {
-    PoseTrack::new(poses).map_err(|e| RecordingError::Table { path: path.to_owned(), line: 0, reason: e.to_string() })
+    PoseTrack::new(poses).map_err(|e| RecordingError::Table {
+        path: path.to_owned(),
+        line: 0,
+        reason: e.to_string(),
+    })
 }
 
 /// Parses the bytes of a frame table (`frames.csv`) as [`crate::RecordingReader::open`] does

@@ -9,12 +9,12 @@
 
 use std::path::Path;
 
+use egonav_model::ModelConfig;
 use egonav_model::bundle::{ModelBundle, part_config};
 use egonav_model::checkpoint::{self, Manifest};
 use egonav_model::external::candle_core::Device;
 use egonav_model::vae::VaeConfig;
 use egonav_model::video::ConvBackboneConfig;
-use egonav_model::ModelConfig;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

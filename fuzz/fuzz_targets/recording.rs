@@ -54,7 +54,11 @@ fuzz_target!(|data: &[u8]| {
     if data.starts_with(PNG_SIGNATURE) {
         let k = PinholeIntrinsics::d455(W, H);
         let g = good();
-        let names = [Path::new("walk/rgb/000000.png"), Path::new("walk/depth/000000.png"), Path::new("walk/semantic/000000.png")];
+        let names = [
+            Path::new("walk/rgb/000000.png"),
+            Path::new("walk/depth/000000.png"),
+            Path::new("walk/semantic/000000.png"),
+        ];
         for slot in 0..3 {
             let mut images: [(&[u8], &Path); 3] = [(&g[0], names[0]), (&g[1], names[1]), (&g[2], names[2])];
             images[slot].0 = data;

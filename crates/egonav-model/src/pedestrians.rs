@@ -30,6 +30,10 @@ pub struct Window {
     pub future: Vec<[f32; 2]>,
 }
 
+/// The largest frame or pedestrian id [`parse`] accepts: 2^53, below which every whole number is
+/// exact as a float.
+const ID_LIMIT: f64 = 9_007_199_254_740_992.0;
+
 /// Per-pedestrian tracks: pedestrian id → `(frame, x, y)`, frame-sorted.
 pub type Tracks = BTreeMap<i64, Vec<(i64, f32, f32)>>;
 
@@ -46,10 +50,23 @@ pub fn parse(text: &str) -> std::result::Result<Tracks, String> {
         if f.len() < 4 {
             return Err(format!("line {}: expected `frame ped x y`, got {line:?}", i + 1));
         }
-        let num = |s: &str| s.parse::<f64>().map_err(|e| format!("line {}: {s:?}: {e}", i + 1));
-        let frame = num(f[0])?.round() as i64;
-        let ped = num(f[1])?.round() as i64;
-        tracks.entry(ped).or_default().push((frame, num(f[2])? as f32, num(f[3])? as f32));
+        let num = |name: &str, s: &str| {
+            let v = s.parse::<f64>().map_err(|e| format!("line {}: {name} {s:?}: {e}", i + 1))?;
+            if v.is_finite() { Ok(v) } else { Err(format!("line {}: {name} {s:?} is not finite", i + 1)) }
+        };
+        // Ids are whole numbers stored as floats: beyond ±2^53 they are not exact, and frame steps
+        // between ids near the i64 limits would overflow.
+        let id = |name: &str, s: &str| {
+            let v = num(name, s)?.round();
+            if v.abs() <= ID_LIMIT {
+                Ok(v as i64)
+            } else {
+                Err(format!("line {}: {name} {s:?} is outside ±2^53", i + 1))
+            }
+        };
+        let frame = id("frame", f[0])?;
+        let ped = id("ped", f[1])?;
+        tracks.entry(ped).or_default().push((frame, num("x", f[2])? as f32, num("y", f[3])? as f32));
     }
     for t in tracks.values_mut() {
         t.sort_by_key(|p| p.0);
@@ -66,7 +83,7 @@ pub fn windows(tracks: &Tracks, stride: usize) -> Vec<Window> {
         let mut start = 0;
         while start + n <= track.len() {
             let w = &track[start..start + n];
-            if w.windows(2).all(|p| p[1].0 - p[0].0 == FRAME_STEP) {
+            if w.windows(2).all(|p| p[1].0.checked_sub(p[0].0) == Some(FRAME_STEP)) {
                 out.push(localise(w));
             }
             start += stride.max(1);
@@ -258,6 +275,35 @@ mod tests {
         // A gap in frame ids breaks the window.
         let gappy = text.replace("50 1 5.0", "55 1 5.0");
         assert!(windows(&parse(&gappy).unwrap(), 1).is_empty());
+    }
+
+    /// Found while fuzzing (`fuzz/`, target `trial_log`; a hand-made input, not one the fuzzer
+    /// reached): frame ids of ±1e300 saturated to the i64 limits and the frame step between
+    /// them overflowed in `windows` (a panic in debug builds). Such ids, and NaN or infinite
+    /// values (NaN became frame 0), are refused naming the line and the value.
+    #[test]
+    fn huge_or_non_finite_values_are_refused_naming_the_line() {
+        let mut text = "-1e300 1 0 0\n1e300 1 0 0\n".to_string();
+        for k in 0..18 {
+            text += &format!("{} 1 {k} 0\n", k * 10);
+        }
+        let err = parse(&text).unwrap_err();
+        assert!(err.contains("line 1") && err.contains("frame \"-1e300\"") && err.contains("2^53"), "{err}");
+        let err = parse("0 1 0 0\nNaN 1 0 0\n").unwrap_err();
+        assert!(
+            err.contains("line 2") && err.contains("frame \"NaN\"") && err.contains("not finite"),
+            "{err}"
+        );
+        let err = parse("0 1 inf 0\n").unwrap_err();
+        assert!(err.contains("line 1") && err.contains("x \"inf\""), "{err}");
+        assert!(parse("0 9007199254740992 0 0\n").is_ok());
+        // Tracks built by hand still window without overflow.
+        let mut tracks = Tracks::new();
+        tracks.insert(
+            1,
+            (0..20).map(|k| (if k == 0 { i64::MIN } else { i64::MAX - 19 + k }, 0.0, 0.0)).collect(),
+        );
+        assert!(windows(&tracks, 1).is_empty());
     }
 
     #[test]

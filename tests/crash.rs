@@ -34,23 +34,41 @@ impl Moments {
 
 /// Runs `egonav args` and kills it with SIGKILL after `after`; whether it was still running.
 fn kill_after(args: &[&str], after: Duration) -> bool {
+    let deadline = Instant::now() + after;
+    kill_when(args, &|| Instant::now() >= deadline, Duration::ZERO)
+}
+
+/// Runs `egonav args`, waits until `ready()` holds, then `then` longer, and kills it with
+/// SIGKILL; whether it was still running.
+fn kill_when(args: &[&str], ready: &dyn Fn() -> bool, then: Duration) -> bool {
     let mut child = Command::new(env!("CARGO_BIN_EXE_egonav"))
         .args(args)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + after;
-    while Instant::now() < deadline {
+    let mut deadline: Option<Instant> = None;
+    loop {
         if child.try_wait().unwrap().is_some() {
             return false;
         }
-        std::thread::sleep(Duration::from_millis(5));
+        if deadline.is_none() && ready() {
+            deadline = Some(Instant::now() + then);
+        }
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
     }
     child.kill().unwrap(); // SIGKILL on Unix
     child.wait().unwrap();
     true
 }
+
+/// Walks of the recording: 0.6 min of 12 s walks.
+const WALKS: usize = 3;
+/// Training steps of the killed runs.
+const STEPS: u64 = 24;
 
 fn record_args(out: &Path) -> Vec<String> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
@@ -107,7 +125,14 @@ fn record_killed_at_random_moments_loses_nothing_and_resumes_to_the_same_bytes()
     let mut moments = Moments(0x5eed_0001);
     let mut kills = 0;
     for _ in 0..4 {
-        let at = moments.next(0.1, 0.7) * full;
+        // A moment within the work still to do (finished walks are skipped on resume), so the
+        // kill lands mid-run however far earlier runs got and however loaded the machine is.
+        let listed = check_killed_recording(&crash, &reference);
+        let left = 1.0 - listed as f64 / WALKS as f64;
+        if left <= 0.0 {
+            break;
+        }
+        let at = moments.next(0.15, 0.5) * full * left;
         let killed = kill_after(&c, Duration::from_secs_f64(at));
         kills += usize::from(killed);
         let whole = check_killed_recording(&crash, &reference);
@@ -153,12 +178,23 @@ fn train_killed_at_random_moments_keeps_whole_checkpoints_and_resumes_to_the_sam
     let mut kills = 0;
     for i in 0..3 {
         let a = train_args(&crash, &rec, i > 0);
-        let at = moments.next(0.3, 0.8) * full;
-        let killed =
-            kill_after(&a.iter().map(String::as_str).collect::<Vec<_>>(), Duration::from_secs_f64(at));
+        // Progress, not wall time, picks the moment (the machine's load varies): the kill comes
+        // a seeded 0–400 ms after the checkpoint of a seeded later step appears, so it falls
+        // inside the following steps or while a checkpoint is being written.
+        let done = checkpoint::list(&crash, "vae").last().map_or(0, |(step, _)| *step);
+        if done + 8 > STEPS {
+            break;
+        }
+        let ahead = 1 + (moments.next(0.0, 2.0) as u64).min((STEPS - done) / 4 - 2);
+        let target = done + 4 * ahead;
+        let wait = Duration::from_secs_f64(moments.next(0.0, 0.4));
+        let marker = crash.join(format!("vae-{target:08}.json"));
+        let args: Vec<&str> = a.iter().map(String::as_str).collect();
+        let killed = kill_when(&args, &|| marker.exists(), wait);
         kills += usize::from(killed);
+        let at = wait.as_secs_f64();
         eprintln!(
-            "train killed at {at:.2} s of {full:.2} s: {killed}, {} checkpoints",
+            "train killed {at:.2} s after the checkpoint of step {target} (run takes {full:.2} s): {killed}, {} checkpoints",
             checkpoint::list(&crash, "vae").len()
         );
         // Every checkpoint with a manifest loads whole (size and checksum) and equals the

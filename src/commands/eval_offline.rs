@@ -51,38 +51,29 @@ pub struct Args {
     quiet: bool,
 }
 
-/// The stride between evaluated windows: `every` when given (at least 1); otherwise, with a
-/// window limit, the smallest stride that keeps within it over all of `data`'s windows (so the
-/// windows spread over every recording instead of filling up from the first); otherwise 1.
-pub fn window_stride(
+/// Which windows an evaluation visits: `(stride, count)`. The stride is `every` when given (at
+/// least 1); otherwise, with a window limit, the smallest stride that keeps within it over all of
+/// `data`'s windows (so the windows spread over every recording instead of filling up from the
+/// first); otherwise 1. The count is how many windows `for_each_window(data, stride, limit, …)`
+/// visits (for the progress bar). The recordings are opened once for both.
+pub fn window_plan(
     data: &[PathBuf],
     every: Option<usize>,
     max_windows: Option<usize>,
-) -> anyhow::Result<usize> {
-    match (every, max_windows) {
-        (Some(0), _) => anyhow::bail!("--every must be at least 1"),
-        (Some(e), _) => Ok(e),
-        (None, None) => Ok(1),
-        (None, Some(max)) => {
-            anyhow::ensure!(max > 0, "--max-windows must be at least 1");
-            Ok(count_windows(data)?.div_ceil(max).max(1))
-        }
-    }
-}
-
-/// How many sample windows `data` holds in all.
-pub fn count_windows(data: &[PathBuf]) -> anyhow::Result<usize> {
+) -> anyhow::Result<(usize, usize)> {
+    anyhow::ensure!(every != Some(0), "--every must be at least 1");
+    anyhow::ensure!(every.is_some() || max_windows != Some(0), "--max-windows must be at least 1");
     let mut total = 0usize;
     for dir in data {
         let rec = egonav_recording::RecordingReader::open(dir)?;
         total += egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?.len();
     }
-    Ok(total)
-}
-
-/// How many windows `for_each_window(data, every, limit, …)` visits.
-pub fn windows_visited(data: &[PathBuf], every: usize, limit: usize) -> anyhow::Result<usize> {
-    Ok(count_windows(data)?.div_ceil(every.max(1)).min(limit))
+    let stride = match (every, max_windows) {
+        (Some(e), _) => e,
+        (None, None) => 1,
+        (None, Some(max)) => total.div_ceil(max).max(1),
+    };
+    Ok((stride, total.div_ceil(stride).min(max_windows.unwrap_or(usize::MAX))))
 }
 
 /// Calls `f(w, sample, obstacles)` for every `every`-th window of `data`, at most `limit` of
@@ -140,7 +131,7 @@ enum RowPredictor {
 #[expect(clippy::print_stdout, reason = "CLI output")]
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.samples > 0, "--samples must be at least 1");
-    let every = window_stride(&args.data, args.every, args.max_windows)?;
+    let (every, visited) = window_plan(&args.data, args.every, args.max_windows)?;
     let k = args.samples;
     let ov = PredictorOverrides { samples: Some(k), ..Default::default() };
     let full = load_predictor(&args.model, &ov, args.seed)?;
@@ -172,12 +163,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 
     let mut seconds = vec![0f64; rows.len()];
     let limit = args.max_windows.unwrap_or(usize::MAX);
-    let bar = super::progress::bar(
-        windows_visited(&args.data, every, limit)? as u64,
-        args.quiet,
-        "windows",
-        "eval offline",
-    );
+    let bar = super::progress::bar(visited as u64, args.quiet, "windows", "eval offline");
     let evaluated = for_each_window(&args.data, every, limit, |w, s, obstacles| {
         bar.inc(1);
         let input = PredictionInput {

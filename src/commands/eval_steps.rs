@@ -89,7 +89,7 @@ fn metrics(k: usize) -> [Metric; 4] {
 #[expect(clippy::print_stderr, reason = "progress lines")]
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.samples > 0, "--samples must be at least 1");
-    let every = super::eval_offline::window_stride(&args.data, args.every, Some(args.max_windows))?;
+    let (every, visited) = super::eval_offline::window_plan(&args.data, args.every, Some(args.max_windows))?;
     anyhow::ensure!(
         args.max_ddim + args.max_ddpm > 0,
         "--max-ddim and --max-ddpm are both 0: nothing to sweep"
@@ -113,7 +113,6 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
 
     let mut windows = Vec::new();
-    let visited = super::eval_offline::windows_visited(&args.data, every, args.max_windows)?;
     let bar = super::progress::bar(visited as u64, args.quiet, "windows", "encoding");
     super::eval_offline::for_each_window(&args.data, every, args.max_windows, |cycle, s, obstacles| {
         let conditions = predictor.encode(&s.past, &s.vm, Some(&s.rgb))?;

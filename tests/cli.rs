@@ -413,20 +413,7 @@ fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
     let info: serde_json::Value = serde_json::from_str(&info).unwrap();
     assert_eq!(info["manifest"]["sampler"]["samples"], 64);
     assert_eq!(info["parts"].as_array().unwrap().len(), 3);
-    let eval = ok(&[
-        "eval",
-        "offline",
-        "--data",
-        rec_s,
-        "--model",
-        m_s,
-        "--samples",
-        "2",
-        "--max-windows",
-        "1",
-        "--json",
-    ]);
-    let eval: serde_json::Value = serde_json::from_str(&eval).unwrap();
+    let eval = eval_one_window(rec_s, m_s);
     let rows: Vec<&str> =
         eval["rows"].as_array().unwrap().iter().map(|r| r["row"].as_str().unwrap()).collect();
     assert_eq!(rows, ["GT", "Ours", "w/o video features", "Constant velocity"]);
@@ -541,20 +528,7 @@ fn dinov3_model_from_the_same_recording(tmp: &Path, rec: &Path, vae: &Path, conv
         serde_json::from_str(&ok(&["model", "info", "--model", m_s, "--json"])).unwrap();
     assert_eq!(info["video_backbone"], "dinov3");
     assert!(ok(&["model", "info", "--model", m_s]).contains("video backbone: dinov3"));
-    let eval = ok(&[
-        "eval",
-        "offline",
-        "--data",
-        rec_s,
-        "--model",
-        m_s,
-        "--samples",
-        "2",
-        "--max-windows",
-        "1",
-        "--json",
-    ]);
-    let eval: serde_json::Value = serde_json::from_str(&eval).unwrap();
+    let eval = eval_one_window(rec_s, m_s);
     assert_eq!(eval["rows"][1]["row"], "Ours");
 
     // Packed with a copy: the model directory carries the weights and outlives the original.
@@ -576,4 +550,22 @@ fn dinov3_model_from_the_same_recording(tmp: &Path, rec: &Path, vae: &Path, conv
     ok(&["model", "info", "--model", copied.to_str().unwrap()]);
     let e = fails(&["model", "info", "--model", referenced.to_str().unwrap()]);
     assert!(e.contains("parts.video.weights") && e.contains("dino.safetensors"), "{e}");
+}
+
+/// `egonav eval offline --json` of `model` on the first window of `recording`, two samples a row.
+fn eval_one_window(recording: &str, model: &str) -> serde_json::Value {
+    let args = [
+        "eval",
+        "offline",
+        "--data",
+        recording,
+        "--model",
+        model,
+        "--samples",
+        "2",
+        "--max-windows",
+        "1",
+        "--json",
+    ];
+    serde_json::from_str(&ok(&args)).unwrap()
 }

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use egonav_bench::{EpisodeId, run_episode};
+use egonav_bench::{EpisodeId, run_episode, run_episode_observed};
 
 use super::predictors::Factory;
 use super::run::{PathArgs, key_values, load_scenario};
@@ -21,6 +21,10 @@ pub struct Args {
     params: Vec<String>,
     #[command(flatten)]
     paths: PathArgs,
+    /// Also measure the cost of a rerun recording: run the episode a second time recording it to
+    /// this file, and print both wall times and the recording's share.
+    #[arg(long, value_name = "FILE.rrd")]
+    record: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -36,7 +40,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     params.insert(0, ("duration_s".into(), args.seconds.to_string()));
     let scenario = load_scenario(&args.scenario, &params, &args.paths)?;
     let id = EpisodeId { index: 0, scenario: scenario.name.clone(), seed: scenario.seed, repeat: 0 };
-    let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
+    let (result, timing) = run_episode(&scenario, id.clone(), &Factory::default())?;
+    let recording = match &args.record {
+        Some(file) => {
+            let mut recorder = egonav_viz::episode::Recorder::create(file, &id.label())?;
+            let (recorded, with) = run_episode_observed(&scenario, id, &Factory::default(), &mut recorder)?;
+            anyhow::ensure!(recorded == result, "the recorded episode differs from the plain one");
+            let bytes = std::fs::metadata(file)?.len();
+            Some(serde_json::json!({
+                "file": file.display().to_string(),
+                "wall_s": with.wall_s,
+                "overhead_pct": 100.0 * (with.wall_s - timing.wall_s) / timing.wall_s,
+                "megabytes": bytes as f64 / 1e6,
+                "megabytes_per_sim_min": bytes as f64 / 1e6 / (timing.sim_s / 60.0),
+            }))
+        }
+        None => None,
+    };
     let per_prediction_ms =
         if timing.predictions > 0 { 1e3 * timing.predictor_s / timing.predictions as f64 } else { 0.0 };
     let rest_s = timing.wall_s - timing.predictor_s;
@@ -52,6 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "per_prediction_ms": per_prediction_ms,
         "world_and_stack_s": rest_s,
         "world_and_stack_per_sim_s": if timing.sim_s > 0.0 { rest_s / timing.sim_s } else { 0.0 },
+        "recording": recording,
     });
     if args.json {
         println!("{out}");
@@ -70,6 +91,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             timing.predictions, per_prediction_ms, timing.predictor_s
         );
         println!("world+stack  {:.1} s (rendering, physics, operator, VM, controller)", rest_s);
+        if let Some(r) = &recording {
+            println!(
+                "recording    {:.1} s wall with it, {:+.1}% ({:.1} MB, {:.1} MB per simulated min) to {}",
+                r["wall_s"].as_f64().unwrap_or(0.0),
+                r["overhead_pct"].as_f64().unwrap_or(0.0),
+                r["megabytes"].as_f64().unwrap_or(0.0),
+                r["megabytes_per_sim_min"].as_f64().unwrap_or(0.0),
+                r["file"].as_str().unwrap_or("")
+            );
+        }
     }
     Ok(())
 }

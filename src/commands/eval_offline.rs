@@ -49,6 +49,10 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Write a rerun recording of the evaluated windows (VM, past, true future, each row's
+    /// futures) to this file, a step of the `window` timeline per window.
+    #[arg(long, value_name = "FILE.rrd")]
+    record: Option<PathBuf>,
 }
 
 /// Which windows an evaluation visits: `(stride, count)`. The stride is `every` when given (at
@@ -164,6 +168,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut seconds = vec![0f64; rows.len()];
     let limit = args.max_windows.unwrap_or(usize::MAX);
     let bar = super::progress::bar(visited as u64, args.quiet, "windows", "eval offline");
+    let mut recorder = args.record.as_deref().map(egonav_viz::eval::EvalRecorder::create).transpose()?;
     let evaluated = for_each_window(&args.data, every, limit, |w, s, obstacles| {
         bar.inc(1);
         let input = PredictionInput {
@@ -173,6 +178,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             vm: &s.vm,
             latest_frame: None,
         };
+        let mut drawn: Vec<(&str, Vec<egonav_core::Trajectory>)> = Vec::new();
         for ((name, pred, acc), secs) in rows.iter_mut().zip(seconds.iter_mut()) {
             let start = std::time::Instant::now();
             let futures = match pred {
@@ -181,15 +187,26 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 RowPredictor::ConstantVelocity(p) => p.predict(&input),
             };
             *secs += start.elapsed().as_secs_f64();
-            futures
-                .map_err(anyhow::Error::from)
-                .and_then(|f| acc.add(&obstacles, &f, &s.future).map_err(anyhow::Error::msg))
+            let futures = futures.map_err(anyhow::Error::from).with_context(|| format!("row {name}"))?;
+            acc.add(&obstacles, &futures, &s.future)
+                .map_err(anyhow::Error::msg)
                 .with_context(|| format!("row {name}"))?;
+            if recorder.is_some() && !matches!(pred, RowPredictor::Truth) {
+                drawn.push((name.as_str(), futures));
+            }
+        }
+        if let Some(r) = &mut recorder {
+            let rows: Vec<(&str, &[egonav_core::Trajectory])> =
+                drawn.iter().map(|(n, f)| (*n, f.as_slice())).collect();
+            r.window(w, s.t, &s.vm, &s.past, &s.future, &rows)?;
         }
         Ok(())
     })?;
     bar.finish_and_clear();
     anyhow::ensure!(evaluated > 0, "the recordings hold no complete 10 s window to evaluate");
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
     let table: Vec<(String, TableRow, f64)> = rows
         .iter()
         .zip(&seconds)

@@ -74,6 +74,11 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// Write a rerun recording of every walk recorded by this run into this folder
+    /// (`<split>-<scene>-s<seed>.rrd`: the scene, the people and doors, the walker's path and
+    /// camera, and the frames this run rendered; walks already complete are skipped).
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
 }
 
 /// What fixes the content of every walk; a folder is only ever extended with the same settings.
@@ -314,9 +319,22 @@ fn record_walk(
     setup: &WalkSetup,
     allow_resume: bool,
     bar: &indicatif::ProgressBar,
+    record: Option<&Path>,
 ) -> anyhow::Result<Option<bool>> {
     let scene = Scene::load(&walk_plan.file, walk_plan.seed)?;
+    let bounds = scene.bounds;
     let mut walk = Walk::new(scene, walk_plan.seed, &setup.config)?;
+    let mut recorder = match record {
+        Some(dir) => {
+            let file = dir.join(format!("{}.rrd", walk_plan.rel.replace(['/', '\\'], "-")));
+            // Every frame the walk renders (they are what the recording holds).
+            let mut r = egonav_viz::episode::Recorder::create(&file, &walk_plan.rel)?
+                .with_camera_hz(f64::from(POSE_HZ) / setup.every as f64);
+            r.scene(&walk.sim.world, bounds);
+            Some(r)
+        }
+        None => None,
+    };
     let info = RecordingInfo {
         source_kind: SourceKind::Synthetic,
         description: format!(
@@ -362,6 +380,12 @@ fn record_walk(
         if tick + 1 == point.poses && point.last_pose.as_ref().is_some_and(|last| !same_pose(last, &pose)) {
             return Ok(None);
         }
+        if let Some(r) = &mut recorder {
+            r.walker(&walk.sim.world, &obs.pose.world_from_rig);
+            if let Some(frame) = &obs.frame {
+                r.frame(frame);
+            }
+        }
         if let Some(frame) = &obs.frame {
             writer.write_frame(frame)?;
         }
@@ -374,6 +398,9 @@ fn record_walk(
         bar.inc(1);
     }
     writer.finish()?;
+    if let Some(mut r) = recorder {
+        r.finish().map_err(anyhow::Error::msg)?;
+    }
     Ok(Some(resumed))
 }
 
@@ -515,12 +542,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             bar.set_message(w.rel.clone());
             let had_something = dir.exists();
-            match record_walk(w, &dir, &setup, true, &bar)? {
+            let record = args.record.as_deref();
+            match record_walk(w, &dir, &setup, true, &bar, record)? {
                 Some(true) => Outcome::Resumed,
                 Some(false) if had_something => Outcome::Restarted,
                 Some(false) => Outcome::Recorded,
                 None => {
-                    record_walk(w, &dir, &setup, false, &bar)?;
+                    record_walk(w, &dir, &setup, false, &bar, record)?;
                     Outcome::Restarted
                 }
             }

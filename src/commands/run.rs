@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use egonav_bench::paths::AllowedRoots;
-use egonav_bench::{EpisodeId, Scenario, run_episode};
+use egonav_bench::{EpisodeId, EpisodeObserver, Scenario, Unobserved, run_episode_observed};
 use egonav_score::TableII;
 
 use super::predictors::Factory;
@@ -27,6 +27,10 @@ pub struct Args {
     /// Draw the episode's map (scene, path, the futures taken every 5 s, interventions) to this PNG.
     #[arg(long, value_name = "FILE.png")]
     map: Option<PathBuf>,
+    /// Write a rerun recording of the episode (scene, robot, camera images, visual memory, the
+    /// 64 futures by cluster, commands, interventions) to this file, for `rerun FILE.rrd`.
+    #[arg(long, value_name = "FILE.rrd")]
+    record: Option<PathBuf>,
     /// Print one JSON object (the episode's result) instead of text.
     #[arg(long)]
     json: bool,
@@ -85,7 +89,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed.unwrap_or(scenario.seed),
         repeat: args.repeat,
     };
-    let (result, timing) = run_episode(&scenario, id, &Factory::default())?;
+    let mut observer: Box<dyn EpisodeObserver> = match &args.record {
+        Some(file) => Box::new(egonav_viz::episode::Recorder::create(file, &id.label())?),
+        None => Box::new(Unobserved),
+    };
+    let (result, timing) = run_episode_observed(&scenario, id, &Factory::default(), observer.as_mut())?;
     if let Some(file) = &args.map {
         let img = crate::figures::episode_map(&scenario.scene(result.id.seed)?, &result);
         crate::figures::save_png_atomic(&img, file)?;

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::Context as _;
 use egonav_bench::suite::{Check, compare, junit, markdown, write_atomic};
 use egonav_bench::sweep::{Axis, grid, label};
-use egonav_bench::{Shard, Suite, SuiteReport, run_suite};
+use egonav_bench::{ObserverFactory, Shard, Suite, SuiteReport, Unobserved, run_suite_observed};
 use indicatif::ProgressBar;
 
 use super::predictors::Factory;
@@ -35,6 +35,10 @@ pub struct SuiteArgs {
     params: Vec<String>,
     #[command(flatten)]
     paths: PathArgs,
+    /// Write a rerun recording of every episode into this folder
+    /// (`NNN-SCENARIO-seedS-rR.rrd`; see `egonav run --record`).
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
 }
 
 /// How episodes run, shared by `suite` and `sweep`.
@@ -182,17 +186,19 @@ fn run_with_progress(
     jobs: u32,
     quiet: bool,
     what: &str,
+    observers: &dyn ObserverFactory,
 ) -> anyhow::Result<(SuiteReport, serde_json::Value)> {
     let total = suite.episodes().iter().filter(|(_, id)| shard.is_none_or(|s| s.contains(id.index))).count();
     let bar = progress(total, quiet, what);
     let wall = Instant::now();
     let factory = Factory::default();
-    let (report, timings) = run_suite(suite, shard, jobs as usize, &factory, &|id, outcome| {
-        if let Err(e) = outcome {
-            bar.println(format!("episode {} failed: {e}", id.label()));
-        }
-        bar.inc(1);
-    })?;
+    let (report, timings) =
+        run_suite_observed(suite, shard, jobs as usize, &factory, observers, &|id, outcome| {
+            if let Err(e) = outcome {
+                bar.println(format!("episode {} failed: {e}", id.label()));
+            }
+            bar.inc(1);
+        })?;
     bar.finish_and_clear();
     let sim_s: f64 = timings.iter().map(|(_, t)| t.sim_s).sum();
     let wall_s = wall.elapsed().as_secs_f64();
@@ -218,7 +224,13 @@ pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
         .map(|s| Shard::parse(s, &|name| std::env::var(name).ok()))
         .transpose()
         .map_err(|e| anyhow::anyhow!("--shard: {e}"))?;
-    let (report, timing) = run_with_progress(&suite, shard, args.run.jobs, args.run.quiet, &suite.name)?;
+    let recordings = args.record.as_deref().map(egonav_viz::episode::EpisodeRecordings::new);
+    let observers: &dyn ObserverFactory = match &recordings {
+        Some(r) => r,
+        None => &Unobserved,
+    };
+    let (report, timing) =
+        run_with_progress(&suite, shard, args.run.jobs, args.run.quiet, &suite.name, observers)?;
     let checks = checks_against(&report, args.baseline.as_deref())?;
     let maps = write_maps(&args.out, &suite, &report)?;
     write_report(&args.out, &report, &checks, &maps)?;
@@ -284,7 +296,8 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     for (i, (point, suite)) in points.iter().zip(&suites).enumerate() {
         let folder = label(point);
         let what = format!("point {}/{} {folder}", i + 1, points.len());
-        let (report, timing) = run_with_progress(suite, None, args.run.jobs, args.run.quiet, &what)?;
+        let (report, timing) =
+            run_with_progress(suite, None, args.run.jobs, args.run.quiet, &what, &Unobserved)?;
         let dir = args.out.join(&folder);
         let maps = write_maps(&dir, suite, &report)?;
         write_report(&dir, &report, &[], &maps)?;

@@ -12,11 +12,13 @@ use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use egonav_core::math::Real;
-use egonav_core::{CameraMount, Trajectory, VelocityCommand};
-use egonav_score::{Category, EpisodeScore};
+use egonav_core::{CameraMount, RgbdFrame, Trajectory, VelocityCommand};
+use egonav_score::{Category, EpisodeScore, Takeover};
 use egonav_sim::sequence::{SequenceConfig, Simulation};
+use egonav_sim::world::World;
 use egonav_stack::{
     Clock, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent, Stack, StackConfig,
+    Tick,
 };
 use serde::{Deserialize, Serialize};
 
@@ -48,6 +50,47 @@ impl PredictorFactory for BaselineFactory {
             }
             crate::PredictorKind::Model => Err("this build has no learned predictor".into()),
         }
+    }
+}
+
+/// Watches an episode as it runs (recordings, viewers): it sees everything and changes nothing.
+/// The bench calls it in simulated-time order; every method but [`EpisodeObserver::finish`]
+/// defaults to doing nothing.
+pub trait EpisodeObserver {
+    /// Once, before the first tick: the scenario and its world as generated.
+    fn start(&mut self, _scenario: &Scenario, _world: &World) {}
+    /// After every 20 Hz step of the world (the physics with the operator in the loop).
+    fn world(&mut self, _world: &World) {}
+    /// Every camera frame sent to the stack (after the faults did their part).
+    fn frame(&mut self, _frame: &RgbdFrame) {}
+    /// After every control tick: the stack's decision, and the stack as it left the tick.
+    fn tick(&mut self, _now: f64, _tick: &Tick, _stack: &Stack) {}
+    /// A takeover by the safety operator, as it begins.
+    fn takeover(&mut self, _takeover: &Takeover) {}
+    /// After the last tick, with the episode's result. An error (a recording that could not be
+    /// written) fails the episode.
+    fn finish(&mut self, result: &EpisodeResult) -> std::result::Result<(), String>;
+}
+
+/// The observer of an episode that nobody watches.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Unobserved;
+
+impl EpisodeObserver for Unobserved {
+    fn finish(&mut self, _result: &EpisodeResult) -> std::result::Result<(), String> {
+        Ok(())
+    }
+}
+
+/// Makes the observer of each episode of a suite (one recording per episode).
+pub trait ObserverFactory: Sync {
+    /// The observer of episode `id`.
+    fn observer(&self, id: &EpisodeId) -> std::result::Result<Box<dyn EpisodeObserver>, String>;
+}
+
+impl ObserverFactory for Unobserved {
+    fn observer(&self, _id: &EpisodeId) -> std::result::Result<Box<dyn EpisodeObserver>, String> {
+        Ok(Box::new(Unobserved))
     }
 }
 
@@ -178,7 +221,7 @@ impl EpisodeTiming {
     }
 }
 
-struct Bench {
+struct Bench<'o> {
     sim: Simulation,
     operator: SafetyOperator,
     command: VelocityCommand,
@@ -187,15 +230,19 @@ struct Bench {
     last_xy: [Real; 2],
     path: Vec<[f64; 3]>,
     faults: Rc<RefCell<FaultRuntime>>,
+    observer: &'o mut dyn EpisodeObserver,
 }
 
-impl Bench {
+impl Bench<'_> {
     fn sense(&mut self) -> std::result::Result<(), RobotError> {
         let obs = self.sim.observe().map_err(|e| RobotError(e.to_string()))?;
         // The stack sees what a real robot has: T265-like odometry, not the ground truth, after
         // whatever the faults do to it.
         let t = self.sim.world.time();
         let (pose, frames) = self.faults.borrow_mut().on_sense(t, obs.odometry, obs.frame);
+        for frame in &frames {
+            self.observer.frame(frame);
+        }
         self.outbox.extend(pose.map(SensorEvent::Pose));
         self.outbox.extend(frames.into_iter().map(SensorEvent::Frame));
         Ok(())
@@ -212,6 +259,9 @@ impl Bench {
         for action in self.operator.take_actions() {
             match action {
                 OperatorAction::TakeOver { reset: [x, y, yaw] } => {
+                    if let Some(takeover) = self.operator.takeovers().last() {
+                        self.observer.takeover(takeover);
+                    }
                     self.sim.world.teleport_robot(x, y, yaw);
                     self.outbox.push(SensorEvent::OperatorOverride { active: true });
                     moved_by_operator = true;
@@ -228,14 +278,15 @@ impl Bench {
         if self.path.last().is_none_or(|p| t - p[0] >= 1.0 - 1e-9) {
             self.path.push([t, f64::from(x), f64::from(y)]);
         }
+        self.observer.world(&self.sim.world);
         self.sense()
     }
 }
 
-struct BenchRobot(Rc<RefCell<Bench>>);
-struct BenchClock(Rc<RefCell<Bench>>);
+struct BenchRobot<'o>(Rc<RefCell<Bench<'o>>>);
+struct BenchClock<'o>(Rc<RefCell<Bench<'o>>>);
 
-impl Robot for BenchRobot {
+impl Robot for BenchRobot<'_> {
     fn poll(&mut self) -> std::result::Result<Vec<SensorEvent>, RobotError> {
         Ok(std::mem::take(&mut self.0.borrow_mut().outbox))
     }
@@ -248,7 +299,7 @@ impl Robot for BenchRobot {
     }
 }
 
-impl Clock for BenchClock {
+impl Clock for BenchClock<'_> {
     fn now(&self) -> f64 {
         self.0.borrow().sim.world.time()
     }
@@ -324,6 +375,16 @@ pub fn run_episode(
     id: EpisodeId,
     factory: &dyn PredictorFactory,
 ) -> Result<(EpisodeResult, EpisodeTiming)> {
+    run_episode_observed(scenario, id, factory, &mut Unobserved)
+}
+
+/// [`run_episode`] with `observer` watching. The result does not depend on the observer.
+pub fn run_episode_observed(
+    scenario: &Scenario,
+    id: EpisodeId,
+    factory: &dyn PredictorFactory,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<(EpisodeResult, EpisodeTiming)> {
     let wall = Instant::now();
     // Everything logged inside (the stack's stops, the operator's interventions) names the episode.
     let _span = tracing::info_span!("episode", id = %id.label()).entered();
@@ -334,6 +395,7 @@ pub fn run_episode(
     let sim = Simulation::new(scene, id.seed, &sequence_config(scenario, id.repeat))
         .map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
     let mount = sim.mount();
+    observer.start(scenario, &sim.world);
     let config = stack_config(scenario);
     let thresholds = Thresholds {
         stale_after_s: config.stale_after_s,
@@ -354,6 +416,7 @@ pub fn run_episode(
         last_xy: [start[0], start[1]],
         path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
         faults: faults.clone(),
+        observer,
     }));
     let episode_error = |message: String| BenchError::Episode { episode: id.label(), message };
     bench.borrow_mut().sense().map_err(|e| episode_error(e.to_string()))?;
@@ -376,7 +439,8 @@ pub fn run_episode(
         &mut BenchRobot(bench.clone()),
         &mut BenchClock(bench.clone()),
         scenario.duration_s,
-        &mut |now, tick| {
+        &mut |now, tick, stack| {
+            bench.borrow_mut().observer.tick(now, tick, stack);
             batches += u64::from(tick.selection.is_some());
             // Every 5 s, and every batch the controller could not use (the map shows why).
             if let Some(batch) = &tick.batch
@@ -393,7 +457,7 @@ pub fn run_episode(
     )
     .map_err(|e| episode_error(e.to_string()))?;
     drop(stack);
-    let bench =
+    let mut bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
     let duration_s = bench.sim.world.time();
     let mut takeovers = bench.operator.takeovers().to_vec();
@@ -409,11 +473,15 @@ pub fn run_episode(
         ticks,
         batches,
         stops,
-        path: bench.path,
+        path: std::mem::take(&mut bench.path),
         faults: fault_events,
         ribbons,
         id,
     };
+    bench
+        .observer
+        .finish(&result)
+        .map_err(|message| BenchError::Episode { episode: result.id.label(), message })?;
     tracing::info!(
         distance_m = result.score.distance_m,
         interventions = result.score.takeovers.len(),

@@ -33,11 +33,12 @@ pub mod sweep;
 use std::path::{Path, PathBuf};
 
 pub use self::episode::{
-    BaselineFactory, EpisodeId, EpisodeResult, EpisodeTiming, PredictorFactory, run_episode,
+    BaselineFactory, EpisodeId, EpisodeObserver, EpisodeResult, EpisodeTiming, ObserverFactory,
+    PredictorFactory, Unobserved, run_episode, run_episode_observed,
 };
 pub use self::operator::{OperatorParams, SafetyOperator};
 pub use self::scenario::{PredictorKind, Scenario};
-pub use self::suite::{Shard, Suite, SuiteReport, Tolerance, run_suite};
+pub use self::suite::{Shard, Suite, SuiteReport, Tolerance, run_suite, run_suite_observed};
 
 /// A bench error. Each names the file (or episode), and the key and value where there is one.
 #[derive(Debug, thiserror::Error)]

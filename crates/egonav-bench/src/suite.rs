@@ -32,7 +32,10 @@ use egonav_score::{Category, EpisodeScore, Row, TableII};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::episode::{EpisodeId, EpisodeResult, EpisodeTiming, PredictorFactory, run_episode};
+use crate::episode::{
+    EpisodeId, EpisodeResult, EpisodeTiming, ObserverFactory, PredictorFactory, Unobserved,
+    run_episode_observed,
+};
 use crate::faults::measure::{all_stops_in_time, fault_markdown};
 use crate::faults::{FaultRow, SAFE_STOP_DEADLINE_S, fault_table};
 use crate::paths::AllowedRoots;
@@ -563,6 +566,18 @@ pub fn run_suite(
     factory: &dyn PredictorFactory,
     done: &(dyn Fn(&EpisodeId, std::result::Result<&EpisodeTiming, &str>) + Sync),
 ) -> Result<(SuiteReport, Vec<(EpisodeId, EpisodeTiming)>)> {
+    run_suite_observed(suite, shard, jobs, factory, &Unobserved, done)
+}
+
+/// [`run_suite`] with an observer from `observers` watching each episode.
+pub fn run_suite_observed(
+    suite: &Suite,
+    shard: Option<Shard>,
+    jobs: usize,
+    factory: &dyn PredictorFactory,
+    observers: &dyn ObserverFactory,
+    done: &(dyn Fn(&EpisodeId, std::result::Result<&EpisodeTiming, &str>) + Sync),
+) -> Result<(SuiteReport, Vec<(EpisodeId, EpisodeTiming)>)> {
     let selected: Vec<(usize, EpisodeId)> =
         suite.episodes().into_iter().filter(|(_, id)| shard.is_none_or(|s| s.contains(id.index))).collect();
     let pool = rayon::ThreadPoolBuilder::new()
@@ -577,10 +592,12 @@ pub fn run_suite(
             .map(|(entry, id)| {
                 let scenario = &suite.entries[*entry].scenario;
                 let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    run_episode(scenario, id.clone(), factory)
+                    let mut observer = observers.observer(id)?;
+                    run_episode_observed(scenario, id.clone(), factory, observer.as_mut())
+                        .map_err(|e| e.to_string())
                 }));
                 let out = match caught {
-                    Ok(out) => out.map_err(|e| e.to_string()),
+                    Ok(out) => out,
                     Err(payload) => {
                         let message = payload
                             .downcast_ref::<&str>()

@@ -614,13 +614,14 @@ impl Stack {
 }
 
 /// Runs the stack against `robot` and `clock` at the control rate until `until` (clock time),
-/// calling `observe` after every tick; returns the number of ticks.
+/// calling `observe` after every tick with the stack as it left the tick (its visual memory, for
+/// recordings); returns the number of ticks.
 pub fn run(
     stack: &mut Stack,
     robot: &mut dyn Robot,
     clock: &mut dyn Clock,
     until: f64,
-    observe: &mut dyn FnMut(f64, &Tick),
+    observe: &mut dyn FnMut(f64, &Tick, &Stack),
 ) -> Result<u64, StackError> {
     let period = 1.0 / stack.config.control_hz;
     let start = clock.now();
@@ -633,7 +634,7 @@ pub fn run(
         let events = robot.poll()?;
         let tick = stack.tick(now, events);
         robot.send(tick.command)?;
-        observe(now, &tick);
+        observe(now, &tick, stack);
         ticks += 1;
         clock.wait_until(start + ticks as f64 * period)?;
     }

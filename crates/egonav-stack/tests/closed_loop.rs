@@ -177,7 +177,7 @@ fn drive_with(
     let mount = w.borrow().mount;
     let mut stack = Stack::new(StackConfig::default(), mount, predictor, timing).unwrap();
     let mut log = Vec::new();
-    run(&mut stack, &mut RobotHandle(w.clone()), &mut ClockHandle(w.clone()), seconds, &mut |t, tick| {
+    run(&mut stack, &mut RobotHandle(w.clone()), &mut ClockHandle(w.clone()), seconds, &mut |t, tick, _| {
         log.push((t, tick.clone()))
     })
     .unwrap();

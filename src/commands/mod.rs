@@ -5,6 +5,7 @@ mod bench;
 mod bench_loop;
 mod bench_render;
 mod bench_sampler;
+mod drive;
 mod eval_offline;
 mod eval_pedestrians;
 mod eval_steps;
@@ -17,6 +18,7 @@ mod robot;
 mod run;
 mod scene;
 mod score;
+mod serve;
 mod sim;
 mod suite;
 mod train;
@@ -55,8 +57,12 @@ enum Command {
     Robot(robot::Args),
     /// Generate bench scenes from scenes/*.toml and draw top-down maps.
     Scene(scene::Args),
-    /// Run the bench world with a simple pilot and look at the camera.
+    /// Run the bench world with a simple pilot and look at the camera; serve it over DDS.
     Sim(sim::Args),
+    /// Drive a robot over DDS with the stack (the G1: loco API, LowState, ROS 2 camera and
+    /// odometry topics), with a watchdog. A real robot's domain needs
+    /// --i-am-supervising-a-real-robot.
+    Drive(drive::Args),
     /// Model configurations: parameter counts per part.
     Model(model::Args),
     /// Train the VAE, the video backbone or the diffusion model.
@@ -83,6 +89,7 @@ impl Cli {
             Command::Robot(args) => robot::run(args),
             Command::Scene(args) => scene::run(args),
             Command::Sim(args) => sim::run(args),
+            Command::Drive(args) => drive::run(args),
             Command::Model(a) => model::run(a),
             Command::Train(a) => train::run(a),
             Command::Eval(a) => eval_pedestrians::run(a),

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use egonav_bench::paths::AllowedRoots;
-use egonav_bench::{EpisodeId, Scenario, run_episode};
+use egonav_bench::{EpisodeId, EpisodeResult, EpisodeTiming, Scenario, run_episode};
 use egonav_score::TableII;
 
 use super::predictors::Factory;
@@ -90,8 +90,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let img = crate::figures::episode_map(&scenario.scene(result.id.seed)?, &result);
         crate::figures::save_png_atomic(&img, file)?;
     }
-    if args.json {
-        println!("{}", serde_json::to_string(&result)?);
+    print_episode(&result, &timing, args.json)
+}
+
+/// Prints an episode's result as `egonav run` does: one JSON object with `json`, else text and
+/// its Table II.
+pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(result)?);
         return Ok(());
     }
     println!(

@@ -28,6 +28,10 @@ enum SimCommand {
     /// Walk the robot through a scene and print the content hash of frames and poses (equal
     /// hashes: bit-identical runs).
     Hash(HashArgs),
+    /// Play the robot of a scenario over DDS for `egonav drive` (the G1's loco API, LowState,
+    /// ROS 2 camera and odometry topics; domain 42 by default, loopback only), in simulated time
+    /// paced to the wall clock, and score the run as `egonav run` does.
+    Serve(super::serve::ServeArgs),
     /// Walk the human-like walker (the one `egonav record` uses) through one generated scene with
     /// several walker seeds, without the camera; print speed statistics and optionally draw the
     /// paths over the top-down map.
@@ -161,6 +165,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         SimCommand::Frames(a) => frames(a),
         SimCommand::Hash(a) => hash(a),
         SimCommand::Walk(a) => walk(a),
+        SimCommand::Serve(a) => super::serve::run(a),
     }
 }
 

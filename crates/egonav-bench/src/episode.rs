@@ -318,16 +318,11 @@ pub fn stack_config(scenario: &Scenario) -> StackConfig {
     cfg
 }
 
-/// Runs one episode of `scenario` with layout seed `id.seed` and repeat `id.repeat`.
-pub fn run_episode(
+/// The world, operator and fault runtime of an episode, sensed once at time 0.
+fn new_bench(
     scenario: &Scenario,
-    id: EpisodeId,
-    factory: &dyn PredictorFactory,
-) -> Result<(EpisodeResult, EpisodeTiming)> {
-    let wall = Instant::now();
-    // Everything logged inside (the stack's stops, the operator's interventions) names the episode.
-    let _span = tracing::info_span!("episode", id = %id.label()).entered();
-    tracing::info!(duration_s = scenario.duration_s, "episode starts");
+    id: &EpisodeId,
+) -> Result<(Bench, Rc<RefCell<FaultRuntime>>, StackConfig, CameraMount)> {
     let scene = scenario.scene(id.seed)?;
     let area = scenario.allowed_area.unwrap_or(scene.bounds);
     let start = scene.start;
@@ -341,11 +336,11 @@ pub fn run_episode(
         min_depth_fraction: config.min_depth_fraction,
     };
     let faults = Rc::new(RefCell::new(FaultRuntime::new(
-        scenario.faults.plan(scenario.duration_s, &id),
-        &id,
+        scenario.faults.plan(scenario.duration_s, id),
+        id,
         thresholds,
     )));
-    let bench = Rc::new(RefCell::new(Bench {
+    let mut bench = Bench {
         sim,
         operator: SafetyOperator::new(scenario.operator, area, start),
         command: VelocityCommand::STOP,
@@ -354,9 +349,136 @@ pub fn run_episode(
         last_xy: [start[0], start[1]],
         path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
         faults: faults.clone(),
-    }));
+    };
+    bench.sense().map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
+    Ok((bench, faults, config, mount))
+}
+
+/// What the stack's side of an episode reported, for its result.
+struct StackSide {
+    predictor: String,
+    ticks: u64,
+    batches: u64,
+    stops: BTreeMap<String, u64>,
+    ribbons: Vec<Ribbon>,
+}
+
+/// The episode's result from the bench at its end.
+fn episode_result(
+    bench: Bench,
+    faults: &RefCell<FaultRuntime>,
+    scenario: &Scenario,
+    id: EpisodeId,
+    stack: StackSide,
+) -> EpisodeResult {
+    let duration_s = bench.sim.world.time();
+    let mut takeovers = bench.operator.takeovers().to_vec();
+    // A takeover still running at the end counts only up to the end.
+    for t in &mut takeovers {
+        t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
+    }
+    let fault_events = measure::events(&faults.borrow(), &takeovers, duration_s);
+    let category: Category = scenario.category;
+    EpisodeResult {
+        predictor: stack.predictor,
+        score: EpisodeScore { category, duration_s, distance_m: bench.distance_m, takeovers },
+        ticks: stack.ticks,
+        batches: stack.batches,
+        stops: stack.stops,
+        path: bench.path,
+        faults: fault_events,
+        ribbons: stack.ribbons,
+        id,
+    }
+}
+
+/// An episode whose stack runs elsewhere (`egonav sim serve`: in another process, over DDS). The
+/// caller steps the world one 20 Hz tick at a time with the command in force and forwards what
+/// the robot sensed; the result is scored exactly as [`run_episode`] scores, but carries only the
+/// bench's side: `ticks` counts world ticks, `batches` and `stops` are empty (the stack's own
+/// counts stay with it) and there are no ribbons.
+///
+/// Scenarios with faults are refused: their measurement watches the stack's ticks, which a
+/// served episode does not see.
+pub struct ServedEpisode {
+    bench: Bench,
+    faults: Rc<RefCell<FaultRuntime>>,
+    scenario: Scenario,
+    id: EpisodeId,
+    ticks: u64,
+}
+
+impl ServedEpisode {
+    /// The world of `scenario`'s episode `id` at time 0, sensed once.
+    pub fn new(scenario: &Scenario, id: EpisodeId) -> Result<Self> {
+        if !scenario.faults.is_empty() {
+            return Err(BenchError::Episode {
+                episode: id.label(),
+                message: "a served episode cannot measure faults (they watch the stack's ticks); \
+                          remove the scenario's [faults] table"
+                    .into(),
+            });
+        }
+        let (bench, faults, _, _) = new_bench(scenario, &id)?;
+        Ok(Self { bench, faults, scenario: scenario.clone(), id, ticks: 0 })
+    }
+
+    /// Where the camera sits on the rig.
+    pub fn mount(&self) -> CameraMount {
+        self.bench.sim.mount()
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.bench.sim.world.time()
+    }
+
+    /// Whether the safety operator holds the robot now.
+    pub fn operator_holding(&self) -> bool {
+        self.bench.operator.holding()
+    }
+
+    /// What the robot sensed since the last call (odometry, frames, the operator's edges), in
+    /// time order.
+    pub fn take_events(&mut self) -> Vec<SensorEvent> {
+        std::mem::take(&mut self.bench.outbox)
+    }
+
+    /// One 20 Hz tick of the world with `command` in force.
+    pub fn step(&mut self, command: VelocityCommand) -> Result<()> {
+        self.bench.command = command;
+        self.ticks += 1;
+        self.bench
+            .advance()
+            .map_err(|e| BenchError::Episode { episode: self.id.label(), message: e.to_string() })
+    }
+
+    /// The episode's result; `predictor` names what drove it.
+    pub fn finish(self, predictor: &str) -> EpisodeResult {
+        let stack = StackSide {
+            predictor: predictor.to_string(),
+            ticks: self.ticks,
+            batches: 0,
+            stops: BTreeMap::new(),
+            ribbons: Vec::new(),
+        };
+        episode_result(self.bench, &self.faults, &self.scenario, self.id, stack)
+    }
+}
+
+/// Runs one episode of `scenario` with layout seed `id.seed` and repeat `id.repeat`.
+pub fn run_episode(
+    scenario: &Scenario,
+    id: EpisodeId,
+    factory: &dyn PredictorFactory,
+) -> Result<(EpisodeResult, EpisodeTiming)> {
+    let wall = Instant::now();
+    // Everything logged inside (the stack's stops, the operator's interventions) names the episode.
+    let _span = tracing::info_span!("episode", id = %id.label()).entered();
+    tracing::info!(duration_s = scenario.duration_s, "episode starts");
+    let (bench, faults, config, mount) = new_bench(scenario, &id)?;
+    let bench = Rc::new(RefCell::new(bench));
     let episode_error = |message: String| BenchError::Episode { episode: id.label(), message };
-    bench.borrow_mut().sense().map_err(|e| episode_error(e.to_string()))?;
     let inner = factory.predictor(scenario, id.stream_seed("predictor")).map_err(episode_error)?;
     let predictor_name = inner.name().to_string();
     let spent = Rc::new(RefCell::new((Duration::ZERO, 0u64)));
@@ -396,24 +518,8 @@ pub fn run_episode(
     let bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
     let duration_s = bench.sim.world.time();
-    let mut takeovers = bench.operator.takeovers().to_vec();
-    // A takeover still running at the end counts only up to the end.
-    for t in &mut takeovers {
-        t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
-    }
-    let fault_events = measure::events(&faults.borrow(), &takeovers, duration_s);
-    let category: Category = scenario.category;
-    let result = EpisodeResult {
-        predictor: predictor_name,
-        score: EpisodeScore { category, duration_s, distance_m: bench.distance_m, takeovers },
-        ticks,
-        batches,
-        stops,
-        path: bench.path,
-        faults: fault_events,
-        ribbons,
-        id,
-    };
+    let stack_side = StackSide { predictor: predictor_name, ticks, batches, stops, ribbons };
+    let result = episode_result(bench, &faults, scenario, id, stack_side);
     tracing::info!(
         distance_m = result.score.distance_m,
         interventions = result.score.takeovers.len(),

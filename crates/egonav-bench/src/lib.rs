@@ -33,7 +33,7 @@ pub mod sweep;
 use std::path::{Path, PathBuf};
 
 pub use self::episode::{
-    BaselineFactory, EpisodeId, EpisodeResult, EpisodeTiming, PredictorFactory, run_episode,
+    BaselineFactory, EpisodeId, EpisodeResult, EpisodeTiming, PredictorFactory, ServedEpisode, run_episode,
 };
 pub use self::operator::{OperatorParams, SafetyOperator};
 pub use self::scenario::{PredictorKind, Scenario};

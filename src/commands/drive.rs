@@ -1,0 +1,283 @@
+//! `egonav drive --robot g1`: the stack on a robot over DDS (the G1's loco API, its `LowState`,
+//! camera frames and odometry as ROS 2 messages), with the watchdog. The real robot's domain
+//! needs `--i-am-supervising-a-real-robot`; the bench's (`egonav sim serve`) does not.
+
+use std::net::IpAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context as _, bail};
+use egonav_dds::codec::OverrideKey;
+use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
+use egonav_dds::{DdsRobot, DriveConfig, Network, STOPPED, TimeBase, WallClock, WatchdogConfig};
+use egonav_stack::{ConstantVelocity, LatencyModel, PlanTiming, Predictor, Stack, StackConfig};
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RobotKind {
+    /// The Unitree G1 with the chest rig of robots/g1/rig.toml.
+    G1,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Which robot.
+    #[arg(long, value_enum)]
+    robot: RobotKind,
+    /// Settings (TOML; every key optional, unknown keys refused): [stack] predictor, model, seed,
+    /// latency_s; [watchdog] command_duration_s, stall_after_s; [sensors] max_age_s,
+    /// lost_after_s, give_up_after_s, override_key_bit; [topics] every topic name.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// DDS domain id (0: the robot's; `egonav sim serve` uses 42).
+    #[arg(long, default_value_t = ROBOT_DOMAIN)]
+    domain: u16,
+    /// Use only this local interface address (repeatable; default every interface). With
+    /// 127.0.0.1 nothing leaves the host.
+    #[arg(long = "interface", value_name = "IP")]
+    interfaces: Vec<IpAddr>,
+    /// Required on any domain but the bench's: you are watching a real robot, with its remote in
+    /// hand, ready to take over.
+    #[arg(long)]
+    i_am_supervising_a_real_robot: bool,
+    /// Stop after this many seconds (default: until SIGINT or SIGTERM).
+    #[arg(long, value_name = "S")]
+    duration_s: Option<f64>,
+}
+
+/// The config file. Every key optional.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    #[serde(default)]
+    stack: StackFile,
+    #[serde(default)]
+    watchdog: WatchdogFile,
+    #[serde(default)]
+    sensors: SensorsFile,
+    #[serde(default)]
+    topics: Topics,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StackFile {
+    /// `"model"` (default) or `"constant-velocity"`.
+    predictor: Option<String>,
+    /// The model directory (default `models/default` or `EGONAV_MODEL`).
+    model: Option<PathBuf>,
+    /// The predictor's seed (default 0).
+    seed: Option<u64>,
+    /// A fixed plan latency, s (default: the measured compute time, as on hardware).
+    latency_s: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WatchdogFile {
+    command_duration_s: Option<f64>,
+    stall_after_s: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorsFile {
+    max_age_s: Option<f64>,
+    lost_after_s: Option<f64>,
+    give_up_after_s: Option<f64>,
+    override_key_bit: Option<u8>,
+}
+
+fn read_config(path: &Path) -> anyhow::Result<FileConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let de = toml::Deserializer::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    serde_path_to_error::deserialize(de).map_err(|e| anyhow::anyhow!("{}: {}: {}", path.display(), e.path(), e.inner()))
+}
+
+fn positive(path: &str, field: &str, v: Option<f64>, max: Option<f64>) -> anyhow::Result<Option<f64>> {
+    if let Some(v) = v
+        && !(v.is_finite() && v > 0.0 && max.is_none_or(|m| v <= m))
+    {
+        let range = max.map_or_else(|| "> 0".to_string(), |m| format!("in (0, {m}]"));
+        bail!("{path}: {field} = {v}: expected a number {range}");
+    }
+    Ok(v)
+}
+
+/// The longest `command_duration_s` accepted: a dead stack must stop the robot within 0.2 s.
+const MAX_COMMAND_DURATION_S: f64 = 0.2;
+
+fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
+    let file = match path {
+        Some(p) => read_config(p)?,
+        None => FileConfig::default(),
+    };
+    let name = path.map_or_else(|| "defaults".to_string(), |p| p.display().to_string());
+    let mut c = DriveConfig { topics: file.topics.clone(), ..DriveConfig::default() };
+    let w = &file.watchdog;
+    let mut watchdog = WatchdogConfig::default();
+    if let Some(v) =
+        positive(&name, "watchdog.command_duration_s", w.command_duration_s, Some(MAX_COMMAND_DURATION_S))?
+    {
+        watchdog.command_duration_s = v;
+    }
+    if let Some(v) = positive(&name, "watchdog.stall_after_s", w.stall_after_s, Some(1.0))? {
+        watchdog.stall_after_s = v;
+    }
+    c.watchdog = watchdog;
+    let s = &file.sensors;
+    if let Some(v) = positive(&name, "sensors.max_age_s", s.max_age_s, None)? {
+        c.max_age_s = v;
+    }
+    if let Some(v) = positive(&name, "sensors.lost_after_s", s.lost_after_s, None)? {
+        c.lost_after_s = v;
+    }
+    c.give_up_after_s = positive(&name, "sensors.give_up_after_s", s.give_up_after_s, None)?;
+    if let Some(bit) = s.override_key_bit {
+        if bit >= 16 {
+            bail!("{name}: sensors.override_key_bit = {bit}: expected a key bit 0–15");
+        }
+        c.override_key = OverrideKey { bit };
+    }
+    positive(&name, "stack.latency_s", file.stack.latency_s, None)?;
+    if let Some(p) = &file.stack.predictor
+        && p != "model"
+        && p != "constant-velocity"
+    {
+        bail!("{name}: stack.predictor = {p:?}: expected \"model\" or \"constant-velocity\"");
+    }
+    Ok((file, c))
+}
+
+fn predictor(stack: &StackFile) -> anyhow::Result<Box<dyn Predictor>> {
+    let seed = stack.seed.unwrap_or(0);
+    if stack.predictor.as_deref() == Some("constant-velocity") {
+        return Ok(Box::new(ConstantVelocity::new(seed)));
+    }
+    let dir = stack.model.clone().unwrap_or_else(super::predictors::default_model_dir);
+    let p = egonav_policy::load_predictor(&dir, &egonav_policy::PredictorOverrides::default(), seed)
+        .with_context(|| format!("the model in {}", dir.display()))?;
+    Ok(Box::new(p))
+}
+
+fn banner(domain: u16, real: bool) {
+    if real {
+        eprintln!("========================================================================");
+        eprintln!("  egonav drive: COMMANDING A REAL ROBOT on DDS domain {domain}.");
+        eprintln!("  Keep the remote in hand. SIGINT/SIGTERM stops it; so does killing this.");
+        eprintln!("========================================================================");
+    } else {
+        eprintln!("egonav drive: commanding the bench's robot on DDS domain {domain}");
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let RobotKind::G1 = args.robot;
+    let real = args.domain != BENCH_DOMAIN;
+    if real && !args.i_am_supervising_a_real_robot {
+        bail!(
+            "DDS domain {} is a real robot's: egonav drive commands it only with \
+             --i-am-supervising-a-real-robot (the bench, egonav sim serve, is on domain {BENCH_DOMAIN})",
+            args.domain
+        );
+    }
+    let (file, config) = settings(args.config.as_deref())?;
+    if let Some(d) = args.duration_s
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration-s {d}: expected a positive number of seconds");
+    }
+    let rig = egonav_sim::robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
+    let mount = rig.camera_mount;
+    let stack_config = StackConfig::default();
+    let timing: Box<dyn PlanTiming> = match file.stack.latency_s {
+        Some(seconds) => Box::new(LatencyModel::Fixed { seconds }),
+        None => Box::new(LatencyModel::Measured),
+    };
+    let mut stack = Stack::new(stack_config, mount, predictor(&file.stack)?, timing)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone()).context("installing the signal handler")?;
+    }
+    banner(args.domain, real);
+    let network = Network { domain: args.domain, interfaces: args.interfaces.clone() };
+    let time = TimeBase::now();
+    let mut robot = DdsRobot::connect(&network, config, mount, time)?;
+    let mut clock = WallClock::new(time, stop.clone());
+    let until = args.duration_s.map_or(f64::INFINITY, |d| time.now_local() + d);
+    let (mut ticks_moving, mut stops) = (0u64, std::collections::BTreeMap::<String, u64>::new());
+    let outcome = egonav_stack::run(&mut stack, &mut robot, &mut clock, until, &mut |_, tick| {
+        if let Some(cause) = &tick.stop {
+            *stops.entry(cause.name().to_string()).or_default() += 1;
+        } else {
+            ticks_moving += 1;
+        }
+    });
+    drop(stack);
+    // The watchdog's last act is a zero command, whatever ended the loop.
+    let (report, stats) = robot.shutdown();
+    let stops: Vec<String> = stops.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    eprintln!(
+        "egonav drive: {} commands ({} moving), stops {}; watchdog: {} stalls, {} zero commands; \
+         frames {} (stale {}, out of order {}, incomplete {}, bad {}), poses {} (stale {}, out of \
+         order {}, bad {}), states {}, connection lost {} / back {}, robot refusals {}",
+        report.commands,
+        ticks_moving,
+        if stops.is_empty() { "none".to_string() } else { stops.join(", ") },
+        report.stalls,
+        report.stops,
+        stats.frames,
+        stats.frames_stale,
+        stats.frames_out_of_order,
+        stats.frames_incomplete,
+        stats.frames_bad,
+        stats.poses,
+        stats.poses_stale,
+        stats.poses_out_of_order,
+        stats.poses_bad,
+        stats.states,
+        stats.connection_losses,
+        stats.reconnections,
+        stats.command_errors,
+    );
+    match outcome {
+        Ok(_) => Ok(()),
+        Err(egonav_stack::StackError::Robot(e)) if e.0 == STOPPED => {
+            let _ = stop.load(Ordering::Relaxed);
+            eprintln!("egonav drive: stopped by a signal; zero velocity sent");
+            Ok(())
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_files_are_checked_naming_file_field_and_value() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |text: &str| {
+            let p = dir.path().join("drive.toml");
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let p = write("[watchdog]\ncommand_duration_s = 0.5\n");
+        let e = settings(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("drive.toml") && e.contains("watchdog.command_duration_s = 0.5"), "{e}");
+        let p = write("[sensors]\nmax_age = 1\n");
+        let e = settings(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("drive.toml") && e.contains("max_age"), "{e}");
+        let p = write("[stack]\npredictor = \"magic\"\n");
+        let e = settings(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("stack.predictor = \"magic\""), "{e}");
+        let p = write("[topics]\nodometry = \"rt/odom2\"\n[sensors]\noverride_key_bit = 9\n");
+        let (_, c) = settings(Some(&p)).unwrap();
+        assert_eq!(c.topics.odometry, "rt/odom2");
+        assert_eq!(c.topics.low_state, "rt/lowstate", "unnamed topics keep their defaults");
+        assert_eq!(c.override_key.bit, 9);
+    }
+}

@@ -1,0 +1,256 @@
+//! The wire, end to end, on loopback only (every participant is limited to 127.0.0.1; Linux's
+//! `lo` has no multicast, so discovery is unicast): `egonav drive` against `egonav sim serve` in
+//! two processes, compared with the in-process `egonav run`; the served robot stopping within
+//! 0.2 s of the stack being killed; and a DDS we did not write (cyclonedds) as the peer.
+//!
+//! The tests share the bench's DDS domain (the only one `egonav drive` commands without the
+//! real-robot flag), so they run one at a time.
+
+#![allow(clippy::unwrap_used)]
+
+use std::io::Read as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+mod common;
+
+static DDS: Mutex<()> = Mutex::new(());
+const DOMAIN: &str = "42";
+
+fn scenario() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/corridor_straight.toml")
+}
+
+fn spawn(args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_egonav"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for `child` up to `limit`; kills it and fails past it. Its (status, stdout, stderr).
+fn wait(mut child: Child, limit: Duration, what: &str) -> (std::process::ExitStatus, String, String) {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let (mut out, mut err) = (String::new(), String::new());
+            child.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+            child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+            return (status, out, err);
+        }
+        if start.elapsed() > limit {
+            child.kill().ok();
+            let mut err = String::new();
+            child.wait().ok();
+            child.stderr.take().unwrap().read_to_string(&mut err).ok();
+            panic!("{what} ran past {limit:?}:\n{err}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(child: &Child, sig: &str) {
+    let status = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap();
+    assert!(status.success(), "kill {sig}");
+}
+
+/// A drive config: the constant-velocity baseline with `egonav run`'s seed for the episode and
+/// the scenario's default fixed latency (0.5 s), so both runs make the same decisions from the
+/// same inputs.
+fn drive_config(dir: &Path) -> PathBuf {
+    let seed = egonav_sim::rng::fnv1a(b"corridor_straight/seed0/repeat0/predictor");
+    let path = dir.join("drive.toml");
+    std::fs::write(
+        &path,
+        format!("[stack]\npredictor = \"constant-velocity\"\nseed = {seed}\nlatency_s = 0.5\n"),
+    )
+    .unwrap();
+    path
+}
+
+fn drive(config: &Path, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "drive",
+        "--robot",
+        "g1",
+        "--domain",
+        DOMAIN,
+        "--interface",
+        "127.0.0.1",
+        "--config",
+        config.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    spawn(&args)
+}
+
+fn serve(duration_s: &str, log: &Path) -> Child {
+    spawn(&[
+        "sim",
+        "serve",
+        scenario().to_str().unwrap(),
+        "--param",
+        &format!("duration_s={duration_s}"),
+        "--param",
+        "stack.predictor=constant-velocity",
+        "--domain",
+        DOMAIN,
+        "--log",
+        log.to_str().unwrap(),
+        "--json",
+    ])
+}
+
+fn log_lines(log: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn drive_refuses_the_robot_domain_without_the_supervision_flag() {
+    let out = common::egonav(&["drive", "--robot", "g1", "--duration-s", "1"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--i-am-supervising-a-real-robot") && err.contains("domain 0"), "{err}");
+    let out = common::egonav(&["sim", "serve", scenario().to_str().unwrap(), "--domain", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("real robot"));
+}
+
+/// `egonav drive` against `egonav sim serve`, 15 s of the straight corridor, matches `egonav run`.
+///
+/// What differs, and so the tolerance: the in-process run is lockstep (the stack's tick at t sees
+/// exactly the world at t); the served run is paced to the wall clock in two processes, so the
+/// stack's ticks fall anywhere between the world's 20 Hz ticks, a command reaches the world up to
+/// one tick (plus DDS latency, ≈1 ms on loopback) later, and the stack's 0.5 s plan latency is
+/// counted in wall time. The same frames, poses (bit-exact through the wire) and predictor seed
+/// go in, so the runs agree in duration exactly and in what the operator did (interventions
+/// ±1), and the distance walked within 15% (measured: see the test's output).
+#[test]
+fn drive_against_serve_matches_the_in_process_run() {
+    let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let local = common::ok(&[
+        "run",
+        scenario().to_str().unwrap(),
+        "--param",
+        "duration_s=15",
+        "--param",
+        "stack.predictor=constant-velocity",
+        "--json",
+    ]);
+    let local: serde_json::Value = serde_json::from_str(&local).unwrap();
+
+    let log = tmp.path().join("serve.jsonl");
+    let served = serve("15", &log);
+    let driver = drive(&drive_config(tmp.path()), &["--duration-s", "120"]);
+    let (status, out, err) = wait(served, Duration::from_secs(240), "egonav sim serve");
+    assert!(status.success(), "serve failed:\n{err}");
+    assert!(err.contains("THE BENCH IS PLAYING A G1"), "the banner: {err}");
+    signal(&driver, "-TERM");
+    let (dstatus, _, derr) = wait(driver, Duration::from_secs(30), "egonav drive");
+    assert!(dstatus.success(), "drive failed:\n{derr}");
+    assert!(derr.contains("zero velocity sent"), "{derr}");
+    let remote: serde_json::Value = serde_json::from_str(&out).unwrap();
+
+    let d = |v: &serde_json::Value| v["score"]["distance_m"].as_f64().unwrap();
+    let n = |v: &serde_json::Value| v["score"]["takeovers"].as_array().unwrap().len() as i64;
+    let t = |v: &serde_json::Value| v["score"]["duration_s"].as_f64().unwrap();
+    let commands = log_lines(&log).iter().filter(|l| l["event"] == "command").count();
+    eprintln!(
+        "in-process: {:.2} m, {} interventions; served: {:.2} m, {} interventions, {commands} commands \
+         received in {:.1} s\nserve: {err}\ndrive: {derr}",
+        d(&local),
+        n(&local),
+        d(&remote),
+        n(&remote),
+        t(&remote)
+    );
+    assert!((t(&local) - t(&remote)).abs() < 1e-6, "same duration");
+    assert!((n(&local) - n(&remote)).abs() <= 1, "interventions within ±1");
+    let rel = (d(&local) - d(&remote)).abs() / d(&local).max(1e-9);
+    assert!(rel <= 0.15, "distance within 15%: {} vs {}", d(&local), d(&remote));
+    assert!(d(&remote) > 3.0, "the served robot walked");
+    assert!(commands as f64 > 15.0 * 20.0 * 0.8, "commands came at about the control rate: {commands}");
+}
+
+/// SIGKILL leaves the watchdog no chance: the robot must stop because the last command's
+/// duration (0.15 s) expires. Measured on the served side in simulated time (paced 1:1 to the
+/// wall clock): the world's first stopped tick after the last command received, minus that
+/// command's arrival, is at most 0.2 s (0.15 s plus at most one 50 ms tick). The kill came after
+/// that arrival, so the robot stopped within 0.2 s of the kill.
+#[test]
+fn a_killed_stack_stops_the_served_robot_within_0_2_s() {
+    let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("serve.jsonl");
+    let served = serve("12", &log);
+    let driver = drive(&drive_config(tmp.path()), &["--duration-s", "120"]);
+    // Kill while the robot walks: after 2 s of moving commands.
+    let start = Instant::now();
+    loop {
+        let moving = log_lines(&log)
+            .iter()
+            .filter(|l| l["event"] == "command" && l["vx"].as_f64().unwrap_or(0.0) > 0.2)
+            .count();
+        if moving >= 40 {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(120), "the robot never walked");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    signal(&driver, "-KILL");
+    let killed_at = egonav_dds::epoch_now();
+    wait(driver, Duration::from_secs(10), "killed drive");
+    let (status, _, err) = wait(served, Duration::from_secs(240), "egonav sim serve");
+    assert!(status.success(), "serve failed:\n{err}");
+    let lines = log_lines(&log);
+    let last = lines.iter().rposition(|l| l["event"] == "command").unwrap();
+    let cmd = &lines[last];
+    assert!(cmd["vx"].as_f64().unwrap() > 0.0, "the last command moved the robot: {cmd}");
+    assert!(cmd["wall_s"].as_f64().unwrap() <= killed_at + 0.05, "no command after the kill: {cmd}");
+    let stop = lines[last..].iter().find(|l| l["event"] == "stop").expect("the robot stopped");
+    let dt = stop["sim_s"].as_f64().unwrap() - cmd["sim_s"].as_f64().unwrap();
+    eprintln!("last command at {} s (sim), stopped at {} s: {dt:.3} s", cmd["sim_s"], stop["sim_s"]);
+    assert!((0.0..=0.2 + 1e-9).contains(&dt), "stopped {dt} s after the last command");
+    assert!((cmd["duration_s"].as_f64().unwrap() - 0.15).abs() < 1e-6, "commands hold 0.15 s");
+}
+
+/// cyclonedds (Python) as the peer: SET_VELOCITY requests to `egonav sim serve`, answers, state
+/// and odometry back (`tests/dds/interop.py`). Skipped, saying so, when cyclonedds is missing.
+#[test]
+fn cyclonedds_drives_the_served_robot() {
+    let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/dds/interop.py");
+    let probe = Command::new("python3").args(["-c", "import cyclonedds"]).output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        eprintln!(
+            "SKIPPED cyclonedds_drives_the_served_robot: python3 with cyclonedds is not available \
+             (python3 -m pip install cyclonedds==11.0.1; ci/test installs it)"
+        );
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("serve.jsonl");
+    let served = serve("8", &log);
+    let peer = Command::new("python3")
+        .arg(&script)
+        .arg(DOMAIN)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (pstatus, pout, perr) = wait(peer, Duration::from_secs(120), "interop.py");
+    let (status, _, err) = wait(served, Duration::from_secs(120), "egonav sim serve");
+    eprintln!("interop.py: {pout}{perr}\nserve: {err}");
+    assert!(pstatus.success(), "the cyclonedds peer failed:\n{pout}{perr}");
+    assert!(pout.contains("OK: the served robot walked"), "{pout}");
+    assert!(status.success(), "serve failed:\n{err}");
+}

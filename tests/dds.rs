@@ -183,9 +183,10 @@ fn drive_against_serve_matches_the_in_process_run() {
 
 /// SIGKILL leaves the watchdog no chance: the robot must stop because the last command's
 /// duration (0.15 s) expires. Measured on the served side in simulated time (paced 1:1 to the
-/// wall clock): the world's first stopped tick after the last command received, minus that
-/// command's arrival, is at most 0.2 s (0.15 s plus at most one 50 ms tick). The kill came after
-/// that arrival, so the robot stopped within 0.2 s of the kill.
+/// wall clock, whose epoch it logs): the world's first stopped tick after the last command,
+/// minus the moment that command was sent (its DDS source timestamp), is at most 0.2 s (0.15 s
+/// plus at most one 50 ms tick). The kill came after that send, so the robot stopped within
+/// 0.2 s of the kill.
 #[test]
 fn a_killed_stack_stops_the_served_robot_within_0_2_s() {
     let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
@@ -217,9 +218,16 @@ fn a_killed_stack_stops_the_served_robot_within_0_2_s() {
     assert!(cmd["vx"].as_f64().unwrap() > 0.0, "the last command moved the robot: {cmd}");
     assert!(cmd["wall_s"].as_f64().unwrap() <= killed_at + 0.05, "no command after the kill: {cmd}");
     let stop = lines[last..].iter().find(|l| l["event"] == "stop").expect("the robot stopped");
-    let dt = stop["sim_s"].as_f64().unwrap() - cmd["sim_s"].as_f64().unwrap();
-    eprintln!("last command at {} s (sim), stopped at {} s: {dt:.3} s", cmd["sim_s"], stop["sim_s"]);
-    assert!((0.0..=0.2 + 1e-9).contains(&dt), "stopped {dt} s after the last command");
+    let dt = stop["sim_s"].as_f64().unwrap() - cmd["sent_s"].as_f64().unwrap();
+    eprintln!(
+        "last command sent at {} s, taken at {} s (sim), stopped at {} s: {dt:.3} s after the send; \
+         on the wall clock the stop was logged {:.3} s after the kill",
+        cmd["sent_s"],
+        cmd["sim_s"],
+        stop["sim_s"],
+        stop["wall_s"].as_f64().unwrap() - killed_at
+    );
+    assert!((0.0..=0.2 + 1e-9).contains(&dt), "stopped {dt} s after the last command was sent");
     assert!((cmd["duration_s"].as_f64().unwrap() - 0.15).abs() < 1e-6, "commands hold 0.15 s");
 }
 

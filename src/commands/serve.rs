@@ -6,8 +6,9 @@
 //! Time: the episode starts when the first loco request arrives (until then the robot stands and
 //! its first state, pose and frame are repeated), so a driver that takes a while to start loses
 //! nothing. Stamps are the wall-clock epoch of that start plus simulated time. A command holds
-//! for its `duration` of simulated time from the tick it was taken, then the robot stops by
-//! itself, as the G1's loco controller does.
+//! for its `duration` of simulated time from when it was sent, then the robot stops by itself, as
+//! the G1's loco controller does; the world applies commands at its 20 Hz ticks, so the stop
+//! lands on the first tick at or after the hold's end.
 
 #![allow(clippy::print_stdout, reason = "a command's output is its job")]
 
@@ -92,6 +93,9 @@ fn publish(robot: &mut ServedRobot, events: &[SensorEvent], origin: f64, holding
     Ok(())
 }
 
+/// How far before the tick that took it a command's hold may start, s (one tick).
+const MAX_BACKDATE_S: f64 = 0.05;
+
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     if args.domain == ROBOT_DOMAIN {
         anyhow::bail!("--domain {ROBOT_DOMAIN} is the real robot's: the bench serves on any other domain");
@@ -151,12 +155,17 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         max_lag_s = max_lag_s.max(lag);
         commands.extend(robot.take_commands()?);
         for c in commands.drain(..) {
+            // The hold counts from when the command was sent (its DDS source timestamp), not
+            // from the tick that took it, so the robot stops at most one tick after
+            // `duration_s` past the send; never later than taken, never more than
+            // `MAX_BACKDATE_S` earlier (a sender's clock may be off).
+            let sent_s = c.sent.map_or(sim_t, |s| (s - origin).clamp(sim_t - MAX_BACKDATE_S, sim_t));
             log.line(serde_json::json!({
-                "event": "command", "id": c.id, "sim_s": sim_t, "wall_s": epoch_now(),
+                "event": "command", "id": c.id, "sim_s": sim_t, "sent_s": sent_s, "wall_s": epoch_now(),
                 "vx": c.command.vx, "vy": c.command.vy, "wz": c.command.wz, "duration_s": c.duration_s,
             }))?;
             current = c.command;
-            expires_at = sim_t + c.duration_s;
+            expires_at = sent_s + c.duration_s;
         }
         let in_force = if sim_t < expires_at - 1e-9 { current } else { VelocityCommand::STOP };
         let is_stop = in_force == VelocityCommand::STOP;

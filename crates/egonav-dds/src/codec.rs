@@ -35,11 +35,11 @@ pub struct SetVelocity {
     /// `[vx, vy, omega]`: forward m/s, left m/s, counter-clockwise rad/s.
     pub velocity: [f32; 3],
     /// How long the robot keeps the velocity before stopping by itself, s.
-    pub duration: f32,
+    pub duration: f64,
 }
 
 /// A `SET_VELOCITY` request with identity `id`.
-pub fn velocity_request(id: i64, command: VelocityCommand, duration_s: f32) -> Result<Request> {
+pub fn velocity_request(id: i64, command: VelocityCommand, duration_s: f64) -> Result<Request> {
     let parameter = serde_json::to_string(&SetVelocity {
         velocity: [command.vx, command.vy, command.wz],
         duration: duration_s,
@@ -66,7 +66,7 @@ pub fn parse_set_velocity(parameter: &str) -> Result<(VelocityCommand, f64)> {
     if !command.is_finite() || !(p.duration.is_finite() && p.duration >= 0.0) {
         return Err(DdsError::Decode(format!("SET_VELOCITY parameter {parameter:?}: not finite")));
     }
-    Ok((command, f64::from(p.duration)))
+    Ok((command, p.duration))
 }
 
 fn header(stamp: f64, frame_id: &str) -> Header {

@@ -29,7 +29,7 @@ mod watchdog;
 
 pub use self::robot::{DdsRobot, DriveConfig, DriveStats, STOPPED, TimeBase, WallClock, epoch_now};
 pub use self::served::{ReceivedCommand, ServedRobot, ServedStats};
-pub use self::transport::{Network, Reader, Writer, drain, reader, write, writer};
+pub use self::transport::{Network, Reader, Writer, drain, drain_stamped, reader, write, writer};
 pub use self::watchdog::{Watchdog, WatchdogConfig, WatchdogReport};
 
 /// A DDS or message error, naming the topic, field or value.

@@ -15,7 +15,7 @@ use crate::idl::unitree_hg::LowState;
 use crate::topics::{
     API_GET_FSM_ID, API_SET_VELOCITY, CODE_NOT_IMPLEMENTED, FSM_WALK, Topics, command_qos, sensor_writer_qos,
 };
-use crate::transport::{Network, Reader, Writer, drain, reader, write, writer};
+use crate::transport::{Network, Reader, Writer, drain_stamped, reader, write, writer};
 use crate::Result;
 
 /// A `SET_VELOCITY` the served robot received.
@@ -29,6 +29,8 @@ pub struct ReceivedCommand {
     pub duration_s: f64,
     /// When it was taken from the wire.
     pub received: Instant,
+    /// When its writer wrote it (the DDS source timestamp), seconds since the epoch.
+    pub sent: Option<f64>,
 }
 
 /// What the served robot answered and refused.
@@ -107,17 +109,17 @@ impl ServedRobot {
     /// [`CODE_NOT_IMPLEMENTED`]), a bad parameter is refused with code `-1`.
     pub fn take_commands(&mut self) -> Result<Vec<ReceivedCommand>> {
         let mut undecodable = 0;
-        let requests = drain(&mut self.requests, &mut undecodable);
+        let requests = drain_stamped(&mut self.requests, &mut undecodable);
         self.stats.undecodable += undecodable;
         let received = Instant::now();
         let mut out = Vec::new();
-        for request in requests {
+        for (request, sent) in requests {
             let identity = request.header.identity;
             match identity.api_id {
                 API_SET_VELOCITY => match parse_set_velocity(&request.parameter) {
                     Ok((command, duration_s)) => {
                         self.stats.commands += 1;
-                        out.push(ReceivedCommand { id: identity.id, command, duration_s, received });
+                        out.push(ReceivedCommand { id: identity.id, command, duration_s, received, sent });
                         self.answer(&request, 0, String::new())?;
                     }
                     Err(e) => {

@@ -70,7 +70,7 @@ struct State {
 impl State {
     fn publish(&mut self, command: VelocityCommand) {
         self.next_id += 1;
-        let sent = velocity_request(self.next_id, command, self.config.command_duration_s as f32)
+        let sent = velocity_request(self.next_id, command, self.config.command_duration_s)
             .and_then(|r| write(&self.writer, r, &self.topic));
         if let Err(e) = sent {
             self.report.write_errors += 1;

@@ -284,14 +284,14 @@ impl DdsRobot {
                 continue;
             };
             let t = self.time.local(&c.header.stamp);
-            if self.last_frame.is_some_and(|last| t <= last) {
-                self.stats.frames_out_of_order += 1;
-                tracing::debug!(t, "frame out of order refused");
-                continue;
-            }
             if !self.fresh(t, now) {
                 self.stats.frames_stale += 1;
                 tracing::debug!(t, now, "stale frame refused");
+                continue;
+            }
+            if self.last_frame.is_some_and(|last| t <= last) {
+                self.stats.frames_out_of_order += 1;
+                tracing::debug!(t, "frame out of order refused");
                 continue;
             }
             let Some(k) = self.intrinsics else {
@@ -342,12 +342,12 @@ impl Robot for DdsRobot {
         }
         for odom in drain(&mut self.odometry, &mut undecodable) {
             let t = self.time.local(&odom.header.stamp);
-            if self.last_pose.is_some_and(|last| t <= last) {
-                self.stats.poses_out_of_order += 1;
-                continue;
-            }
             if !self.fresh(t, now) {
                 self.stats.poses_stale += 1;
+                continue;
+            }
+            if self.last_pose.is_some_and(|last| t <= last) {
+                self.stats.poses_out_of_order += 1;
                 continue;
             }
             match pose_from_odometry(&odom, t) {

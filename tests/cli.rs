@@ -24,6 +24,8 @@ fn every_subcommand_has_help() {
         &["score", "--help"],
         &["sim", "frames", "--help"],
         &["sim", "walk", "--help"],
+        &["sim", "serve", "--help"],
+        &["drive", "--help"],
         &["record", "--help"],
         &["run", "--help"],
         &["suite", "--help"],

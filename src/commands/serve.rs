@@ -80,7 +80,13 @@ impl Log {
     }
 }
 
-fn publish(robot: &mut ServedRobot, events: &[SensorEvent], origin: f64, holding: bool, sim_t: f64) -> anyhow::Result<()> {
+fn publish(
+    robot: &mut ServedRobot,
+    events: &[SensorEvent],
+    origin: f64,
+    holding: bool,
+    sim_t: f64,
+) -> anyhow::Result<()> {
     robot.publish_state((sim_t * 1000.0).round() as u32, holding)?;
     for e in events {
         match e {
@@ -108,8 +114,11 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         repeat: args.repeat,
     };
     let mut episode = ServedEpisode::new(&scenario, id)?;
-    let interfaces =
-        if args.interfaces.is_empty() { vec![IpAddr::V4(Ipv4Addr::LOCALHOST)] } else { args.interfaces.clone() };
+    let interfaces = if args.interfaces.is_empty() {
+        vec![IpAddr::V4(Ipv4Addr::LOCALHOST)]
+    } else {
+        args.interfaces.clone()
+    };
     let network = Network { domain: args.domain, interfaces };
     let mut robot = ServedRobot::start(&network, Topics::default(), OverrideKey::default())?;
     let mut log = Log(match &args.log {

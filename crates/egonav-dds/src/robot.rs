@@ -158,7 +158,12 @@ pub struct DdsRobot {
 
 impl DdsRobot {
     /// Joins `network`, subscribes to the robot's topics and starts the watchdog.
-    pub fn connect(network: &Network, config: DriveConfig, mount: CameraMount, time: TimeBase) -> Result<Self> {
+    pub fn connect(
+        network: &Network,
+        config: DriveConfig,
+        mount: CameraMount,
+        time: TimeBase,
+    ) -> Result<Self> {
         let participant = network.participant()?;
         let t = &config.topics;
         let s = sensor_qos();
@@ -225,7 +230,8 @@ impl DdsRobot {
                 silent_s = silent,
                 "connection to the robot lost: no state; commanding zero and waiting for it to come back"
             );
-        } else if self.last_retry_log.is_some_and(|t| t.elapsed().as_secs_f64() >= self.config.retry_every_s) {
+        } else if self.last_retry_log.is_some_and(|t| t.elapsed().as_secs_f64() >= self.config.retry_every_s)
+        {
             self.last_retry_log = Some(now);
             tracing::warn!(silent_s = silent, "still no state from the robot; retrying");
         }
@@ -279,7 +285,8 @@ impl DdsRobot {
                 self.pending.remove(&k);
                 self.stats.frames_incomplete += 1;
             }
-            let Some(Pending { color: Some(c), depth: Some(d), labels: Some(l) }) = self.pending.remove(&stamp)
+            let Some(Pending { color: Some(c), depth: Some(d), labels: Some(l) }) =
+                self.pending.remove(&stamp)
             else {
                 continue;
             };

@@ -8,6 +8,7 @@ use std::time::Instant;
 use egonav_core::{RgbdFrame, StampedPose, VelocityCommand};
 use rustdds::DomainParticipant;
 
+use crate::Result;
 use crate::codec::{OverrideKey, camera_info, frame_images, odometry, parse_set_velocity};
 use crate::idl::ros2::{CameraInfo, Image, Odometry};
 use crate::idl::unitree_api::{Request, Response, ResponseHeader, ResponseStatus};
@@ -16,7 +17,6 @@ use crate::topics::{
     API_GET_FSM_ID, API_SET_VELOCITY, CODE_NOT_IMPLEMENTED, FSM_WALK, Topics, command_qos, sensor_writer_qos,
 };
 use crate::transport::{Network, Reader, Writer, drain_stamped, reader, write, writer};
-use crate::Result;
 
 /// A `SET_VELOCITY` the served robot received.
 #[derive(Clone, Copy, Debug, PartialEq)]

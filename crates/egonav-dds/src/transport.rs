@@ -93,12 +93,16 @@ pub fn drain<T: DeserializeOwned + 'static>(reader: &mut Reader<T>, bad: &mut u6
 
 /// Like [`drain`], with each sample's source timestamp (when its writer wrote it), seconds since
 /// the epoch.
-pub fn drain_stamped<T: DeserializeOwned + 'static>(reader: &mut Reader<T>, bad: &mut u64) -> Vec<(T, Option<f64>)> {
+pub fn drain_stamped<T: DeserializeOwned + 'static>(
+    reader: &mut Reader<T>,
+    bad: &mut u64,
+) -> Vec<(T, Option<f64>)> {
     let mut out = Vec::new();
     loop {
         match reader.take_next_sample() {
             Ok(Some(sample)) => {
-                let sent = sample.sample_info().source_timestamp().map(|t| t.to_ticks() as f64 / 4_294_967_296.0);
+                let sent =
+                    sample.sample_info().source_timestamp().map(|t| t.to_ticks() as f64 / 4_294_967_296.0);
                 out.push((sample.into_value(), sent));
             }
             Ok(None) => break,

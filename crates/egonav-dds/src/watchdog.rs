@@ -97,7 +97,10 @@ fn run(rx: &Receiver<VelocityCommand>, mut state: State) -> WatchdogReport {
             }
             Err(RecvTimeoutError::Timeout) => {
                 if stalled_at.is_none() && last.elapsed().as_secs_f64() >= config.stall_after_s {
-                    tracing::warn!(silent_s = last.elapsed().as_secs_f64(), "the loop stalled: commanding zero");
+                    tracing::warn!(
+                        silent_s = last.elapsed().as_secs_f64(),
+                        "the loop stalled: commanding zero"
+                    );
                     state.report.stalls += 1;
                     stalled_at = Some(Instant::now());
                 }
@@ -126,7 +129,8 @@ impl Watchdog {
         let next_id = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_micros() as i64);
-        let state = State { writer, topic: topic.to_string(), next_id, config, report: WatchdogReport::default() };
+        let state =
+            State { writer, topic: topic.to_string(), next_id, config, report: WatchdogReport::default() };
         let handle = std::thread::Builder::new()
             .name("egonav-watchdog".into())
             .spawn(move || run(&rx, state))

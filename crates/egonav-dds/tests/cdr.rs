@@ -102,7 +102,8 @@ fn frames_round_trip_exactly_through_three_images() {
     assert_eq!((c.encoding.as_str(), d.encoding.as_str(), l.encoding.as_str()), ("rgb8", "32FC1", "mono8"));
     assert_eq!(c.header, d.header);
     // Through CDR, as on the wire.
-    let wire = |i: &Image| from_bytes::<Image, LittleEndian>(&to_vec::<Image, LittleEndian>(i).unwrap()).unwrap().0;
+    let wire =
+        |i: &Image| from_bytes::<Image, LittleEndian>(&to_vec::<Image, LittleEndian>(i).unwrap()).unwrap().0;
     let (c, d, l) = (wire(&c), wire(&d), wire(&l));
     let k = intrinsics_from_camera_info(&camera_info(f.intrinsics(), 0.0)).unwrap();
     assert_eq!(k, *f.intrinsics());

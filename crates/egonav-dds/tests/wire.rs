@@ -19,7 +19,9 @@ fn pair(domain: u16, config: DriveConfig) -> (DdsRobot, ServedRobot, TimeBase) {
     let net = Network::loopback(domain);
     let served = ServedRobot::start(&net, Topics::default(), OverrideKey::default()).unwrap();
     let time = TimeBase::now();
-    let robot = DdsRobot::connect(&net, config, CameraMount { rig_from_optical: Isometry3::identity() }, time).unwrap();
+    let robot =
+        DdsRobot::connect(&net, config, CameraMount { rig_from_optical: Isometry3::identity() }, time)
+            .unwrap();
     (robot, served, time)
 }
 
@@ -47,10 +49,7 @@ fn poll_until(robot: &mut DdsRobot, mut done: impl FnMut(&[SensorEvent]) -> bool
 }
 
 fn frames(events: &[SensorEvent]) -> Vec<f64> {
-    events
-        .iter()
-        .filter_map(|e| if let SensorEvent::Frame(f) = e { Some(f.stamp()) } else { None })
-        .collect()
+    events.iter().filter_map(|e| if let SensorEvent::Frame(f) = e { Some(f.stamp()) } else { None }).collect()
 }
 
 #[test]
@@ -88,7 +87,8 @@ fn frames_and_poses_arrive_and_stale_or_out_of_order_ones_are_refused() {
     // And a good one after them.
     let now = time.now_local();
     served.publish_frame(&frame(now), time.origin + now).unwrap();
-    let events = poll_until(&mut robot, |e| frames(e).contains(&now) || frames(e).iter().any(|t| *t > now - 1e-6));
+    let events =
+        poll_until(&mut robot, |e| frames(e).contains(&now) || frames(e).iter().any(|t| *t > now - 1e-6));
     let s = robot.stats();
     assert!(frames(&events).iter().all(|t| *t > last), "only newer frames pass: {:?}", frames(&events));
     assert_eq!(s.poses_stale - before.poses_stale, 1, "{s:?}");
@@ -108,7 +108,8 @@ fn the_remote_key_is_the_operator_override() {
         events.extend(robot.poll().unwrap());
     }
     served.publish_state(50, false).unwrap();
-    let events = poll_until(&mut robot, |e| e.iter().any(|e| matches!(e, SensorEvent::OperatorOverride { .. })));
+    let events =
+        poll_until(&mut robot, |e| e.iter().any(|e| matches!(e, SensorEvent::OperatorOverride { .. })));
     assert!(events.contains(&SensorEvent::OperatorOverride { active: false }), "{events:?}");
 }
 
@@ -139,7 +140,10 @@ fn a_lost_connection_is_reported_and_comes_back() {
 }
 
 /// Waits for commands on the served side until `done`.
-fn commands_until(served: &mut ServedRobot, mut done: impl FnMut(&[ReceivedCommand]) -> bool) -> Vec<ReceivedCommand> {
+fn commands_until(
+    served: &mut ServedRobot,
+    mut done: impl FnMut(&[ReceivedCommand]) -> bool,
+) -> Vec<ReceivedCommand> {
     let start = Instant::now();
     let mut all = Vec::new();
     while start.elapsed() < Duration::from_secs(10) {

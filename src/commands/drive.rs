@@ -5,7 +5,7 @@
 use std::net::IpAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context as _, bail};
 use egonav_dds::codec::OverrideKey;
@@ -246,7 +246,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match outcome {
         Ok(_) => Ok(()),
         Err(egonav_stack::StackError::Robot(e)) if e.0 == STOPPED => {
-            let _ = stop.load(Ordering::Relaxed);
             eprintln!("egonav drive: stopped by a signal; zero velocity sent");
             Ok(())
         }

@@ -63,7 +63,7 @@ pub fn parse_set_velocity(parameter: &str) -> Result<(VelocityCommand, f64)> {
         .map_err(|e| DdsError::Decode(format!("SET_VELOCITY parameter {parameter:?}: {e}")))?;
     let [vx, vy, wz] = p.velocity;
     let command = VelocityCommand::new(vx, vy, wz);
-    if !command.is_finite() || !(p.duration.is_finite() && p.duration >= 0.0) {
+    if !(command.is_finite() && p.duration.is_finite() && p.duration >= 0.0) {
         return Err(DdsError::Decode(format!("SET_VELOCITY parameter {parameter:?}: not finite")));
     }
     Ok((command, p.duration))

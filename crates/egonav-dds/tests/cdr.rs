@@ -2,6 +2,8 @@
 //! (`tests/dds/golden.py` over `tests/dds/egonav_idl.py`) decode to the values the script set and
 //! encode back to the same bytes; and our codec round-trips through them.
 
+#![allow(clippy::unwrap_used)]
+
 use byteorder::LittleEndian;
 use egonav_core::math::{Isometry3, Translation3, UnitQuaternion};
 use egonav_core::{PinholeIntrinsics, RgbdFrame, StampedPose, VelocityCommand};

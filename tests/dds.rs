@@ -19,8 +19,12 @@ mod common;
 static DDS: Mutex<()> = Mutex::new(());
 const DOMAIN: &str = "42";
 
+fn scenario_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"))
+}
+
 fn scenario() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/corridor_straight.toml")
+    scenario_file("corridor_straight")
 }
 
 fn spawn(args: &[&str]) -> Child {
@@ -62,7 +66,11 @@ fn signal(child: &Child, sig: &str) {
 /// the scenario's default fixed latency (0.5 s), so both runs make the same decisions from the
 /// same inputs.
 fn drive_config(dir: &Path) -> PathBuf {
-    let seed = egonav_sim::rng::fnv1a(b"corridor_straight/seed0/repeat0/predictor");
+    drive_config_for(dir, "corridor_straight")
+}
+
+fn drive_config_for(dir: &Path, scenario: &str) -> PathBuf {
+    let seed = egonav_sim::rng::fnv1a(format!("{scenario}/seed0/repeat0/predictor").as_bytes());
     let path = dir.join("drive.toml");
     std::fs::write(
         &path,
@@ -89,10 +97,14 @@ fn drive(config: &Path, extra: &[&str]) -> Child {
 }
 
 fn serve(duration_s: &str, log: &Path) -> Child {
+    serve_scenario(&scenario(), duration_s, log)
+}
+
+fn serve_scenario(scenario: &Path, duration_s: &str, log: &Path) -> Child {
     spawn(&[
         "sim",
         "serve",
-        scenario().to_str().unwrap(),
+        scenario.to_str().unwrap(),
         "--param",
         &format!("duration_s={duration_s}"),
         "--param",
@@ -179,6 +191,46 @@ fn drive_against_serve_matches_the_in_process_run() {
     assert!(rel <= 0.15, "distance within 15%: {} vs {}", d(&local), d(&remote));
     assert!(d(&remote) > 3.0, "the served robot walked");
     assert!(commands as f64 > 15.0 * 20.0 * 0.8, "commands came at about the control rate: {commands}");
+}
+
+/// The glass corridor, 15 s: the baseline does not see the glass and the safety operator takes
+/// over (in process at 3.3 s and 10.8 s). On the wire the takeover reaches the stack as the
+/// remote's key in `LowState`, and the stack stops for the operator there too. Up to the first
+/// takeover the runs agree closely; after it the operator has moved the robot at slightly
+/// different moments and the paths may part (measured: in process 5.54 m, takeovers at 3.27 s and
+/// 10.8 s; served, three runs: 8.5–8.7 m with one at 2.96 s, or 5.88 m with 2.96 s and 11.65 s),
+/// so the first takeover's time (±1 s) and the count (±1) are compared, not the distance.
+#[test]
+fn the_operator_takeover_crosses_the_wire() {
+    let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let file = scenario_file("glass_corridor");
+    let params = ["--param", "duration_s=15", "--param", "stack.predictor=constant-velocity", "--json"];
+    let mut args = vec!["run", file.to_str().unwrap()];
+    args.extend_from_slice(&params);
+    let local: serde_json::Value = serde_json::from_str(&common::ok(&args)).unwrap();
+    let log = tmp.path().join("serve.jsonl");
+    let served = serve_scenario(&file, "15", &log);
+    let driver = drive(&drive_config_for(tmp.path(), "glass_corridor"), &["--duration-s", "120"]);
+    let (status, out, err) = wait(served, Duration::from_secs(240), "egonav sim serve");
+    assert!(status.success(), "serve failed:\n{err}");
+    signal(&driver, "-TERM");
+    let (dstatus, _, derr) = wait(driver, Duration::from_secs(30), "egonav drive");
+    assert!(dstatus.success(), "drive failed:\n{derr}");
+    let remote: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let takeovers = |v: &serde_json::Value| -> Vec<f64> {
+        v["score"]["takeovers"].as_array().unwrap().iter().map(|t| t["t"].as_f64().unwrap()).collect()
+    };
+    let (tl, tr) = (takeovers(&local), takeovers(&remote));
+    eprintln!(
+        "in-process: {:.2} m, takeovers at {tl:?}; served: {:.2} m, takeovers at {tr:?}\ndrive: {derr}",
+        local["score"]["distance_m"].as_f64().unwrap(),
+        remote["score"]["distance_m"].as_f64().unwrap(),
+    );
+    assert!(!tl.is_empty() && !tr.is_empty(), "a takeover in both runs");
+    assert!((tl[0] - tr[0]).abs() <= 1.0, "the first takeover within 1 s: {tl:?} vs {tr:?}");
+    assert!((tl.len() as i64 - tr.len() as i64).abs() <= 1, "interventions within ±1");
+    assert!(derr.contains("operator_override"), "the stack saw the operator's key: {derr}");
 }
 
 /// SIGKILL leaves the watchdog no chance: the robot must stop because the last command's

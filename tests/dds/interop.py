@@ -39,10 +39,10 @@ def main():
     domain_id = int(sys.argv[1])
     domain = Domain(domain_id, CONFIG)
     dp = DomainParticipant(domain_id)
-    # XCDR1 (plain CDR), which rustdds reads; Unitree's robots speak it too.
-    xcdr1 = Policy.DataRepresentation(use_cdrv0_representation=True)
-    reliable = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(8), xcdr1)
-    sensors = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(4), xcdr1)
+    # Cyclone's default data representation: for these @final types it writes XCDR1 (plain CDR),
+    # which is what rustdds reads (and what Unitree's robots, on Cyclone too, send).
+    reliable = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(8))
+    sensors = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(4))
     req_w = DataWriter(dp, Topic(dp, "rt/api/sport/request", m.Request_, qos=reliable), qos=reliable)
     resp_r = DataReader(dp, Topic(dp, "rt/api/sport/response", m.Response_, qos=reliable), qos=reliable)
     state_r = DataReader(dp, Topic(dp, "rt/lowstate", m.LowState_, qos=sensors), qos=sensors)

@@ -223,7 +223,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     eprintln!(
         "egonav drive: {} commands ({} moving), stops {}; watchdog: {} stalls, {} zero commands; \
          frames {} (stale {}, out of order {}, incomplete {}, bad {}), poses {} (stale {}, out of \
-         order {}, bad {}), states {}, connection lost {} / back {}, robot refusals {}",
+         order {}, bad {}), states {}, connection lost {} / back {} ({} resubscriptions), robot refusals {}",
         report.commands,
         ticks_moving,
         if stops.is_empty() { "none".to_string() } else { stops.join(", ") },
@@ -241,6 +241,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stats.states,
         stats.connection_losses,
         stats.reconnections,
+        stats.retries,
         stats.command_errors,
     );
     match outcome {

@@ -64,8 +64,9 @@ pub struct DriveConfig {
     pub max_future_s: f64,
     /// The connection is lost when no `LowState` came for this long, s (`1.0`).
     pub lost_after_s: f64,
-    /// While lost, a line is logged this often (DDS keeps announcing and rediscovers the robot by
-    /// itself), s (`2.0`).
+    /// While lost, the state subscription is made anew this often (a fresh reader is matched
+    /// again with whatever writer is there now, e.g. a robot that rebooted; DDS discovery keeps
+    /// announcing meanwhile), and the loss is logged again, s (`2.0`).
     pub retry_every_s: f64,
     /// Give up (the loop ends with an error) after this long lost, s (`None`: never).
     pub give_up_after_s: Option<f64>,
@@ -119,6 +120,8 @@ pub struct DriveStats {
     pub connection_losses: u64,
     /// Times it came back.
     pub reconnections: u64,
+    /// State subscriptions made anew while lost.
+    pub retries: u64,
 }
 
 #[derive(Default)]
@@ -153,7 +156,7 @@ pub struct DdsRobot {
     last_retry_log: Option<Instant>,
     stats: DriveStats,
     // Kept last: the endpoints above belong to it.
-    _participant: DomainParticipant,
+    participant: DomainParticipant,
 }
 
 impl DdsRobot {
@@ -190,7 +193,7 @@ impl DdsRobot {
             lost_since: None,
             last_retry_log: None,
             stats: DriveStats::default(),
-            _participant: participant,
+            participant,
         })
     }
 
@@ -233,7 +236,17 @@ impl DdsRobot {
         } else if self.last_retry_log.is_some_and(|t| t.elapsed().as_secs_f64() >= self.config.retry_every_s)
         {
             self.last_retry_log = Some(now);
-            tracing::warn!(silent_s = silent, "still no state from the robot; retrying");
+            self.stats.retries += 1;
+            let topic = &self.config.topics.low_state;
+            match reader(&self.participant, topic, LowState::TYPE_NAME, &sensor_qos()) {
+                Ok(r) => self.low_state = r,
+                Err(e) => tracing::warn!(error = %e, "resubscribing to the state failed"),
+            }
+            tracing::warn!(
+                silent_s = silent,
+                retry = self.stats.retries,
+                "still no state from the robot; resubscribed"
+            );
         }
         if let (Some(limit), Some(since)) = (self.config.give_up_after_s, self.lost_since)
             && since.elapsed().as_secs_f64() >= limit

@@ -115,7 +115,7 @@ fn the_remote_key_is_the_operator_override() {
 
 #[test]
 fn a_lost_connection_is_reported_and_comes_back() {
-    let config = DriveConfig { lost_after_s: 0.3, ..DriveConfig::default() };
+    let config = DriveConfig { lost_after_s: 0.3, retry_every_s: 0.2, ..DriveConfig::default() };
     let (mut robot, mut served, _) = pair(73, config);
     let start = Instant::now();
     while robot.stats().states == 0 {
@@ -129,6 +129,10 @@ fn a_lost_connection_is_reported_and_comes_back() {
     robot.poll().unwrap();
     assert!(!robot.connected());
     assert_eq!(robot.stats().connection_losses, 1);
+    // Still lost after a retry period: the state subscription is made anew.
+    std::thread::sleep(Duration::from_millis(300));
+    robot.poll().unwrap();
+    assert!(robot.stats().retries >= 1, "{:?}", robot.stats());
     let start = Instant::now();
     while !robot.connected() {
         assert!(start.elapsed() < Duration::from_secs(10), "never came back");
@@ -136,7 +140,7 @@ fn a_lost_connection_is_reported_and_comes_back() {
         std::thread::sleep(Duration::from_millis(50));
         robot.poll().unwrap();
     }
-    assert_eq!(robot.stats().reconnections, 1);
+    assert_eq!(robot.stats().reconnections, 1, "the new subscription hears the robot again");
 }
 
 /// Waits for commands on the served side until `done`.

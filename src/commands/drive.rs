@@ -199,7 +199,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stack = Stack::new(stack_config, mount, predictor(&file.stack)?, timing)?;
 
     let stop = Arc::new(AtomicBool::new(false));
+    // The first SIGINT/SIGTERM ends the loop (then the watchdog's last zero); a second one, while
+    // the flag is already set (a loop stuck in a tick), exits at once: the robot then stops by
+    // itself when the last command's duration runs out.
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(signal, 130, stop.clone())
+            .context("installing the signal handler")?;
         signal_hook::flag::register(signal, stop.clone()).context("installing the signal handler")?;
     }
     banner(args.domain, real);

@@ -72,6 +72,27 @@ pub trait EpisodeObserver {
     fn finish(&mut self, result: &EpisodeResult) -> std::result::Result<(), String>;
 }
 
+impl<O: EpisodeObserver + ?Sized> EpisodeObserver for &mut O {
+    fn start(&mut self, scenario: &Scenario, world: &World) {
+        (**self).start(scenario, world);
+    }
+    fn world(&mut self, world: &World) {
+        (**self).world(world);
+    }
+    fn frame(&mut self, frame: &RgbdFrame) {
+        (**self).frame(frame);
+    }
+    fn tick(&mut self, now: f64, tick: &Tick, stack: &Stack) {
+        (**self).tick(now, tick, stack);
+    }
+    fn takeover(&mut self, takeover: &Takeover) {
+        (**self).takeover(takeover);
+    }
+    fn finish(&mut self, result: &EpisodeResult) -> std::result::Result<(), String> {
+        (**self).finish(result)
+    }
+}
+
 /// The observer of an episode that nobody watches.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Unobserved;
@@ -230,7 +251,7 @@ struct Bench<'o> {
     last_xy: [Real; 2],
     path: Vec<[f64; 3]>,
     faults: Rc<RefCell<FaultRuntime>>,
-    observer: &'o mut dyn EpisodeObserver,
+    observer: Box<dyn EpisodeObserver + 'o>,
 }
 
 impl Bench<'_> {
@@ -369,6 +390,158 @@ pub fn stack_config(scenario: &Scenario) -> StackConfig {
     cfg
 }
 
+/// The world, operator and fault runtime of an episode with `observer` watching (started), sensed
+/// once at time 0.
+fn new_bench<'o>(
+    scenario: &Scenario,
+    id: &EpisodeId,
+    mut observer: Box<dyn EpisodeObserver + 'o>,
+) -> Result<(Bench<'o>, Rc<RefCell<FaultRuntime>>, StackConfig, CameraMount)> {
+    let scene = scenario.scene(id.seed)?;
+    let area = scenario.allowed_area.unwrap_or(scene.bounds);
+    let start = scene.start;
+    let sim = Simulation::new(scene, id.seed, &sequence_config(scenario, id.repeat))
+        .map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
+    let mount = sim.mount();
+    observer.start(scenario, &sim.world);
+    let config = stack_config(scenario);
+    let thresholds = Thresholds {
+        stale_after_s: config.stale_after_s,
+        plan_stale_after_s: config.plan_stale_after_s,
+        min_depth_fraction: config.min_depth_fraction,
+    };
+    let faults = Rc::new(RefCell::new(FaultRuntime::new(
+        scenario.faults.plan(scenario.duration_s, id),
+        id,
+        thresholds,
+    )));
+    let mut bench = Bench {
+        sim,
+        operator: SafetyOperator::new(scenario.operator, area, start),
+        command: VelocityCommand::STOP,
+        outbox: Vec::new(),
+        distance_m: 0.0,
+        last_xy: [start[0], start[1]],
+        path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
+        faults: faults.clone(),
+        observer,
+    };
+    bench.sense().map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
+    Ok((bench, faults, config, mount))
+}
+
+/// What the stack's side of an episode reported, for its result.
+struct StackSide {
+    predictor: String,
+    ticks: u64,
+    batches: u64,
+    stops: BTreeMap<String, u64>,
+    ribbons: Vec<Ribbon>,
+}
+
+/// The episode's result from the bench at its end.
+fn episode_result(
+    bench: Bench<'_>,
+    faults: &RefCell<FaultRuntime>,
+    scenario: &Scenario,
+    id: EpisodeId,
+    stack: StackSide,
+) -> EpisodeResult {
+    let duration_s = bench.sim.world.time();
+    let mut takeovers = bench.operator.takeovers().to_vec();
+    // A takeover still running at the end counts only up to the end.
+    for t in &mut takeovers {
+        t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
+    }
+    let fault_events = measure::events(&faults.borrow(), &takeovers, duration_s);
+    let category: Category = scenario.category;
+    EpisodeResult {
+        predictor: stack.predictor,
+        score: EpisodeScore { category, duration_s, distance_m: bench.distance_m, takeovers },
+        ticks: stack.ticks,
+        batches: stack.batches,
+        stops: stack.stops,
+        path: bench.path,
+        faults: fault_events,
+        ribbons: stack.ribbons,
+        id,
+    }
+}
+
+/// An episode whose stack runs elsewhere (`egonav sim serve`: in another process, over DDS). The
+/// caller steps the world one 20 Hz tick at a time with the command in force and forwards what
+/// the robot sensed; the result is scored exactly as [`run_episode`] scores, but carries only the
+/// bench's side: `ticks` counts world ticks, `batches` and `stops` are empty (the stack's own
+/// counts stay with it) and there are no ribbons.
+///
+/// Scenarios with faults are refused: their measurement watches the stack's ticks, which a
+/// served episode does not see.
+pub struct ServedEpisode {
+    bench: Bench<'static>,
+    faults: Rc<RefCell<FaultRuntime>>,
+    scenario: Scenario,
+    id: EpisodeId,
+    ticks: u64,
+}
+
+impl ServedEpisode {
+    /// The world of `scenario`'s episode `id` at time 0, sensed once.
+    pub fn new(scenario: &Scenario, id: EpisodeId) -> Result<Self> {
+        if !scenario.faults.is_empty() {
+            return Err(BenchError::Episode {
+                episode: id.label(),
+                message: "a served episode cannot measure faults (they watch the stack's ticks); \
+                          remove the scenario's [faults] table"
+                    .into(),
+            });
+        }
+        let (bench, faults, _, _) = new_bench(scenario, &id, Box::new(Unobserved))?;
+        Ok(Self { bench, faults, scenario: scenario.clone(), id, ticks: 0 })
+    }
+
+    /// Where the camera sits on the rig.
+    pub fn mount(&self) -> CameraMount {
+        self.bench.sim.mount()
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.bench.sim.world.time()
+    }
+
+    /// Whether the safety operator holds the robot now.
+    pub fn operator_holding(&self) -> bool {
+        self.bench.operator.holding()
+    }
+
+    /// What the robot sensed since the last call (odometry, frames, the operator's edges), in
+    /// time order.
+    pub fn take_events(&mut self) -> Vec<SensorEvent> {
+        std::mem::take(&mut self.bench.outbox)
+    }
+
+    /// One 20 Hz tick of the world with `command` in force.
+    pub fn step(&mut self, command: VelocityCommand) -> Result<()> {
+        self.bench.command = command;
+        self.ticks += 1;
+        self.bench
+            .advance()
+            .map_err(|e| BenchError::Episode { episode: self.id.label(), message: e.to_string() })
+    }
+
+    /// The episode's result; `predictor` names what drove it.
+    pub fn finish(self, predictor: &str) -> EpisodeResult {
+        let stack = StackSide {
+            predictor: predictor.to_string(),
+            ticks: self.ticks,
+            batches: 0,
+            stops: BTreeMap::new(),
+            ribbons: Vec::new(),
+        };
+        episode_result(self.bench, &self.faults, &self.scenario, self.id, stack)
+    }
+}
+
 /// Runs one episode of `scenario` with layout seed `id.seed` and repeat `id.repeat`.
 pub fn run_episode(
     scenario: &Scenario,
@@ -389,37 +562,9 @@ pub fn run_episode_observed(
     // Everything logged inside (the stack's stops, the operator's interventions) names the episode.
     let _span = tracing::info_span!("episode", id = %id.label()).entered();
     tracing::info!(duration_s = scenario.duration_s, "episode starts");
-    let scene = scenario.scene(id.seed)?;
-    let area = scenario.allowed_area.unwrap_or(scene.bounds);
-    let start = scene.start;
-    let sim = Simulation::new(scene, id.seed, &sequence_config(scenario, id.repeat))
-        .map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
-    let mount = sim.mount();
-    observer.start(scenario, &sim.world);
-    let config = stack_config(scenario);
-    let thresholds = Thresholds {
-        stale_after_s: config.stale_after_s,
-        plan_stale_after_s: config.plan_stale_after_s,
-        min_depth_fraction: config.min_depth_fraction,
-    };
-    let faults = Rc::new(RefCell::new(FaultRuntime::new(
-        scenario.faults.plan(scenario.duration_s, &id),
-        &id,
-        thresholds,
-    )));
-    let bench = Rc::new(RefCell::new(Bench {
-        sim,
-        operator: SafetyOperator::new(scenario.operator, area, start),
-        command: VelocityCommand::STOP,
-        outbox: Vec::new(),
-        distance_m: 0.0,
-        last_xy: [start[0], start[1]],
-        path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
-        faults: faults.clone(),
-        observer,
-    }));
+    let (bench, faults, config, mount) = new_bench(scenario, &id, Box::new(observer))?;
+    let bench = Rc::new(RefCell::new(bench));
     let episode_error = |message: String| BenchError::Episode { episode: id.label(), message };
-    bench.borrow_mut().sense().map_err(|e| episode_error(e.to_string()))?;
     let inner = factory.predictor(scenario, id.stream_seed("predictor")).map_err(episode_error)?;
     let predictor_name = inner.name().to_string();
     let spent = Rc::new(RefCell::new((Duration::ZERO, 0u64)));
@@ -460,26 +605,10 @@ pub fn run_episode_observed(
     let mut bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
     let duration_s = bench.sim.world.time();
-    let mut takeovers = bench.operator.takeovers().to_vec();
-    // A takeover still running at the end counts only up to the end.
-    for t in &mut takeovers {
-        t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
-    }
-    let fault_events = measure::events(&faults.borrow(), &takeovers, duration_s);
-    let category: Category = scenario.category;
-    let result = EpisodeResult {
-        predictor: predictor_name,
-        score: EpisodeScore { category, duration_s, distance_m: bench.distance_m, takeovers },
-        ticks,
-        batches,
-        stops,
-        path: std::mem::take(&mut bench.path),
-        faults: fault_events,
-        ribbons,
-        id,
-    };
-    bench
-        .observer
+    let mut observer = std::mem::replace(&mut bench.observer, Box::new(Unobserved));
+    let stack_side = StackSide { predictor: predictor_name, ticks, batches, stops, ribbons };
+    let result = episode_result(bench, &faults, scenario, id, stack_side);
+    observer
         .finish(&result)
         .map_err(|message| BenchError::Episode { episode: result.id.label(), message })?;
     tracing::info!(

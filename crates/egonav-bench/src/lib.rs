@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 
 pub use self::episode::{
     BaselineFactory, EpisodeId, EpisodeObserver, EpisodeResult, EpisodeTiming, ObserverFactory,
-    PredictorFactory, Unobserved, run_episode, run_episode_observed,
+    PredictorFactory, ServedEpisode, Unobserved, run_episode, run_episode_observed,
 };
 pub use self::operator::{OperatorParams, SafetyOperator};
 pub use self::scenario::{PredictorKind, Scenario};

@@ -8,7 +8,6 @@
 #![allow(clippy::print_stdout)]
 
 mod commands;
-mod figures;
 
 /// mimalloc: the diffusion sampler allocates and frees multi-megabyte activations every step;
 /// glibc returns them to the kernel and page-faults them back in (≈10% of sampling time).

@@ -18,7 +18,7 @@ use egonav_policy::metrics::{RowAccumulator, TableRow};
 use egonav_policy::{PredictorOverrides, load_predictor};
 use egonav_vm::ObstacleIndex;
 
-use crate::figures;
+use egonav_viz::figures;
 
 /// Hybrid-step sweep options.
 #[derive(Debug, clap::Args)]

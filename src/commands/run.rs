@@ -97,8 +97,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let (result, timing) = run_episode_observed(&scenario, id, &Factory::default(), observer.as_mut())?;
     if let Some(file) = &args.map {
-        let img = crate::figures::episode_map(&scenario.scene(result.id.seed)?, &result);
-        crate::figures::save_png_atomic(&img, file)?;
+        let img = egonav_viz::figures::episode_map(&scenario.scene(result.id.seed)?, &result);
+        egonav_viz::figures::save_png_atomic(&img, file)?;
     }
     print_episode(&result, &timing, args.json)
 }

@@ -109,7 +109,7 @@ fn write_report(
     Ok(())
 }
 
-/// Draws each episode's map (`crate::figures::episode_map`) into `out/maps/`; the captions and
+/// Draws each episode's map (`egonav_viz::figures::episode_map`) into `out/maps/`; the captions and
 /// paths (relative to `out`) for `report.md`.
 fn write_maps(out: &Path, suite: &Suite, report: &SuiteReport) -> anyhow::Result<Vec<(String, String)>> {
     let entry_of: std::collections::BTreeMap<usize, usize> =
@@ -122,10 +122,10 @@ fn write_maps(out: &Path, suite: &Suite, report: &SuiteReport) -> anyhow::Result
             continue;
         };
         let scene = entry.scenario.scene(episode.id.seed)?;
-        let img = crate::figures::episode_map(&scene, episode);
+        let img = egonav_viz::figures::episode_map(&scene, episode);
         let label = episode.id.label();
         let file = format!("maps/{}.png", label.replace('/', "-"));
-        crate::figures::save_png_atomic(&img, &out.join(&file))?;
+        egonav_viz::figures::save_png_atomic(&img, &out.join(&file))?;
         figures.push((label, file));
     }
     Ok(figures)
@@ -334,8 +334,8 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     ] {
         let file = format!("sweep-{metric}.png");
         let series = sweep_series(&axes, &results, metric);
-        let img = crate::figures::line_plot(title, &axes[0].key, &series);
-        crate::figures::save_png_atomic(&img, &args.out.join(&file))?;
+        let img = egonav_viz::figures::line_plot(title, &axes[0].key, &series);
+        egonav_viz::figures::save_png_atomic(&img, &args.out.join(&file))?;
         figures.push(file);
     }
     for f in &figures {
@@ -349,8 +349,8 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
 
 /// One line per combination of the other axes, x = the first axis's value (its position when
 /// not a number), y = the metric of the total row.
-fn sweep_series(axes: &[Axis], results: &[SweepPoint], metric: &str) -> Vec<crate::figures::Series> {
-    let mut series: Vec<crate::figures::Series> = Vec::new();
+fn sweep_series(axes: &[Axis], results: &[SweepPoint], metric: &str) -> Vec<egonav_viz::figures::Series> {
+    let mut series: Vec<egonav_viz::figures::Series> = Vec::new();
     for r in results {
         let name = r.point[1..]
             .iter()
@@ -368,7 +368,7 @@ fn sweep_series(axes: &[Axis], results: &[SweepPoint], metric: &str) -> Vec<crat
         });
         match series.iter_mut().find(|s| s.name == name) {
             Some(s) => s.points.push((x, y)),
-            None => series.push(crate::figures::Series { name, points: vec![(x, y)] }),
+            None => series.push(egonav_viz::figures::Series { name, points: vec![(x, y)] }),
         }
     }
     series

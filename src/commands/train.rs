@@ -235,8 +235,8 @@ impl Log {
     /// Redraws `loss.png` (atomically) from every row so far; called at each checkpoint.
     fn plot(&mut self) -> anyhow::Result<()> {
         self.file.flush()?;
-        let img = crate::figures::loss_png(&self.points, &self.title)?;
-        crate::figures::save_png_atomic(&img, &self.dir.join("loss.png"))
+        let img = egonav_viz::figures::loss_png(&self.points, &self.title)?;
+        Ok(egonav_viz::figures::save_png_atomic(&img, &self.dir.join("loss.png"))?)
     }
 
     fn finish(mut self) -> anyhow::Result<()> {

@@ -7,7 +7,7 @@ use anyhow::Context as _;
 use egonav_recording::RecordingReader;
 use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, VisualMemory, VmConfig};
 
-use crate::figures;
+use egonav_viz::figures;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

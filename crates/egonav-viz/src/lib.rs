@@ -1,4 +1,6 @@
-//! Seeing runs: rerun recordings of bench episodes, training walks and offline evaluations.
+//! Seeing runs: PNG figures ([`figures`]: episode maps, sweep plots, hybrid-step heatmaps, loss
+//! curves, VM panels) and rerun recordings of bench episodes, training walks and offline
+//! evaluations.
 //!
 //! People debugging a navigation stack look before they read. With the `rerun` feature (on by
 //! default) this crate writes `.rrd` files with rerun's SDK (`re_sdk`, the recording-stream half
@@ -21,12 +23,16 @@ pub mod entity;
 pub mod episode;
 #[cfg(feature = "rerun")]
 pub mod eval;
+pub mod figures;
 #[cfg(feature = "rerun")]
 pub mod rrd;
 
 /// A visualisation error, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
+    /// Drawing a figure.
+    #[error("{0}")]
+    Figure(String),
     /// Writing a file.
     #[error("{path}: {message}")]
     Io {

@@ -1,10 +1,11 @@
 //! PNG figures drawn with the `image` crate and an 8×8 bitmap font (no system fonts needed): the
-//! VM panels and the training loss curve (lines by `plotters`' bitmap backend, labels by the
-//! bitmap font); the plots of later issues join them in `egonav-viz`.
+//! VM panels, the training loss curve (lines by `plotters`' bitmap backend, labels by the bitmap
+//! font), sweep line plots, the hybrid-step heatmaps and the episode maps.
 
 use std::path::Path;
 
-use anyhow::Context as _;
+use crate::{Result, VizError};
+
 use egonav_core::SemanticClass;
 use egonav_vm::VisualMemory;
 use egonav_vm::panorama::{COLS, ROWS};
@@ -148,7 +149,7 @@ fn nice_step(span: f64, n: f64) -> f64 {
 /// The training loss curve: loss per step on a log axis (each step dim, a moving average bright),
 /// step on x, with tick labels; `title` above. `points` are (step, loss); non-finite or
 /// non-positive losses are left out. An empty curve gives the axes alone.
-pub fn loss_png(points: &[(u64, f32)], title: &str) -> anyhow::Result<RgbImage> {
+pub fn loss_png(points: &[(u64, f32)], title: &str) -> Result<RgbImage> {
     use plotters::prelude::{BitMapBackend, ChartBuilder, IntoDrawingArea as _, LineSeries, RGBColor};
     let (w, h) = (800u32, 450u32);
     let (left, right, top, bottom) = (70u32, 20u32, 30u32, 40u32);
@@ -186,7 +187,7 @@ pub fn loss_png(points: &[(u64, f32)], title: &str) -> anyhow::Result<RgbImage> 
     let mut y_ticks = Vec::new();
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing the loss curve: {e}");
+        let err = |e: &dyn std::fmt::Display| VizError::Figure(format!("drawing the loss curve: {e}"));
         root.fill(&RGBColor(BACKGROUND.0[0], BACKGROUND.0[1], BACKGROUND.0[2])).map_err(|e| err(&e))?;
         let area = root.margin(top, bottom, left, right);
         let mut chart =
@@ -224,7 +225,8 @@ pub fn loss_png(points: &[(u64, f32)], title: &str) -> anyhow::Result<RgbImage> 
             .map_err(|e| err(&e))?;
         root.present().map_err(|e| err(&e))?;
     }
-    let mut img = RgbImage::from_raw(w, h, buf).context("loss curve buffer has the wrong size")?;
+    let mut img = RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| VizError::Figure("the loss curve's buffer has the wrong size".into()))?;
     for (x, (px, py)) in x_ticks {
         let label = format!("{x:.0}");
         let half = 4 * label.len() as i32;
@@ -246,14 +248,16 @@ pub fn loss_png(points: &[(u64, f32)], title: &str) -> anyhow::Result<RgbImage> 
 }
 
 /// Saves a PNG atomically (temp file, then rename), so a reader never sees half an image.
-pub fn save_png_atomic(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
+pub fn save_png_atomic(img: &RgbImage, path: &Path) -> Result<()> {
+    let io =
+        |p: &Path, e: &dyn std::fmt::Display| VizError::Io { path: p.to_path_buf(), message: e.to_string() };
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .with_context(|| format!("encoding {}", path.display()))?;
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| io(path, &e))?;
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
-    std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", Path::new(&tmp).display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, &bytes).map_err(|e| io(&tmp, &e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io(path, &e))?;
     Ok(())
 }
 

@@ -185,6 +185,39 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
         }
     }
 
+    // A suite: one recording per episode, named by index, scenario, seed and repeat.
+    let rrd = tmp.path().join("suite-rrd");
+    ok(&[
+        "suite",
+        &format!("{root}/scenarios/ci.toml"),
+        "--param",
+        "duration_s=2",
+        "--param",
+        "stack.predictor=constant-velocity",
+        "--out",
+        tmp.path().join("suite").to_str().unwrap(),
+        "--record",
+        rrd.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--quiet",
+    ]);
+    let mut names: Vec<String> = std::fs::read_dir(&rrd)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let expected = ["office", "corridor_t", "glass_corridor", "dynamic_pedestrians", "dynamic_doors"]
+        .iter()
+        .enumerate()
+        .map(|(i, s)| format!("{i:03}-{s}-seed0-r0.rrd"))
+        .collect::<Vec<_>>();
+    assert_eq!(names, expected);
+    for name in &names {
+        let rows = contents(&tool, &rrd.join(name));
+        assert!(count(&rows, egonav_viz::entity::CAMERA_RGB, "Image") >= 4, "{name}: 2 s at 2 Hz");
+    }
+
     // A training walk: the scene, the walker's trail and camera, a frame per rendered frame.
     let data = tmp.path().join("walks");
     let rrd = tmp.path().join("walk-rrd");

@@ -8,7 +8,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::io::Read as _;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
@@ -28,12 +28,45 @@ fn scenario() -> PathBuf {
 }
 
 fn spawn(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_egonav"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+    let mut command = Command::new(env!("CARGO_BIN_EXE_egonav"));
+    command.args(args);
+    drained(command)
+}
+
+/// The output of running children, read as it comes: a child that writes more than a pipe holds
+/// (DDS warnings, say) would otherwise block on its stderr until the test reads it, and stall.
+static OUTPUT: Mutex<Vec<Drain>> = Mutex::new(Vec::new());
+
+/// A child's id and the threads reading its stdout and stderr.
+type Drain = (u32, std::thread::JoinHandle<String>, std::thread::JoinHandle<String>);
+
+/// Spawns `command` with its stdout and stderr read by threads from the start (see [`OUTPUT`]).
+fn drained(mut command: Command) -> Child {
+    let mut child = command.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let reader = |mut pipe: Box<dyn Read + Send>| {
+        std::thread::Builder::new()
+            .name("drain".into())
+            .spawn(move || {
+                let mut text = String::new();
+                let mut bytes = Vec::new();
+                pipe.read_to_end(&mut bytes).ok();
+                text.push_str(&String::from_utf8_lossy(&bytes));
+                text
+            })
+            .unwrap()
+    };
+    let out = reader(Box::new(child.stdout.take().unwrap()));
+    let err = reader(Box::new(child.stderr.take().unwrap()));
+    OUTPUT.lock().unwrap_or_else(|e| e.into_inner()).push((child.id(), out, err));
+    child
+}
+
+/// What `child` (spawned by [`drained`]) wrote, once it has exited: (stdout, stderr).
+fn output_of(child: &Child) -> (String, String) {
+    let mut all = OUTPUT.lock().unwrap_or_else(|e| e.into_inner());
+    let i = all.iter().position(|(id, _, _)| *id == child.id()).unwrap();
+    let (_, out, err) = all.remove(i);
+    (out.join().unwrap(), err.join().unwrap())
 }
 
 /// Waits for `child` up to `limit`; kills it and fails past it. Its (status, stdout, stderr).
@@ -41,16 +74,13 @@ fn wait(mut child: Child, limit: Duration, what: &str) -> (std::process::ExitSta
     let start = Instant::now();
     loop {
         if let Some(status) = child.try_wait().unwrap() {
-            let (mut out, mut err) = (String::new(), String::new());
-            child.stdout.take().unwrap().read_to_string(&mut out).unwrap();
-            child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+            let (out, err) = output_of(&child);
             return (status, out, err);
         }
         if start.elapsed() > limit {
             child.kill().ok();
-            let mut err = String::new();
             child.wait().ok();
-            child.stderr.take().unwrap().read_to_string(&mut err).ok();
+            let (_, err) = output_of(&child);
             panic!("{what} ran past {limit:?}:\n{err}");
         }
         std::thread::sleep(Duration::from_millis(50));
@@ -299,13 +329,9 @@ fn cyclonedds_drives_the_served_robot() {
     let tmp = tempfile::tempdir().unwrap();
     let log = tmp.path().join("serve.jsonl");
     let served = serve("8", &log);
-    let peer = Command::new("python3")
-        .arg(&script)
-        .arg(DOMAIN)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut peer = Command::new("python3");
+    peer.arg(&script).arg(DOMAIN);
+    let peer = drained(peer);
     let (pstatus, pout, perr) = wait(peer, Duration::from_secs(120), "interop.py");
     let (status, _, err) = wait(served, Duration::from_secs(120), "egonav sim serve");
     eprintln!("interop.py: {pout}{perr}\nserve: {err}");

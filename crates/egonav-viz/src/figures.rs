@@ -602,7 +602,7 @@ mod tests {
     #[test]
     fn an_episode_map_puts_path_ribbons_and_interventions_where_they_were() {
         let scene = egonav_sim::scene::Scene::load(
-            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/corridor_straight.toml"),
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/corridor_straight.toml"),
             0,
         )
         .unwrap();

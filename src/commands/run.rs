@@ -13,6 +13,23 @@ use super::predictors::Factory;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    #[command(flatten)]
+    episode: EpisodeArgs,
+    /// Draw the episode's map (scene, path, the futures taken every 5 s, interventions) to this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    map: Option<PathBuf>,
+    /// Write a rerun recording of the episode (scene, robot, camera images, visual memory, the
+    /// 64 futures by cluster, commands, interventions) to this file, for `rerun FILE.rrd`.
+    #[arg(long, value_name = "FILE.rrd")]
+    record: Option<PathBuf>,
+    /// Print one JSON object (the episode's result) instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Which episode: a scenario with its overrides, seed and repeat; shared by `run` and `sim serve`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EpisodeArgs {
     /// The scenario file (scenarios/*.toml).
     scenario: PathBuf,
     /// Scene layout seed (the scenario's own by default).
@@ -26,16 +43,20 @@ pub struct Args {
     params: Vec<String>,
     #[command(flatten)]
     paths: PathArgs,
-    /// Draw the episode's map (scene, path, the futures taken every 5 s, interventions) to this PNG.
-    #[arg(long, value_name = "FILE.png")]
-    map: Option<PathBuf>,
-    /// Write a rerun recording of the episode (scene, robot, camera images, visual memory, the
-    /// 64 futures by cluster, commands, interventions) to this file, for `rerun FILE.rrd`.
-    #[arg(long, value_name = "FILE.rrd")]
-    record: Option<PathBuf>,
-    /// Print one JSON object (the episode's result) instead of text.
-    #[arg(long)]
-    json: bool,
+}
+
+impl EpisodeArgs {
+    /// The scenario, checked with its overrides, and the episode's id.
+    pub fn load(&self) -> anyhow::Result<(Scenario, EpisodeId)> {
+        let scenario = load_scenario(&self.scenario, &key_values(&self.params)?, &self.paths)?;
+        let id = EpisodeId {
+            index: 0,
+            scenario: scenario.name.clone(),
+            seed: self.seed.unwrap_or(scenario.seed),
+            repeat: self.repeat,
+        };
+        Ok((scenario, id))
+    }
 }
 
 /// Where paths inside scenario and suite files may reach, shared by `run`, `suite`, `sweep` and
@@ -84,13 +105,7 @@ pub fn load_scenario(path: &Path, params: &[(String, String)], paths: &PathArgs)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = load_scenario(&args.scenario, &key_values(&args.params)?, &args.paths)?;
-    let id = EpisodeId {
-        index: 0,
-        scenario: scenario.name.clone(),
-        seed: args.seed.unwrap_or(scenario.seed),
-        repeat: args.repeat,
-    };
+    let (scenario, id) = args.episode.load()?;
     let mut observer: Box<dyn EpisodeObserver> = match &args.record {
         Some(file) => Box::new(egonav_viz::episode::Recorder::create(file, &id.label())?),
         None => Box::new(Unobserved),

@@ -18,30 +18,19 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use egonav_bench::{EpisodeId, EpisodeTiming, ServedEpisode};
+use egonav_bench::{EpisodeTiming, ServedEpisode};
 use egonav_core::VelocityCommand;
 use egonav_dds::codec::OverrideKey;
 use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
 use egonav_dds::{Network, ServedRobot, epoch_now};
 use egonav_stack::SensorEvent;
 
-use super::run::{PathArgs, key_values, load_scenario, print_episode};
+use super::run::{EpisodeArgs, print_episode};
 
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
-    /// The scenario file (scenarios/*.toml).
-    scenario: PathBuf,
-    /// Scene layout seed (the scenario's own by default).
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Repeat number.
-    #[arg(long, default_value_t = 0)]
-    repeat: u32,
-    /// Override a scenario key (repeatable), as for `egonav run`.
-    #[arg(long = "param", value_name = "KEY=VALUE")]
-    params: Vec<String>,
     #[command(flatten)]
-    paths: PathArgs,
+    episode: EpisodeArgs,
     /// DDS domain id (not the robot's 0).
     #[arg(long, default_value_t = BENCH_DOMAIN)]
     domain: u16,
@@ -106,13 +95,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     if args.domain == ROBOT_DOMAIN {
         anyhow::bail!("--domain {ROBOT_DOMAIN} is the real robot's: the bench serves on any other domain");
     }
-    let scenario = load_scenario(&args.scenario, &key_values(&args.params)?, &args.paths)?;
-    let id = EpisodeId {
-        index: 0,
-        scenario: scenario.name.clone(),
-        seed: args.seed.unwrap_or(scenario.seed),
-        repeat: args.repeat,
-    };
+    let (scenario, id) = args.episode.load()?;
     let mut episode = ServedEpisode::new(&scenario, id)?;
     let interfaces = if args.interfaces.is_empty() {
         vec![IpAddr::V4(Ipv4Addr::LOCALHOST)]

@@ -210,14 +210,8 @@ impl Ribbon {
                     .collect()
             })
             .collect();
-        let mut cluster = vec![None; batch.candidates.len()];
-        if let Some(selection) = selection {
-            for (k, &i) in selection.kept.iter().enumerate() {
-                if let (Some(slot), Some(&c)) = (cluster.get_mut(i), selection.clustering.assignment.get(k)) {
-                    *slot = Some(c);
-                }
-            }
-        }
+        let n = batch.candidates.len();
+        let cluster = selection.map_or_else(|| vec![None; n], |s| s.candidate_clusters(n));
         Self { t: batch.observed_at, candidates, cluster, chosen: selection.map(|s| s.chosen_candidate) }
     }
 }

@@ -84,6 +84,20 @@ pub struct Selection {
     pub discarded_steps: usize,
 }
 
+impl Selection {
+    /// The cluster of each of a batch's `candidates`, in batch order: `None` for those dropped as
+    /// colliding.
+    pub fn candidate_clusters(&self, candidates: usize) -> Vec<Option<usize>> {
+        let mut cluster = vec![None; candidates];
+        for (&i, &c) in self.kept.iter().zip(&self.clustering.assignment) {
+            if let Some(slot) = cluster.get_mut(i) {
+                *slot = Some(c);
+            }
+        }
+        cluster
+    }
+}
+
 /// The receding-horizon controller.
 #[derive(Clone, Debug)]
 pub struct RecedingHorizonController {

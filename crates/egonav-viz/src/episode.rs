@@ -285,14 +285,8 @@ fn futures(
 ) -> (LineStrips3D, LineStrips3D, Points3D) {
     let strips: Vec<Vec<[f32; 3]>> =
         batch.candidates.iter().map(|c| rrd::world_path(c, &batch.world_from_ego, FUTURE_Z)).collect();
-    let mut cluster = vec![None; strips.len()];
-    if let Some(sel) = selection {
-        for (k, &i) in sel.kept.iter().enumerate() {
-            if let (Some(slot), Some(&c)) = (cluster.get_mut(i), sel.clustering.assignment.get(k)) {
-                *slot = Some(c);
-            }
-        }
-    }
+    let n = strips.len();
+    let cluster = selection.map_or_else(|| vec![None; n], |s| s.candidate_clusters(n));
     let colors: Vec<_> = cluster
         .iter()
         .map(|c| match c {

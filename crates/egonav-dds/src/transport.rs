@@ -73,22 +73,7 @@ pub fn writer<T: Serialize>(
 /// Everything waiting in `reader`, oldest first; samples that fail to decode are counted in
 /// `bad` (rustdds reports them as read errors) and skipped.
 pub fn drain<T: DeserializeOwned + 'static>(reader: &mut Reader<T>, bad: &mut u64) -> Vec<T> {
-    let mut out = Vec::new();
-    loop {
-        match reader.take_next_sample() {
-            Ok(Some(sample)) => out.push(sample.into_value()),
-            Ok(None) => break,
-            Err(e) => {
-                *bad += 1;
-                tracing::warn!(error = %e, "a sample could not be read");
-                // A decode error consumes the sample; an error that does not would repeat, so stop.
-                if !matches!(e, rustdds::dds::ReadError::Deserialization { .. }) || out.len() > 10_000 {
-                    break;
-                }
-            }
-        }
-    }
-    out
+    drain_stamped(reader, bad).into_iter().map(|(value, _)| value).collect()
 }
 
 /// Like [`drain`], with each sample's source timestamp (when its writer wrote it), seconds since
@@ -109,6 +94,7 @@ pub fn drain_stamped<T: DeserializeOwned + 'static>(
             Err(e) => {
                 *bad += 1;
                 tracing::warn!(error = %e, "a sample could not be read");
+                // A decode error consumes the sample; an error that does not would repeat, so stop.
                 if !matches!(e, rustdds::dds::ReadError::Deserialization { .. }) || out.len() > 10_000 {
                     break;
                 }

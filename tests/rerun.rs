@@ -53,28 +53,28 @@ impl Tool {
         c.args(&self.0[1..]);
         c
     }
+
+    /// `rerun rrd SUBCOMMAND [ARGS…] FILE`, which must succeed; its stdout.
+    fn rrd(&self, subcommand: &str, file: &Path) -> String {
+        self.rrd_with(&[subcommand], file)
+    }
+
+    fn rrd_with(&self, args: &[&str], file: &Path) -> String {
+        let out = self.command().arg("rrd").args(args).arg(file).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "rerun rrd {args:?} {}:\n{stderr}", file.display());
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
 }
 
 /// Rows per (entity, archetype) of a recording, as `rerun rrd print` lists its chunks, after
 /// `rerun rrd verify` accepted the file.
 fn contents(tool: &Tool, file: &Path) -> BTreeMap<(String, String), u64> {
-    let verify = tool.command().args(["rrd", "verify"]).arg(file).output().unwrap();
-    assert!(
-        verify.status.success(),
-        "rerun rrd verify {}:\n{}",
-        file.display(),
-        String::from_utf8_lossy(&verify.stderr)
-    );
-    let out = tool.command().args(["rrd", "print"]).arg(file).output().unwrap();
-    assert!(
-        out.status.success(),
-        "rerun rrd print {}:\n{}",
-        file.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    tool.rrd("verify", file);
+    let printed = tool.rrd("print", file);
     let mut rows = BTreeMap::new();
     // `Chunk(…) with 3 rows (949 B) - /world/camera/rgb - data columns: [Image:buffer, Image:format]`
-    for line in String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with("Chunk(")) {
+    for line in printed.lines().filter(|l| l.starts_with("Chunk(")) {
         let n: u64 = line.split(" with ").nth(1).and_then(|s| s.split(' ').next()).unwrap().parse().unwrap();
         let mut parts = line.split(" - ");
         let entity = parts.nth(1).unwrap().to_string();
@@ -179,8 +179,7 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
             assert!(count(&rows, egonav_viz::entity::DYNAMIC_CYLINDERS, "Cylinders3D") > 0, "pedestrians");
         }
         if scenario.starts_with("glass") {
-            let out = tool.command().args(["rrd", "print", "-vvv"]).arg(&file).output().unwrap();
-            let text = String::from_utf8_lossy(&out.stdout);
+            let text = tool.rrd_with(&["print", "-vvv"], &file);
             assert!(text.contains("/world/scene/boxes"), "the scene");
         }
     }

@@ -9,6 +9,10 @@
 //! an odometry jump, a stale plan, a refused batch or a failed prediction, each on the tick it
 //! arises. [`run`] drives ticks at the control rate until a deadline.
 //!
+//! Where the predictor runs is the stack's [`Execution`]: inside the tick in lockstep (the bench,
+//! whose clock stands still meanwhile), or on a worker thread while the loop keeps commanding at
+//! the control rate (the robot, [`Stack::concurrent`]).
+//!
 //! When a plan becomes available is decided by a [`PlanTiming`]: a [`LatencyModel`] (fixed, seeded
 //! distribution, or replayed timings, so bench results do not depend on the machine), or the
 //! measured compute time (budgeted mode, and the real robot).
@@ -20,11 +24,13 @@
 
 mod predictor;
 mod robot;
+mod runner;
 mod stack;
 mod timing;
 
 pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, PredictorError};
 pub use self::robot::{Clock, Robot, RobotError, SensorEvent};
+pub use self::runner::Execution;
 pub use self::stack::{
     DeliveredBatch, POSE_JUMP_MARGIN_M, POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause,
     Tick, depth_coverage, run,

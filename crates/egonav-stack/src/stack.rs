@@ -18,7 +18,6 @@
 
 use std::collections::VecDeque;
 use std::sync::Arc;
-use std::time::Instant;
 
 use egonav_core::math::{Isometry3, wrap_angle, yaw_of};
 use egonav_core::{
@@ -29,7 +28,10 @@ use egonav_vm::{
     DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig, VmPointCloud,
 };
 
-use crate::{Clock, PlanTiming, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent};
+use crate::runner::{Done, Job, Runner, Worker, run_job};
+use crate::{
+    Clock, Execution, PlanTiming, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent,
+};
 
 /// Configuration of the loop. Plain data; one `Default`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -118,6 +120,9 @@ pub enum StackError {
     /// From the robot or the clock.
     #[error(transparent)]
     Robot(#[from] RobotError),
+    /// The prediction thread could not be started.
+    #[error("starting the prediction thread: {0}")]
+    Thread(#[source] std::io::Error),
 }
 
 /// Why the stack commands a safe stop.
@@ -222,12 +227,15 @@ pub struct DeliveredBatch {
     pub candidates: Vec<Trajectory>,
 }
 
+/// The prediction started last, until the controller receives it.
 struct Pending {
-    arrival: f64,
+    /// Its job id (a result with another id is one the stack forgot).
+    id: u64,
     observed_at: f64,
     world_from_ego: Isometry3,
-    candidates: Result<Vec<Trajectory>, PredictorError>,
     index: ObstacleIndex,
+    /// Once the predictor is done: when the batch reaches the controller, and what it is.
+    arrived: Option<(f64, Result<Vec<Trajectory>, PredictorError>)>,
 }
 
 /// The EgoNav loop's state.
@@ -241,9 +249,10 @@ pub struct Stack {
     last_frame_at: Option<f64>,
     started_at: Option<f64>,
     rhc: RecedingHorizonController,
-    predictor: Box<dyn Predictor>,
+    runner: Runner,
     timing: Box<dyn PlanTiming>,
     pending: Option<Pending>,
+    next_job: u64,
     /// Observation time of the batch behind the controller's plan.
     plan_observed_at: Option<f64>,
     vm: VisualMemory,
@@ -259,10 +268,14 @@ pub struct Stack {
 impl std::fmt::Debug for Stack {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Stack")
-            .field("predictor", &self.predictor.name())
+            .field("predictor", &self.runner.name())
+            .field("execution", &self.runner.execution())
             .field("keyframes", &self.buffer.len())
             .field("poses", &self.poses.len())
-            .field("pending", &self.pending.as_ref().map(|p| p.arrival))
+            .field(
+                "pending",
+                &self.pending.as_ref().map(|p| (p.observed_at, p.arrived.as_ref().map(|a| a.0))),
+            )
             .finish_non_exhaustive()
     }
 }
@@ -271,11 +284,33 @@ impl std::fmt::Debug for Stack {
 const HISTORY_S: f64 = 6.0;
 
 impl Stack {
-    /// A stack with no data yet.
+    /// A stack with no data yet whose predictions run in lockstep ([`Execution::Lockstep`]: inside
+    /// the tick that starts them; the bench).
     pub fn new(
         config: StackConfig,
         mount: CameraMount,
         predictor: Box<dyn Predictor>,
+        timing: Box<dyn PlanTiming>,
+    ) -> Result<Self, StackError> {
+        Self::with_runner(config, mount, Runner::Inline(predictor), timing)
+    }
+
+    /// A stack with no data yet whose predictions run on a worker thread while the loop keeps
+    /// ticking ([`Execution::Concurrent`]; the real robot).
+    pub fn concurrent(
+        config: StackConfig,
+        mount: CameraMount,
+        predictor: Box<dyn Predictor + Send>,
+        timing: Box<dyn PlanTiming>,
+    ) -> Result<Self, StackError> {
+        let worker = Worker::spawn(predictor).map_err(StackError::Thread)?;
+        Self::with_runner(config, mount, Runner::Worker(worker), timing)
+    }
+
+    fn with_runner(
+        config: StackConfig,
+        mount: CameraMount,
+        runner: Runner,
         timing: Box<dyn PlanTiming>,
     ) -> Result<Self, StackError> {
         config.vm.validate()?;
@@ -321,15 +356,21 @@ impl Stack {
             latest_frame: None,
             last_frame_at: None,
             started_at: None,
-            predictor,
+            runner,
             timing,
             pending: None,
+            next_job: 0,
             plan_observed_at: None,
             vm: VisualMemory::new(),
             overridden: false,
             overridden_after: None,
             stopped: None,
         })
+    }
+
+    /// Where the predictions run.
+    pub fn execution(&self) -> Execution {
+        self.runner.execution()
     }
 
     /// The controller (for its plan, latency estimate, parameters).
@@ -473,7 +514,20 @@ impl Stack {
         Trajectory::from_poses(&poses)
     }
 
-    fn start_prediction(&mut self, now: f64, world_from_rig: &Isometry3) -> Result<(), StopCause> {
+    /// A prediction's outcome: it arrives at the time the plan timing gives (never before now:
+    /// the predictor is done now). One the stack no longer waits for is dropped.
+    fn receive(&mut self, done: Done) {
+        if let Some(pending) = self.pending.as_mut().filter(|p| p.id == done.id && p.arrived.is_none()) {
+            let arrival = self.timing.arrival(pending.observed_at, done.compute_s);
+            pending.arrived = Some((arrival, done.candidates));
+        }
+    }
+
+    /// Starts a prediction at `now` unless the worker is still busy (then `Ok(false)`).
+    fn start_prediction(&mut self, now: f64, world_from_rig: &Isometry3) -> Result<bool, StopCause> {
+        if !self.runner.ready() {
+            return Ok(false);
+        }
         let track = self.track().ok_or(StopCause::NoPose)?;
         self.vm
             .rebuild(&self.buffer, world_from_rig, &self.config.vm)
@@ -483,19 +537,33 @@ impl Stack {
             .map_err(|e| StopCause::Vm(e.to_string()))?;
         let past = self.past(&track, now, world_from_rig);
         let world_from_ego = EgocentricFrame::of_rig(world_from_rig).world_from_ego;
-        let input = PredictionInput {
-            observed_at: now,
-            world_from_ego,
-            past: &past,
-            vm: &self.vm,
-            latest_frame: self.latest_frame.as_ref(),
+        let id = self.next_job;
+        self.next_job += 1;
+        self.pending = Some(Pending { id, observed_at: now, world_from_ego, index, arrived: None });
+        let done = match &mut self.runner {
+            Runner::Inline(predictor) => {
+                let input = PredictionInput {
+                    observed_at: now,
+                    world_from_ego,
+                    past: &past,
+                    vm: &self.vm,
+                    latest_frame: self.latest_frame.as_ref(),
+                };
+                Some(run_job(predictor.as_mut(), id, &input))
+            }
+            Runner::Worker(worker) => worker.start(Job {
+                id,
+                observed_at: now,
+                world_from_ego,
+                past,
+                vm: self.vm.clone(),
+                latest_frame: self.latest_frame.clone(),
+            }),
         };
-        let clock = Instant::now();
-        let candidates = self.predictor.predict(&input);
-        let compute_s = clock.elapsed().as_secs_f64();
-        let arrival = self.timing.arrival(now, compute_s);
-        self.pending = Some(Pending { arrival, observed_at: now, world_from_ego, candidates, index });
-        Ok(())
+        if let Some(done) = done {
+            self.receive(done);
+        }
+        Ok(true)
     }
 
     /// One control step at `now` with what the robot sensed since the last one. Each safe stop
@@ -529,6 +597,9 @@ impl Stack {
     fn decide(&mut self, now: f64, events: Vec<SensorEvent>) -> Tick {
         self.started_at.get_or_insert(now);
         let jumped = self.ingest(now, events);
+        for done in self.runner.collect() {
+            self.receive(done);
+        }
         let mut tick = Tick {
             command: VelocityCommand::STOP,
             stop: None,
@@ -566,14 +637,16 @@ impl Stack {
         }
         if self.pending.is_none() {
             match self.start_prediction(now, &world_from_rig) {
-                Ok(()) => tick.started_prediction = true,
+                Ok(started) => tick.started_prediction = started,
                 Err(cause) => return stop(tick, cause),
             }
         }
-        if let Some(pending) = self.pending.take_if(|p| p.arrival <= now) {
+        if let Some(pending) = self.pending.take_if(|p| p.arrived.as_ref().is_some_and(|(at, _)| *at <= now))
+            && let Some((_, candidates)) = pending.arrived
+        {
             tick.delivered_batch = Some(pending.observed_at);
             self.plan_observed_at = Some(pending.observed_at);
-            match pending.candidates {
+            match candidates {
                 Ok(candidates) => {
                     let batch = PredictionBatch {
                         observed_at: pending.observed_at,

@@ -6,12 +6,14 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
+use std::sync::mpsc;
+use std::time::Duration;
 
 use egonav_core::math::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use egonav_core::{CameraMount, PinholeIntrinsics, StampedPose, VelocityCommand};
 use egonav_stack::{
-    Clock, ConstantVelocity, LatencyModel, PlanTiming, PredictionInput, Predictor, PredictorError, Robot,
-    RobotError, SensorEvent, Stack, StackConfig, StackError, StopCause, Tick, run,
+    Clock, ConstantVelocity, Execution, LatencyModel, PlanTiming, PredictionInput, Predictor, PredictorError,
+    Robot, RobotError, SensorEvent, Stack, StackConfig, StackError, StopCause, Tick, run,
 };
 use egonav_vm::synthetic::{BoxRoom, SolidBox};
 
@@ -430,4 +432,204 @@ fn bad_safety_settings_are_refused_naming_the_field() {
         .unwrap_err();
         assert!(matches!(&err, StackError::Config { field: f, .. } if f.ends_with(field)), "{err}");
     }
+}
+
+/// The constant-velocity baseline behind a gate: each prediction says when it starts and when it
+/// is done, and waits for a token from the test in between. Without a token for 10 s it fails, so
+/// a loop that waits for its predictor fails the test instead of hanging it.
+struct Gated {
+    inner: ConstantVelocity,
+    entered: mpsc::Sender<f64>,
+    tokens: mpsc::Receiver<()>,
+    left: mpsc::Sender<f64>,
+}
+
+struct Gate {
+    entered: mpsc::Receiver<f64>,
+    tokens: mpsc::Sender<()>,
+    left: mpsc::Receiver<f64>,
+}
+
+fn gated(seed: u64) -> (Gated, Gate) {
+    let (entered_tx, entered) = mpsc::channel();
+    let (tokens, tokens_rx) = mpsc::channel();
+    let (left_tx, left) = mpsc::channel();
+    let predictor =
+        Gated { inner: ConstantVelocity::new(seed), entered: entered_tx, tokens: tokens_rx, left: left_tx };
+    (predictor, Gate { entered, tokens, left })
+}
+
+const PATIENCE: Duration = Duration::from_secs(10);
+
+impl Predictor for Gated {
+    fn predict(
+        &mut self,
+        input: &PredictionInput<'_>,
+    ) -> Result<Vec<egonav_core::Trajectory>, PredictorError> {
+        self.entered.send(input.observed_at).ok();
+        let out = match self.tokens.recv_timeout(PATIENCE) {
+            Ok(()) => self.inner.predict(input),
+            Err(_) => Err(PredictorError("the test never opened the gate: the loop waited".into())),
+        };
+        self.left.send(input.observed_at).ok();
+        out
+    }
+    fn name(&self) -> &str {
+        "gated"
+    }
+}
+
+/// A concurrent stack's loop, ticked by hand at 20 Hz of sim time.
+struct Loop {
+    stack: Stack,
+    robot: RobotHandle,
+    clock: ClockHandle,
+    log: Vec<(f64, Tick)>,
+}
+
+impl Loop {
+    fn concurrent(predictor: Box<dyn Predictor + Send>, timing: Box<dyn PlanTiming>) -> Self {
+        let w = world(Faults::default());
+        let mount = w.borrow().mount;
+        let stack = Stack::concurrent(StackConfig::default(), mount, predictor, timing).unwrap();
+        assert_eq!(stack.execution(), Execution::Concurrent);
+        Self { stack, robot: RobotHandle(w.clone()), clock: ClockHandle(w), log: Vec::new() }
+    }
+
+    fn tick(&mut self, events: Vec<SensorEvent>) -> &(f64, Tick) {
+        let now = self.clock.now();
+        let mut sensed = self.robot.poll().unwrap();
+        sensed.extend(events);
+        let tick = self.stack.tick(now, sensed);
+        self.robot.send(tick.command).unwrap();
+        self.clock.wait_until(now + 0.05).unwrap();
+        self.log.push((now, tick));
+        self.log.last().unwrap()
+    }
+
+    /// Ticks (a millisecond of real time apart, so the worker gets its turn) until `done` holds
+    /// for a tick, at most 2000 times.
+    fn tick_until(&mut self, done: impl Fn(&Tick) -> bool) -> (f64, Tick) {
+        for _ in 0..2000 {
+            let (t, tick) = self.tick(Vec::new()).clone();
+            if done(&tick) {
+                return (t, tick);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let last: Vec<_> =
+            self.log.iter().rev().take(3).map(|(t, tick)| (*t, &tick.stop, tick.command)).collect();
+        panic!("never happened; the last ticks (t, stop, command): {last:?}");
+    }
+}
+
+#[test]
+fn a_concurrent_stack_keeps_commanding_while_its_predictor_computes() {
+    let (predictor, gate) = gated(7);
+    let mut lp = Loop::concurrent(Box::new(predictor), Box::new(LatencyModel::Measured));
+    assert!(lp.tick(Vec::new()).1.started_prediction);
+    assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), 0.0);
+    // While the first prediction computes, every tick returns: a stop, for want of a plan.
+    for _ in 0..5 {
+        let (t, tick) = lp.tick(Vec::new());
+        assert_eq!(tick.stop, Some(StopCause::Controller(egonav_rhc::StopReason::NoPlan)), "t = {t}");
+        assert!(!tick.started_prediction && tick.delivered_batch.is_none(), "t = {t}");
+    }
+    gate.tokens.send(()).unwrap();
+    let (_, first) = lp.tick_until(|tick| tick.delivered_batch.is_some());
+    assert_eq!(first.delivered_batch, Some(0.0), "the batch observed when it started");
+    assert!(first.selection.is_some() && first.command.vx > 0.1, "{:?} {:?}", first.stop, first.command);
+    // The next prediction starts on the next tick, and while it computes the robot follows the
+    // plan it has, until that plan (observed at 0 s) is 1.5 s old.
+    let (second_at, _) = lp.tick_until(|tick| tick.started_prediction);
+    assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), second_at);
+    let held_from = lp.log.len();
+    while lp.clock.now() < 2.0 {
+        lp.tick(Vec::new());
+    }
+    let held = &lp.log[held_from..];
+    assert!(held.iter().all(|(_, tick)| !tick.started_prediction && tick.delivered_batch.is_none()));
+    let moving: Vec<f64> = held.iter().filter(|(_, tick)| tick.command.vx > 0.1).map(|(t, _)| *t).collect();
+    assert!(moving.len() >= 5 && moving.iter().all(|t| *t <= 1.5 + 1e-6), "moving at {moving:?}");
+    // Then it stops, saying why once; the stack has no plan until the prediction is back.
+    let mut late = held.iter().filter(|(t, _)| *t > 1.5 + 1e-6);
+    let (t, first) = late.next().unwrap();
+    let stale = matches!(first.stop, Some(StopCause::StalePlan { observed_at }) if observed_at == 0.0);
+    assert!(stale, "t = {t}: {:?}", first.stop);
+    for (t, tick) in late {
+        assert_eq!(tick.stop, Some(StopCause::Controller(egonav_rhc::StopReason::NoPlan)), "t = {t}");
+    }
+    // The batch that comes back now is itself too old to follow; the next one is fresh.
+    gate.tokens.send(()).unwrap();
+    let (_, late_batch) = lp.tick_until(|tick| tick.delivered_batch.is_some());
+    assert_eq!(late_batch.delivered_batch, Some(second_at));
+    assert!(matches!(late_batch.stop, Some(StopCause::StalePlan { .. })), "{:?}", late_batch.stop);
+    gate.tokens.send(()).unwrap();
+    let (t, walking) = lp.tick_until(|tick| tick.command.vx > 0.1);
+    assert!(walking.stop.is_none() && t > 2.0, "t = {t}: {:?}", walking.stop);
+}
+
+#[test]
+fn a_prediction_the_stack_forgot_is_dropped_when_it_comes_back() {
+    let (predictor, gate) = gated(5);
+    let mut lp = Loop::concurrent(Box::new(predictor), Box::new(LatencyModel::Measured));
+    assert!(lp.tick(Vec::new()).1.started_prediction);
+    gate.entered.recv_timeout(PATIENCE).unwrap();
+    // The operator takes over while the prediction computes: the stack forgets it.
+    lp.tick(vec![SensorEvent::OperatorOverride { active: true }]);
+    gate.tokens.send(()).unwrap();
+    assert_eq!(gate.left.recv_timeout(PATIENCE).unwrap(), 0.0);
+    for _ in 0..3 {
+        let (t, tick) = lp.tick(Vec::new());
+        assert_eq!(tick.stop, Some(StopCause::OperatorOverride), "t = {t}");
+        assert!(tick.delivered_batch.is_none(), "t = {t}: the forgotten batch is not delivered");
+    }
+    let handed_back = lp.clock.now();
+    assert!(lp.tick(vec![SensorEvent::OperatorOverride { active: false }]).1.started_prediction);
+    assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), handed_back);
+    gate.tokens.send(()).unwrap();
+    let (_, tick) = lp.tick_until(|tick| tick.delivered_batch.is_some());
+    assert_eq!(tick.delivered_batch, Some(handed_back));
+    assert!(lp.log.iter().filter_map(|(_, tick)| tick.delivered_batch).all(|t| t == handed_back));
+}
+
+/// Predicts once, then panics.
+struct PanicsSecond(ConstantVelocity, u32);
+
+impl Predictor for PanicsSecond {
+    fn predict(
+        &mut self,
+        input: &PredictionInput<'_>,
+    ) -> Result<Vec<egonav_core::Trajectory>, PredictorError> {
+        self.1 += 1;
+        assert!(self.1 < 2, "weights went missing");
+        self.0.predict(input)
+    }
+    fn name(&self) -> &str {
+        "panics-second"
+    }
+}
+
+#[test]
+fn a_predictor_that_panics_on_the_worker_stops_the_robot_for_good_saying_why() {
+    let mut lp = Loop::concurrent(
+        Box::new(PanicsSecond(ConstantVelocity::new(3), 0)),
+        Box::new(LatencyModel::Fixed { seconds: 0.2 }),
+    );
+    let (_, moving) = lp.tick_until(|tick| tick.command.vx > 0.1);
+    assert!(moving.stop.is_none());
+    let (_, failed) = lp.tick_until(|tick| matches!(tick.stop, Some(StopCause::Predictor(_))));
+    let Some(StopCause::Predictor(e)) = failed.stop else { unreachable!() };
+    assert!(e.0.contains("the predictor panicked: weights went missing"), "{e}");
+    // The predictor is not called again: every later prediction fails, naming the panic.
+    let gone =
+        |tick: &Tick| matches!(&tick.stop, Some(StopCause::Predictor(e)) if e.0.contains("worker is gone"));
+    let (_, again) = lp.tick_until(gone);
+    let Some(StopCause::Predictor(e)) = again.stop else { unreachable!() };
+    assert!(e.0.contains("weights went missing"), "{e}");
+    let after = lp.log.len();
+    for _ in 0..40 {
+        lp.tick(Vec::new());
+    }
+    assert!(lp.log[after..].iter().all(|(_, tick)| tick.command == VelocityCommand::STOP));
 }

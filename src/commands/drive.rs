@@ -26,7 +26,7 @@ pub struct Args {
     #[arg(long, value_enum)]
     robot: RobotKind,
     /// Settings (TOML; every key optional, unknown keys refused): [stack] predictor, model, seed,
-    /// latency_s; [watchdog] command_duration_s, stall_after_s; [sensors] max_age_s,
+    /// latency_s, plan_stale_after_s; [watchdog] command_duration_s, stall_after_s; [sensors] max_age_s,
     /// lost_after_s, give_up_after_s, override_key_bit; [topics] every topic name.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -71,6 +71,9 @@ struct StackFile {
     seed: Option<u64>,
     /// A fixed plan latency, s (default: the measured compute time, as on hardware).
     latency_s: Option<f64>,
+    /// A plan older than this is not followed, s (default 1.5; predictions are replaced at about
+    /// twice their latency, so raise it for a slower computer, with care).
+    plan_stale_after_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -105,6 +108,9 @@ fn positive(path: &str, field: &str, v: Option<f64>, max: Option<f64>) -> anyhow
     }
     Ok(v)
 }
+
+/// The oldest plan a config may let the robot follow, s: a plan's 5 s horizon, less margin.
+const MAX_PLAN_STALE_S: f64 = 4.0;
 
 /// The longest `command_duration_s` accepted: a dead stack must stop the robot within 0.2 s.
 const MAX_COMMAND_DURATION_S: f64 = 0.2;
@@ -142,6 +148,7 @@ fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
         c.override_key = OverrideKey { bit };
     }
     positive(&name, "stack.latency_s", file.stack.latency_s, None)?;
+    positive(&name, "stack.plan_stale_after_s", file.stack.plan_stale_after_s, Some(MAX_PLAN_STALE_S))?;
     if let Some(p) = &file.stack.predictor
         && p != "model"
         && p != "constant-velocity"
@@ -151,7 +158,7 @@ fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
     Ok((file, c))
 }
 
-fn predictor(stack: &StackFile) -> anyhow::Result<Box<dyn Predictor>> {
+fn predictor(stack: &StackFile) -> anyhow::Result<Box<dyn Predictor + Send>> {
     let seed = stack.seed.unwrap_or(0);
     if stack.predictor.as_deref() == Some("constant-velocity") {
         return Ok(Box::new(ConstantVelocity::new(seed)));
@@ -191,12 +198,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let rig = egonav_sim::robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
-    let stack_config = StackConfig::default();
+    let mut stack_config = StackConfig::default();
+    if let Some(s) = file.stack.plan_stale_after_s {
+        stack_config.plan_stale_after_s = s;
+    }
     let timing: Box<dyn PlanTiming> = match file.stack.latency_s {
         Some(seconds) => Box::new(LatencyModel::Fixed { seconds }),
         None => Box::new(LatencyModel::Measured),
     };
-    let mut stack = Stack::new(stack_config, mount, predictor(&file.stack)?, timing)?;
+    // On the robot the loop must not wait for a prediction: the watchdog would stop the robot.
+    let mut stack = Stack::concurrent(stack_config, mount, predictor(&file.stack)?, timing)?;
 
     let stop = Arc::new(AtomicBool::new(false));
     // The first SIGINT/SIGTERM ends the loop (then the watchdog's last zero); a second one, while
@@ -214,7 +225,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut clock = WallClock::new(time, stop.clone());
     let until = args.duration_s.map_or(f64::INFINITY, |d| time.now_local() + d);
     let (mut ticks_moving, mut stops) = (0u64, std::collections::BTreeMap::<String, u64>::new());
-    let outcome = egonav_stack::run(&mut stack, &mut robot, &mut clock, until, &mut |_, tick, _| {
+    // Observation to delivery of every batch, s: compute time plus up to a tick of polling.
+    let mut latencies = Vec::new();
+    let outcome = egonav_stack::run(&mut stack, &mut robot, &mut clock, until, &mut |now, tick, _| {
+        if let Some(observed_at) = tick.delivered_batch {
+            latencies.push(now - observed_at);
+        }
         if let Some(cause) = &tick.stop {
             *stops.entry(cause.name().to_string()).or_default() += 1;
         } else {
@@ -225,13 +241,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The watchdog's last act is a zero command, whatever ended the loop.
     let (report, stats) = robot.shutdown();
     let stops: Vec<String> = stops.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    latencies.sort_by(f64::total_cmp);
+    let latency = match (latencies.get(latencies.len() / 2), latencies.last()) {
+        (Some(median), Some(max)) => format!("median {median:.3} s, max {max:.3} s"),
+        _ => "none".to_string(),
+    };
     eprintln!(
-        "egonav drive: {} commands ({} moving), stops {}; watchdog: {} stalls, {} zero commands; \
+        "egonav drive: {} commands ({} moving), stops {}; {} predictions delivered (latency {latency}); \
+         watchdog: {} stalls, {} zero commands; \
          frames {} (stale {}, out of order {}, incomplete {}, bad {}), poses {} (stale {}, out of \
          order {}, bad {}), states {}, connection lost {} / back {} ({} resubscriptions), robot refusals {}",
         report.commands,
         ticks_moving,
         if stops.is_empty() { "none".to_string() } else { stops.join(", ") },
+        latencies.len(),
         report.stalls,
         report.stops,
         stats.frames,
@@ -280,6 +303,9 @@ mod tests {
         let p = write("[stack]\npredictor = \"magic\"\n");
         let e = settings(Some(&p)).unwrap_err().to_string();
         assert!(e.contains("stack.predictor = \"magic\""), "{e}");
+        let p = write("[stack]\nplan_stale_after_s = 6\n");
+        let e = settings(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("stack.plan_stale_after_s = 6: expected a number in (0, 4]"), "{e}");
         let p = write("[topics]\nodometry = \"rt/odom2\"\n[sensors]\noverride_key_bit = 9\n");
         let (_, c) = settings(Some(&p)).unwrap();
         assert_eq!(c.topics.odometry, "rt/odom2");

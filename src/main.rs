@@ -45,13 +45,27 @@ fn default_candle_threads() {
 /// every safe stop and resumption of the stack (target `egonav_stack`) and each episode's start,
 /// interventions and end (`egonav_bench`, whose episode span names the episode in every line).
 /// Colours only on a terminal.
+///
+/// The DDS library's own `log` records (which reach `tracing` through its log bridge) are held at
+/// `error` unless `RUST_LOG` names `rustdds`: with unicast discovery it warns about every proxy
+/// without a locator, some 30 lines of 1.3 KB a second while `egonav sim serve` waits for a
+/// driver (2.4 MB a minute, measured), which buried our own lines and once filled a test's pipe.
 fn init_logging() {
     use std::io::IsTerminal as _;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let filter = log_filter(std::env::var("RUST_LOG").ok().as_deref());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .try_init();
+}
+
+/// The filter for `RUST_LOG` (`warn` when unset or invalid), with `rustdds=error` added unless it
+/// names `rustdds` itself.
+fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::EnvFilter {
+    let wanted = rust_log.map(str::trim).filter(|s| !s.is_empty()).unwrap_or("warn");
+    let directives =
+        if wanted.contains("rustdds") { wanted.to_string() } else { format!("{wanted},rustdds=error") };
+    tracing_subscriber::EnvFilter::try_new(&directives)
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,rustdds=error"))
 }

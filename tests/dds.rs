@@ -196,6 +196,8 @@ fn drive_against_serve_matches_the_in_process_run() {
     let (status, out, err) = wait(served, Duration::from_secs(240), "egonav sim serve");
     assert!(status.success(), "serve failed:\n{err}");
     assert!(err.contains("THE BENCH IS PLAYING A G1"), "the banner: {err}");
+    // The DDS library's per-proxy warnings (30 a second, 1.3 KB each) stay out of the log.
+    assert!(!err.contains("WARN rustdds") && err.len() < 64 * 1024, "{} bytes of stderr", err.len());
     signal(&driver, "-TERM");
     let (dstatus, _, derr) = wait(driver, Duration::from_secs(30), "egonav drive");
     assert!(dstatus.success(), "drive failed:\n{derr}");

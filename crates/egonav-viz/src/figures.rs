@@ -552,8 +552,19 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
             result.predictor
         ),
     ];
-    let band = (lines.iter().map(String::len).max().unwrap_or(0) as u32 * 8 + 8).min(img.width());
-    fill_rect(&mut img, 0, 0, band, 22, Rgb([255, 255, 255]));
+    titled(&img, &lines)
+}
+
+/// Height of the title band above an episode map, px.
+pub const MAP_TITLE_BAND: u32 = 24;
+
+/// `map` below a white band with `lines` (8 px per character, 10 px per line), widened with
+/// background to the right when the text is wider than the map (a corridor seen from above).
+fn titled(map: &RgbImage, lines: &[String]) -> RgbImage {
+    let text_w = lines.iter().map(|l| l.chars().count()).max().unwrap_or(0) as u32 * 8 + 8;
+    let mut img =
+        RgbImage::from_pixel(map.width().max(text_w), map.height() + MAP_TITLE_BAND, Rgb([255, 255, 255]));
+    image::imageops::replace(&mut img, map, 0, i64::from(MAP_TITLE_BAND));
     for (i, line) in lines.iter().enumerate() {
         draw_text(&mut img, 4, 2 + 10 * i as u32, line, 1, Rgb([20, 20, 20]));
     }
@@ -608,8 +619,10 @@ mod tests {
         .unwrap();
         let id = egonav_bench::EpisodeId { index: 0, scenario: "c".into(), seed: 0, repeat: 0 };
         let [x0, _, _, y1] = scene.bounds;
-        // World (x, y) to pixel: 0.5 m margin, 30 px/m, image y down.
-        let px = |x: f32, y: f32| (((x - x0 + 0.5) * 30.0) as u32, ((y1 + 0.5 - y) * 30.0) as u32);
+        // World (x, y) to pixel: 0.5 m margin, 30 px/m, image y down, below the title band.
+        let px = |x: f32, y: f32| {
+            (((x - x0 + 0.5) * 30.0) as u32, ((y1 + 0.5 - y) * 30.0) as u32 + MAP_TITLE_BAND)
+        };
         let (sx, sy) = (scene.start[0], scene.start[1]);
         let ribbon = egonav_bench::episode::Ribbon {
             t: 0.0,
@@ -650,6 +663,33 @@ mod tests {
         assert_eq!(at(sx + 0.5, sy + 0.5), [214, 214, 210]);
         let (u, v) = px(sx + 3.0, sy);
         assert_eq!(img.get_pixel(u + 8, v).0, [220, 0, 0]);
+        // The title sits above the map, which is widened to hold it where it is narrower.
+        let map = egonav_sim::scene::render_map(
+            &scene,
+            &egonav_sim::scene::MapStyle { pixels_per_metre: MAP_PIXELS_PER_METRE, ..Default::default() },
+            &[],
+            &[],
+            &[],
+        );
+        assert_eq!(img.height(), map.height() + MAP_TITLE_BAND);
+        let second = "2 s, 2.0 m, 1 interventions, p";
+        let title = result.id.label().len().max(second.len()) as u32 * 8 + 8;
+        assert_eq!(img.width(), map.width().max(title));
+        let ink = (4..12).any(|x| (0..MAP_TITLE_BAND).any(|y| img.get_pixel(x, y).0 == [20, 20, 20]));
+        assert!(ink, "the title is drawn in the band");
+    }
+
+    #[test]
+    fn a_narrow_map_is_widened_to_hold_its_title() {
+        let map = RgbImage::from_pixel(40, 300, Rgb([235, 235, 230]));
+        let lines = ["a title of forty characters, give or take".to_string(), "short".to_string()];
+        let img = titled(&map, &lines);
+        assert_eq!((img.width(), img.height()), (lines[0].len() as u32 * 8 + 8, 300 + MAP_TITLE_BAND));
+        assert_eq!(img.get_pixel(20, MAP_TITLE_BAND + 10).0, [235, 235, 230], "the map, below the band");
+        assert_eq!(img.get_pixel(200, MAP_TITLE_BAND + 10).0, [255, 255, 255], "background beside it");
+        // The last characters of the long line are drawn.
+        let end = lines[0].len() as u32 * 8;
+        assert!((end - 16..end).any(|x| (0..10).any(|y| img.get_pixel(x, y).0 == [20, 20, 20])));
     }
 
     #[test]

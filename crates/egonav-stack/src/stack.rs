@@ -514,8 +514,9 @@ impl Stack {
         Trajectory::from_poses(&poses)
     }
 
-    /// A prediction's outcome: it arrives at the time the plan timing gives (never before now:
-    /// the predictor is done now). One the stack no longer waits for is dropped.
+    /// A prediction's outcome: it reaches the controller at the time the plan timing gives, or
+    /// on this tick when that time has passed (the worker came back later). One the stack no
+    /// longer waits for is dropped.
     fn receive(&mut self, done: Done) {
         if let Some(pending) = self.pending.as_mut().filter(|p| p.id == done.id && p.arrived.is_none()) {
             let arrival = self.timing.arrival(pending.observed_at, done.compute_s);

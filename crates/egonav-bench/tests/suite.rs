@@ -144,3 +144,36 @@ fn the_soak_suite_walks_fifty_pedestrians_for_ten_minutes() {
         }
     }
 }
+
+/// The (scenario, seed, duration in ms) of every episode of a shipped suite whose scenario
+/// passes `keep`, sorted.
+fn shipped(name: &str, keep: impl Fn(&egonav_bench::Scenario) -> bool) -> Vec<(String, u64, u64)> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
+    let suite = Suite::load(&path, &[]).unwrap();
+    let mut out: Vec<(String, u64, u64)> = suite
+        .entries
+        .iter()
+        .filter(|e| keep(&e.scenario))
+        .flat_map(|e| {
+            e.seeds.iter().map(|s| (e.scenario.name.clone(), *s, (e.scenario.duration_s * 1e3) as u64))
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn the_field_trial_subsets_are_the_field_trials_episodes_of_their_category() {
+    let all = shipped("field-trials.toml", |_| true);
+    assert_eq!(all.len(), 39);
+    let minutes = all.iter().map(|e| e.2).sum::<u64>() as f64 / 60e3;
+    assert!((minutes - 37.5).abs() < 1e-9, "{minutes} min");
+    for (subset, category, count) in [
+        ("field-trials-static.toml", egonav_score::Category::Static, 12),
+        ("field-trials-glass.toml", egonav_score::Category::Glass, 6),
+    ] {
+        let expected = shipped("field-trials.toml", |s| s.category == category);
+        assert_eq!(expected.len(), count, "{subset}");
+        assert_eq!(shipped(subset, |_| true), expected, "{subset}");
+    }
+}

@@ -227,7 +227,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (mut ticks_moving, mut stops) = (0u64, std::collections::BTreeMap::<String, u64>::new());
     // Observation to delivery of every batch, s: compute time plus up to a tick of polling.
     let mut latencies = Vec::new();
+    // Each tick's own time (polling the sensors, the tick, sending the command), s: the loop's
+    // budget is one control period.
+    let mut tick_times = Vec::new();
     let outcome = egonav_stack::run(&mut stack, &mut robot, &mut clock, until, &mut |now, tick, _| {
+        tick_times.push(time.now_local() - now);
         if let Some(observed_at) = tick.delivered_batch {
             latencies.push(now - observed_at);
         }
@@ -241,14 +245,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The watchdog's last act is a zero command, whatever ended the loop.
     let (report, stats) = robot.shutdown();
     let stops: Vec<String> = stops.iter().map(|(k, v)| format!("{k} {v}")).collect();
-    latencies.sort_by(f64::total_cmp);
-    let latency = match (latencies.get(latencies.len() / 2), latencies.last()) {
-        (Some(median), Some(max)) => format!("median {median:.3} s, max {max:.3} s"),
-        _ => "none".to_string(),
-    };
+    let latency = median_max(&mut latencies)
+        .map_or_else(|| "none".to_string(), |(median, max)| format!("median {median:.3} s, max {max:.3} s"));
+    let period = 1.0 / stack_config.control_hz;
+    let overruns = tick_times.iter().filter(|t| **t > period).count();
+    let ticks = median_max(&mut tick_times).map_or_else(
+        || "none".to_string(),
+        |(median, max)| {
+            format!(
+                "median {:.1} ms, max {:.1} ms, {overruns} over the {:.0} ms period",
+                median * 1e3,
+                max * 1e3,
+                period * 1e3
+            )
+        },
+    );
     eprintln!(
         "egonav drive: {} commands ({} moving), stops {}; {} predictions delivered (latency {latency}); \
-         watchdog: {} stalls, {} zero commands; \
+         ticks {ticks}; watchdog: {} stalls, {} zero commands; \
          frames {} (stale {}, out of order {}, incomplete {}, bad {}), poses {} (stale {}, out of \
          order {}, bad {}), states {}, connection lost {} / back {} ({} resubscriptions), robot refusals {}",
         report.commands,
@@ -280,6 +294,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Err(e) => Err(e.into()),
     }
+}
+
+/// The median and the maximum of `values` (sorted in place), if there are any.
+fn median_max(values: &mut [f64]) -> Option<(f64, f64)> {
+    values.sort_by(f64::total_cmp);
+    Some((*values.get(values.len() / 2)?, *values.last()?))
 }
 
 #[cfg(test)]

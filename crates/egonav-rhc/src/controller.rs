@@ -148,13 +148,28 @@ impl RecedingHorizonController {
 
     /// Takes a batch that became available at `now`: filter, cluster, score, select, and replace
     /// the plan. On a [`StopReason`] the plan is dropped, so the robot stops until a good batch.
+    /// The same as [`assess`] followed by [`Self::on_assessed`].
     pub fn on_prediction(
         &mut self,
         batch: &PredictionBatch<'_>,
         index: &ObstacleIndex,
         now: f64,
     ) -> Result<Selection, StopReason> {
-        let result = self.select(batch, index, now);
+        let assessment = assess(&self.params, batch.candidates, index);
+        self.on_assessed(batch, assessment, now)
+    }
+
+    /// Takes a batch that became available at `now`, already [`assess`]ed (elsewhere, say on the
+    /// thread that predicted it; the assessment must be of this batch): score the clusters,
+    /// select, and replace the plan. On a [`StopReason`], the assessment's included, the plan is
+    /// dropped.
+    pub fn on_assessed(
+        &mut self,
+        batch: &PredictionBatch<'_>,
+        assessment: Result<Assessment, StopReason>,
+        now: f64,
+    ) -> Result<Selection, StopReason> {
+        let result = assessment.and_then(|a| self.select(batch, a, now));
         if result.is_err() {
             self.plan = None;
             self.previous = None;
@@ -165,38 +180,14 @@ impl RecedingHorizonController {
     fn select(
         &mut self,
         batch: &PredictionBatch<'_>,
-        index: &ObstacleIndex,
+        assessment: Assessment,
         now: f64,
     ) -> Result<Selection, StopReason> {
         let p = self.params;
-        if batch.candidates.is_empty() {
-            return Err(StopReason::EmptyBatch);
-        }
-        if let Some(candidate) =
-            batch.candidates.iter().position(|c| c.as_tensor().iter().any(|v| !v.is_finite()))
-        {
-            return Err(StopReason::NonFinitePrediction { candidate });
-        }
+        debug_assert_eq!(assessment.candidates, batch.candidates.len(), "an assessment of another batch");
+        let Assessment { kept, clustering, .. } = assessment;
         let latency_s = self.latency.observe(now - batch.observed_at);
 
-        let kept: Vec<usize> = (0..batch.candidates.len())
-            .filter(|&i| {
-                index.first_collision(batch.candidates[i].positions().take(p.collision_steps)).is_none()
-            })
-            .collect();
-        if kept.is_empty() {
-            return Err(StopReason::NoCollisionFreeCandidate { candidates: batch.candidates.len() });
-        }
-
-        let at_horizon: Vec<[f32; 2]> = kept
-            .iter()
-            .map(|&i| {
-                let c = &batch.candidates[i];
-                let step = p.cluster_step.min(c.steps().saturating_sub(1));
-                c.position(step).map_or([0.0, 0.0], |q| [q.x, q.y])
-            })
-            .collect();
-        let clustering = kmeans(&at_horizon, p.clusters, p.kmeans_iterations);
         let sizes = clustering.sizes();
         let ego_from_world = batch.world_from_ego.inverse();
         let previous_intention = self.intention_in_world.map(|[x, y]| {
@@ -295,6 +286,63 @@ impl RecedingHorizonController {
         let target = self.reference(target_t).ok_or(StopReason::PlanExhausted { end, now })?;
         Ok(follow(&target, target_t - now, world_from_rig, &self.params.follower))
     }
+}
+
+/// The part of a batch's selection that needs no controller state: which candidates are free of
+/// collision, and how they cluster. A pure function of the parameters and its inputs, so it can
+/// run where the batch was predicted, off the control loop's thread.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Assessment {
+    /// Candidates in the batch assessed.
+    candidates: usize,
+    /// Indices (into the batch) of the collision-free candidates.
+    kept: Vec<usize>,
+    /// Their clustering at the cluster horizon (assignment in `kept` order).
+    clustering: Clustering,
+}
+
+impl Assessment {
+    /// Indices (into the batch) of the collision-free candidates.
+    pub fn kept(&self) -> &[usize] {
+        &self.kept
+    }
+
+    /// Their clustering at the cluster horizon (assignment in `kept` order).
+    pub fn clustering(&self) -> &Clustering {
+        &self.clustering
+    }
+}
+
+/// Steps 1 and 2 of a batch's selection (see the crate's documentation): refuses an empty or
+/// non-finite batch and one with nothing collision-free, drops the candidates that collide with
+/// `index` within `params.collision_steps`, and clusters the rest.
+pub fn assess(
+    params: &RhcParams,
+    candidates: &[Trajectory],
+    index: &ObstacleIndex,
+) -> Result<Assessment, StopReason> {
+    if candidates.is_empty() {
+        return Err(StopReason::EmptyBatch);
+    }
+    if let Some(candidate) = candidates.iter().position(|c| c.as_tensor().iter().any(|v| !v.is_finite())) {
+        return Err(StopReason::NonFinitePrediction { candidate });
+    }
+    let kept: Vec<usize> = (0..candidates.len())
+        .filter(|&i| index.first_collision(candidates[i].positions().take(params.collision_steps)).is_none())
+        .collect();
+    if kept.is_empty() {
+        return Err(StopReason::NoCollisionFreeCandidate { candidates: candidates.len() });
+    }
+    let at_horizon: Vec<[f32; 2]> = kept
+        .iter()
+        .map(|&i| {
+            let c = &candidates[i];
+            let step = params.cluster_step.min(c.steps().saturating_sub(1));
+            c.position(step).map_or([0.0, 0.0], |q| [q.x, q.y])
+        })
+        .collect();
+    let clustering = kmeans(&at_horizon, params.clusters, params.kmeans_iterations);
+    Ok(Assessment { candidates: candidates.len(), kept, clustering })
 }
 
 /// The member whose mean pointwise distance to the other members is smallest (ties: lower index).

@@ -1,7 +1,9 @@
 //! The receding-horizon controller (RHC) of EgoNav's deployment (paper §III-D): from a batch of
 //! predicted futures to velocity commands.
 //!
-//! Per prediction batch ([`RecedingHorizonController::on_prediction`]):
+//! Per prediction batch ([`RecedingHorizonController::on_prediction`]; steps 1 and 2 need no
+//! controller state and are also a function of their own, [`assess`], which the stack runs on its
+//! prediction thread so that the control loop's tick stays short):
 //! 1. drop candidates that collide with the VM point cloud ([`egonav_vm::ObstacleIndex`]);
 //! 2. cluster the rest by k-means (k = 3) on their positions at the 2 s horizon ([`kmeans`]);
 //! 3. score each cluster: popularity (its share of the kept candidates) minus the momentum weight
@@ -31,7 +33,9 @@ mod params;
 mod plan;
 
 pub use self::cluster::{Clustering, kmeans};
-pub use self::controller::{ClusterScore, PredictionBatch, RecedingHorizonController, Selection, StopReason};
+pub use self::controller::{
+    Assessment, ClusterScore, PredictionBatch, RecedingHorizonController, Selection, StopReason, assess,
+};
 pub use self::follower::follow;
 pub use self::latency::LatencyEstimator;
 pub use self::params::{FollowerParams, LatencyParams, RhcParams};

@@ -7,9 +7,15 @@
 //! has, and takes the new batch on the first tick after it is back (or at its modelled arrival,
 //! whichever is later).
 //!
+//! A job is everything between the observation and the controller's state: the visual memory
+//! built from a snapshot of the keyframes, the obstacle index over it, the prediction, and the
+//! controller's state-free assessment of the batch ([`egonav_rhc::assess`]: collision filter
+//! and clustering). On the worker none of it holds the loop, whose tick is then only the
+//! sensors' intake, the choice among the assessed clusters and the path follower.
+//!
 //! Invariants: at most one prediction is in flight on the worker; a result is matched to its job
 //! by id, so one that comes back after the stack forgot its prediction (a takeover, a jump) is
-//! dropped; a predictor that panics ends the worker and every later prediction fails with that
+//! dropped; a job that panics ends the worker and every later prediction fails with that
 //! message, so the stack stops safely and says why.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -18,9 +24,10 @@ use std::time::Instant;
 
 use egonav_core::math::Isometry3;
 use egonav_core::{RgbdFrame, Trajectory};
-use egonav_vm::VisualMemory;
+use egonav_rhc::{Assessment, RhcParams, StopReason, assess};
+use egonav_vm::{FrameBuffer, ObstacleIndex, VisualMemory, VmConfig, VmPointCloud};
 
-use crate::{PredictionInput, Predictor, PredictorError};
+use crate::{PredictionInput, Predictor, PredictorError, StopCause};
 
 /// How a stack runs its predictions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,44 +45,69 @@ pub enum Execution {
 pub(crate) struct Job {
     pub id: u64,
     pub observed_at: f64,
+    /// The rig's pose at the observation: the visual memory is built around it.
+    pub world_from_rig: Isometry3,
     pub world_from_ego: Isometry3,
     pub past: Trajectory,
-    pub vm: VisualMemory,
+    /// A snapshot of the keyframe buffer (it shares the keyframes' points with the stack's).
+    pub keyframes: FrameBuffer,
     pub latest_frame: Option<RgbdFrame>,
+    pub vm_config: VmConfig,
+    /// The controller's parameters: the obstacle index's and the assessment's.
+    pub rhc: RhcParams,
 }
 
-impl Job {
-    fn input(&self) -> PredictionInput<'_> {
-        PredictionInput {
-            observed_at: self.observed_at,
-            world_from_ego: self.world_from_ego,
-            past: &self.past,
-            vm: &self.vm,
-            latest_frame: self.latest_frame.as_ref(),
-        }
-    }
+/// A batch the predictor returned, with the controller's assessment of it.
+pub(crate) struct Predicted {
+    pub candidates: Vec<Trajectory>,
+    pub assessment: Result<Assessment, StopReason>,
 }
 
 /// One prediction's outcome.
 pub(crate) struct Done {
     pub id: u64,
-    pub candidates: Result<Vec<Trajectory>, PredictorError>,
-    /// Real time the predictor took, s.
+    /// The visual memory built for the job, unless building it failed (or the worker is gone).
+    pub vm: Option<VisualMemory>,
+    /// The batch, or why there is none (the visual memory, the predictor, the worker).
+    pub outcome: Result<Predicted, StopCause>,
+    /// Real time the whole job took, s.
     pub compute_s: f64,
-    /// The predictor panicked: the worker predicts nothing more.
+    /// The job panicked: the worker predicts nothing more.
     pub fatal: bool,
 }
 
 fn gone(id: u64, why: &str) -> Done {
     let failed = PredictorError(format!("the prediction worker is gone ({why})"));
-    Done { id, candidates: Err(failed), compute_s: 0.0, fatal: true }
+    Done { id, vm: None, outcome: Err(StopCause::Predictor(failed)), compute_s: 0.0, fatal: true }
 }
 
-/// Runs `predictor` on `input` and times it.
-pub(crate) fn run_job(predictor: &mut dyn Predictor, id: u64, input: &PredictionInput<'_>) -> Done {
+/// Runs `job` with `predictor` and times it: the visual memory, the obstacle index, the
+/// prediction and its assessment.
+pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
     let clock = Instant::now();
-    let candidates = predictor.predict(input);
-    Done { id, candidates, compute_s: clock.elapsed().as_secs_f64(), fatal: false }
+    let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
+        let index =
+            ObstacleIndex::new(&VmPointCloud::from_vm(&vm), job.rhc.collision_classes, job.rhc.collision)?;
+        Ok((vm, index))
+    });
+    let (vm, outcome) = match built {
+        Err(e) => (None, Err(StopCause::Vm(e.to_string()))),
+        Ok((vm, index)) => {
+            let input = PredictionInput {
+                observed_at: job.observed_at,
+                world_from_ego: job.world_from_ego,
+                past: &job.past,
+                vm: &vm,
+                latest_frame: job.latest_frame.as_ref(),
+            };
+            let outcome = predictor.predict(&input).map_err(StopCause::Predictor).map(|candidates| {
+                let assessment = assess(&job.rhc, &candidates, &index);
+                Predicted { candidates, assessment }
+            });
+            (Some(vm), outcome)
+        }
+    };
+    Done { id: job.id, vm, outcome, compute_s: clock.elapsed().as_secs_f64(), fatal: false }
 }
 
 /// The predictor and where it runs.
@@ -132,17 +164,47 @@ pub(crate) struct Worker {
     gone: Option<String>,
 }
 
+/// How much lower than the loop's the prediction threads' priority is: their nice value is the
+/// loop's plus this (at most 19, the lowest). On a loaded computer the scheduler then serves the
+/// control loop (and the watchdog, and the DDS threads) first, and the prediction, whose latency
+/// the controller measures and compensates, waits.
+pub const PREDICTION_NICE_INCREMENT: i32 = 10;
+
+/// Lowers the calling thread's priority by [`PREDICTION_NICE_INCREMENT`] (Linux: the nice value
+/// is per thread). Where that fails, the thread keeps the loop's priority, with a warning.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        use rustix::process::{getpriority_process, setpriority_process};
+        let me = Some(rustix::thread::gettid());
+        let lowered = getpriority_process(me)
+            .and_then(|nice| setpriority_process(me, (nice + PREDICTION_NICE_INCREMENT).min(19)));
+        if let Err(e) = lowered {
+            tracing::warn!(error = %e, "the prediction thread keeps the loop's priority");
+        }
+    }
+}
+
 impl Worker {
+    /// Starts the worker thread, with its own rayon pool (one thread per core) for the visual
+    /// memory and the predictor's kernels, all at a priority below the loop's.
     pub fn spawn(mut predictor: Box<dyn Predictor + Send>) -> std::io::Result<Self> {
         let name = predictor.name().to_string();
+        let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("egonav-predict-{i}"))
+            .start_handler(|_| lower_priority())
+            .build()
+            .map_err(std::io::Error::other)?;
         let (jobs, inbox) = mpsc::channel::<Job>();
         let (outbox, done) = mpsc::channel::<Done>();
         std::thread::Builder::new().name("egonav-predict".into()).spawn(move || {
+            lower_priority();
             while let Ok(job) = inbox.recv() {
                 let id = job.id;
-                let done = match catch_unwind(AssertUnwindSafe(|| {
-                    run_job(predictor.as_mut(), id, &job.input())
-                })) {
+                let run = || catch_unwind(AssertUnwindSafe(|| run_job(predictor.as_mut(), &job)));
+                let done = match pool.install(run) {
                     Ok(done) => done,
                     Err(panic) => {
                         let what = panic
@@ -152,7 +214,8 @@ impl Worker {
                             .unwrap_or_else(|| "no message".into());
                         // The predictor may be half-updated: it predicts nothing more.
                         let failed = PredictorError(format!("the predictor panicked: {what}"));
-                        outbox.send(Done { id, candidates: Err(failed), compute_s: 0.0, fatal: true }).ok();
+                        let outcome = Err(StopCause::Predictor(failed));
+                        outbox.send(Done { id, vm: None, outcome, compute_s: 0.0, fatal: true }).ok();
                         return;
                     }
                 };
@@ -188,8 +251,12 @@ impl Worker {
                     if self.busy == Some(done.id) {
                         self.busy = None;
                     }
-                    if let (true, Err(e)) = (done.fatal, &done.candidates) {
-                        self.gone.get_or_insert_with(|| e.0.clone());
+                    if let (true, Err(cause)) = (done.fatal, &done.outcome) {
+                        let why = match cause {
+                            StopCause::Predictor(e) => e.0.clone(),
+                            other => other.to_string(),
+                        };
+                        self.gone.get_or_insert(why);
                     }
                     out.push(done);
                 }

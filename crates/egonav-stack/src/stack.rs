@@ -24,14 +24,10 @@ use egonav_core::{
     CameraMount, EgocentricFrame, PoseTrack, RgbdFrame, StampedPose, Trajectory, VelocityCommand,
 };
 use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason};
-use egonav_vm::{
-    DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig, VmPointCloud,
-};
+use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, VisualMemory, VmConfig};
 
-use crate::runner::{Done, Job, Runner, Worker, run_job};
-use crate::{
-    Clock, Execution, PlanTiming, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent,
-};
+use crate::runner::{Done, Job, Predicted, Runner, Worker, run_job};
+use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, RobotError, SensorEvent};
 
 /// Configuration of the loop. Plain data; one `Default`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -233,9 +229,8 @@ struct Pending {
     id: u64,
     observed_at: f64,
     world_from_ego: Isometry3,
-    index: ObstacleIndex,
-    /// Once the predictor is done: when the batch reaches the controller, and what it is.
-    arrived: Option<(f64, Result<Vec<Trajectory>, PredictorError>)>,
+    /// Once the job is done: when the batch reaches the controller, and what it is.
+    arrived: Option<(f64, Result<Predicted, StopCause>)>,
 }
 
 /// The EgoNav loop's state.
@@ -519,8 +514,11 @@ impl Stack {
     /// longer waits for is dropped.
     fn receive(&mut self, done: Done) {
         if let Some(pending) = self.pending.as_mut().filter(|p| p.id == done.id && p.arrived.is_none()) {
+            if let Some(vm) = done.vm {
+                self.vm = vm;
+            }
             let arrival = self.timing.arrival(pending.observed_at, done.compute_s);
-            pending.arrived = Some((arrival, done.candidates));
+            pending.arrived = Some((arrival, done.outcome));
         }
     }
 
@@ -530,36 +528,24 @@ impl Stack {
             return Ok(false);
         }
         let track = self.track().ok_or(StopCause::NoPose)?;
-        self.vm
-            .rebuild(&self.buffer, world_from_rig, &self.config.vm)
-            .map_err(|e| StopCause::Vm(e.to_string()))?;
-        let cloud = VmPointCloud::from_vm(&self.vm);
-        let index = ObstacleIndex::new(&cloud, self.config.rhc.collision_classes, self.config.rhc.collision)
-            .map_err(|e| StopCause::Vm(e.to_string()))?;
-        let past = self.past(&track, now, world_from_rig);
         let world_from_ego = EgocentricFrame::of_rig(world_from_rig).world_from_ego;
         let id = self.next_job;
         self.next_job += 1;
-        self.pending = Some(Pending { id, observed_at: now, world_from_ego, index, arrived: None });
+        self.pending = Some(Pending { id, observed_at: now, world_from_ego, arrived: None });
+        let job = Job {
+            id,
+            observed_at: now,
+            world_from_rig: *world_from_rig,
+            world_from_ego,
+            past: self.past(&track, now, world_from_rig),
+            keyframes: self.buffer.clone(),
+            latest_frame: self.latest_frame.clone(),
+            vm_config: self.config.vm,
+            rhc: self.config.rhc,
+        };
         let done = match &mut self.runner {
-            Runner::Inline(predictor) => {
-                let input = PredictionInput {
-                    observed_at: now,
-                    world_from_ego,
-                    past: &past,
-                    vm: &self.vm,
-                    latest_frame: self.latest_frame.as_ref(),
-                };
-                Some(run_job(predictor.as_mut(), id, &input))
-            }
-            Runner::Worker(worker) => worker.start(Job {
-                id,
-                observed_at: now,
-                world_from_ego,
-                past,
-                vm: self.vm.clone(),
-                latest_frame: self.latest_frame.clone(),
-            }),
+            Runner::Inline(predictor) => Some(run_job(predictor.as_mut(), &job)),
+            Runner::Worker(worker) => worker.start(job),
         };
         if let Some(done) = done {
             self.receive(done);
@@ -643,18 +629,18 @@ impl Stack {
             }
         }
         if let Some(pending) = self.pending.take_if(|p| p.arrived.as_ref().is_some_and(|(at, _)| *at <= now))
-            && let Some((_, candidates)) = pending.arrived
+            && let Some((_, outcome)) = pending.arrived
         {
             tick.delivered_batch = Some(pending.observed_at);
             self.plan_observed_at = Some(pending.observed_at);
-            match candidates {
-                Ok(candidates) => {
+            match outcome {
+                Ok(Predicted { candidates, assessment }) => {
                     let batch = PredictionBatch {
                         observed_at: pending.observed_at,
                         world_from_ego: pending.world_from_ego,
                         candidates: &candidates,
                     };
-                    let decided = self.rhc.on_prediction(&batch, &pending.index, now);
+                    let decided = self.rhc.on_assessed(&batch, assessment, now);
                     tick.batch = Some(Arc::new(DeliveredBatch {
                         observed_at: pending.observed_at,
                         world_from_ego: pending.world_from_ego,
@@ -665,9 +651,9 @@ impl Stack {
                         Err(reason) => return stop(tick, StopCause::Controller(reason)),
                     }
                 }
-                Err(e) => {
+                Err(cause) => {
                     self.rhc.reset();
-                    return stop(tick, StopCause::Predictor(e));
+                    return stop(tick, cause);
                 }
             }
         }

@@ -15,6 +15,7 @@ use egonav_stack::{
     Clock, ConstantVelocity, Execution, LatencyModel, PlanTiming, PredictionInput, Predictor, PredictorError,
     Robot, RobotError, SensorEvent, Stack, StackConfig, StackError, StopCause, Tick, run,
 };
+use egonav_vm::VisualMemory;
 use egonav_vm::synthetic::{BoxRoom, SolidBox};
 
 struct World {
@@ -507,15 +508,17 @@ impl Loop {
         self.log.last().unwrap()
     }
 
-    /// Ticks (a millisecond of real time apart, so the worker gets its turn) until `done` holds
-    /// for a tick, at most 2000 times.
+    /// Ticks at the control rate of real time (as on the robot: the worker, whose priority is
+    /// lower, computes while the loop sleeps, and on a busy machine it has the real seconds the
+    /// stack's timeouts give it) until `done` holds for a tick, for at most [`PATIENCE`].
     fn tick_until(&mut self, done: impl Fn(&Tick) -> bool) -> (f64, Tick) {
-        for _ in 0..2000 {
+        let start = std::time::Instant::now();
+        while start.elapsed() < PATIENCE {
             let (t, tick) = self.tick(Vec::new()).clone();
             if done(&tick) {
                 return (t, tick);
             }
-            std::thread::sleep(Duration::from_millis(1));
+            std::thread::sleep(Duration::from_millis(50));
         }
         let last: Vec<_> =
             self.log.iter().rev().take(3).map(|(t, tick)| (*t, &tick.stop, tick.command)).collect();
@@ -539,12 +542,14 @@ fn a_concurrent_stack_keeps_commanding_while_its_predictor_computes() {
     let (_, first) = lp.tick_until(|tick| tick.delivered_batch.is_some());
     assert_eq!(first.delivered_batch, Some(0.0), "the batch observed when it started");
     assert!(first.selection.is_some() && first.command.vx > 0.1, "{:?} {:?}", first.stop, first.command);
-    // The next prediction starts on the next tick, and while it computes the robot follows the
-    // plan it has, until that plan (observed at 0 s) is 1.5 s old.
+    // The next prediction starts as soon as the worker is free, and while it computes the robot
+    // follows the plan it has, until that plan (observed at 0 s) is 1.5 s old. The loop goes on
+    // until the prediction in flight is too old to follow as well.
     let (second_at, _) = lp.tick_until(|tick| tick.started_prediction);
     assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), second_at);
     let held_from = lp.log.len();
-    while lp.clock.now() < 2.0 {
+    let hold_until = (second_at + 1.6).max(2.0);
+    while lp.clock.now() < hold_until {
         lp.tick(Vec::new());
     }
     let held = &lp.log[held_from..];
@@ -566,7 +571,96 @@ fn a_concurrent_stack_keeps_commanding_while_its_predictor_computes() {
     assert!(matches!(late_batch.stop, Some(StopCause::StalePlan { .. })), "{:?}", late_batch.stop);
     gate.tokens.send(()).unwrap();
     let (t, walking) = lp.tick_until(|tick| tick.command.vx > 0.1);
-    assert!(walking.stop.is_none() && t > 2.0, "t = {t}: {:?}", walking.stop);
+    assert!(walking.stop.is_none() && t > hold_until, "t = {t}: {:?}", walking.stop);
+}
+
+/// The visual memory, the obstacle index and the controller's assessment of the batch (collision
+/// filter, clustering) are part of the job on the worker, not of the tick that starts it: while
+/// the predictor is held the stack's memory is still the empty one, and what comes back is what
+/// the lockstep stack builds and keeps from the same observation.
+#[test]
+fn a_concurrent_stack_builds_the_memory_and_assesses_the_batch_off_the_loop_as_lockstep_does() {
+    let (predictor, gate) = gated(7);
+    let mut lp = Loop::concurrent(Box::new(predictor), Box::new(LatencyModel::Fixed { seconds: 0.5 }));
+    assert!(lp.tick(Vec::new()).1.started_prediction);
+    assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), 0.0);
+    for _ in 0..3 {
+        lp.tick(Vec::new());
+        assert_eq!(lp.stack.visual_memory(), &VisualMemory::new(), "the loop built no memory");
+    }
+    gate.tokens.send(()).unwrap();
+    let (_, delivered) = lp.tick_until(|tick| tick.delivered_batch.is_some());
+    let concurrent = delivered.selection.unwrap();
+
+    let w = world(Faults::default());
+    let mount = w.borrow().mount;
+    let timing = Box::new(LatencyModel::Fixed { seconds: 0.5 });
+    let mut stack =
+        Stack::new(StackConfig::default(), mount, Box::new(ConstantVelocity::new(7)), timing).unwrap();
+    let (mut robot, mut clock) = (RobotHandle(w.clone()), ClockHandle(w));
+    let mut lockstep = None;
+    for _ in 0..20 {
+        let now = clock.now();
+        let tick = stack.tick(now, robot.poll().unwrap());
+        robot.send(tick.command).unwrap();
+        if now == 0.0 {
+            assert_ne!(stack.visual_memory(), &VisualMemory::new());
+            assert_eq!(stack.visual_memory(), lp.stack.visual_memory(), "the same memory of t = 0");
+        }
+        if let Some(selection) = tick.selection {
+            lockstep = Some(selection);
+            break;
+        }
+        clock.wait_until(now + 0.05).unwrap();
+    }
+    let lockstep = lockstep.unwrap();
+    assert_eq!((&concurrent.kept, &concurrent.clustering), (&lockstep.kept, &lockstep.clustering));
+    assert_eq!(concurrent.chosen_candidate, lockstep.chosen_candidate);
+}
+
+/// The nice value of the calling thread (Linux: field 19 of `/proc/thread-self/stat`).
+#[cfg(target_os = "linux")]
+fn nice() -> i32 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+    // Fields from the 3rd (the state) on follow the command name's closing parenthesis.
+    let fields = &stat[stat.rfind(')').unwrap() + 2..];
+    fields.split_whitespace().nth(19 - 3).unwrap().parse().unwrap()
+}
+
+/// The baseline, reporting the nice value of the thread it runs on and of every thread of the
+/// rayon pool it runs in.
+#[cfg(target_os = "linux")]
+struct Niceness(ConstantVelocity, mpsc::Sender<(i32, Vec<i32>)>);
+
+#[cfg(target_os = "linux")]
+impl Predictor for Niceness {
+    fn predict(
+        &mut self,
+        input: &PredictionInput<'_>,
+    ) -> Result<Vec<egonav_core::Trajectory>, PredictorError> {
+        self.1.send((nice(), rayon::broadcast(|_| nice()))).ok();
+        self.0.predict(input)
+    }
+    fn name(&self) -> &str {
+        "niceness"
+    }
+}
+
+/// On a loaded computer the loop must come first: the worker and its pool run with a nice value
+/// `PREDICTION_NICE_INCREMENT` above the loop's, whose own is untouched.
+#[cfg(target_os = "linux")]
+#[test]
+fn the_prediction_threads_run_below_the_loops_priority() {
+    let loop_nice = nice();
+    let (tx, rx) = mpsc::channel();
+    let predictor = Niceness(ConstantVelocity::new(3), tx);
+    let mut lp = Loop::concurrent(Box::new(predictor), Box::new(LatencyModel::Measured));
+    assert!(lp.tick(Vec::new()).1.started_prediction);
+    let (worker, pool) = rx.recv_timeout(PATIENCE).unwrap();
+    let lowered = (loop_nice + egonav_stack::PREDICTION_NICE_INCREMENT).min(19);
+    assert_eq!(worker, lowered, "the worker (the loop's is {loop_nice})");
+    assert!(!pool.is_empty() && pool.iter().all(|n| *n == lowered), "its pool: {pool:?}");
+    assert_eq!(nice(), loop_nice, "the loop's own priority");
 }
 
 #[test]
@@ -584,13 +678,18 @@ fn a_prediction_the_stack_forgot_is_dropped_when_it_comes_back() {
         assert_eq!(tick.stop, Some(StopCause::OperatorOverride), "t = {t}");
         assert!(tick.delivered_batch.is_none(), "t = {t}: the forgotten batch is not delivered");
     }
+    // A new prediction starts at the hand-back, or as soon as the worker has handed in the
+    // forgotten one (it assesses the batch after the predictor returns).
     let handed_back = lp.clock.now();
-    assert!(lp.tick(vec![SensorEvent::OperatorOverride { active: false }]).1.started_prediction);
-    assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), handed_back);
+    let (t, tick) = lp.tick(vec![SensorEvent::OperatorOverride { active: false }]).clone();
+    let started_at =
+        if tick.started_prediction { t } else { lp.tick_until(|tick| tick.started_prediction).0 };
+    assert!(started_at >= handed_back && started_at < handed_back + 1.0, "{started_at}");
+    assert_eq!(gate.entered.recv_timeout(PATIENCE).unwrap(), started_at);
     gate.tokens.send(()).unwrap();
     let (_, tick) = lp.tick_until(|tick| tick.delivered_batch.is_some());
-    assert_eq!(tick.delivered_batch, Some(handed_back));
-    assert!(lp.log.iter().filter_map(|(_, tick)| tick.delivered_batch).all(|t| t == handed_back));
+    assert_eq!(tick.delivered_batch, Some(started_at));
+    assert!(lp.log.iter().filter_map(|(_, tick)| tick.delivered_batch).all(|t| t == started_at));
 }
 
 /// Predicts once, then panics.

@@ -1,6 +1,7 @@
 //! The rolling buffer of keyframes the visual memory is built from.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use egonav_core::math::{Isometry3, Point3};
 use egonav_core::{CameraMount, RgbdFrame};
@@ -131,12 +132,16 @@ impl PreparedFrame {
 }
 
 /// The last `capacity` keyframes (32 in the paper), oldest first.
+///
+/// Keyframes are immutable once prepared and shared between clones, so a clone (a snapshot the
+/// stack hands to its prediction thread) costs a pointer per keyframe, not their points (32
+/// keyframes hold tens of megabytes).
 #[derive(Clone, Debug)]
 pub struct FrameBuffer {
     capacity: usize,
     policy: KeyframePolicy,
     cleaning: DepthCleaning,
-    frames: VecDeque<PreparedFrame>,
+    frames: VecDeque<Arc<PreparedFrame>>,
 }
 
 impl FrameBuffer {
@@ -191,7 +196,7 @@ impl FrameBuffer {
         if self.frames.len() == self.capacity {
             self.frames.pop_front();
         }
-        self.frames.push_back(prepared);
+        self.frames.push_back(Arc::new(prepared));
     }
 
     /// Whether a frame at `stamp` seen from `world_from_rig` would become a keyframe.
@@ -207,7 +212,7 @@ impl FrameBuffer {
 
     /// The keyframes, oldest first.
     pub fn frames(&self) -> impl ExactSizeIterator<Item = &PreparedFrame> + Clone {
-        self.frames.iter()
+        self.frames.iter().map(|f| &**f)
     }
 
     /// Number of keyframes held.
@@ -227,7 +232,7 @@ impl FrameBuffer {
 
     /// Total number of buffered points.
     pub fn point_count(&self) -> usize {
-        self.frames.iter().map(PreparedFrame::len).sum()
+        self.frames.iter().map(|f| f.len()).sum()
     }
 }
 

@@ -290,7 +290,8 @@ impl RecedingHorizonController {
 
 /// The part of a batch's selection that needs no controller state: which candidates are free of
 /// collision, and how they cluster. A pure function of the parameters and its inputs, so it can
-/// run where the batch was predicted, off the control loop's thread.
+/// run where the batch was predicted, off the control loop's thread. Opaque: what it found
+/// reaches the caller as the [`Selection`] of [`RecedingHorizonController::on_assessed`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Assessment {
     /// Candidates in the batch assessed.
@@ -299,18 +300,6 @@ pub struct Assessment {
     kept: Vec<usize>,
     /// Their clustering at the cluster horizon (assignment in `kept` order).
     clustering: Clustering,
-}
-
-impl Assessment {
-    /// Indices (into the batch) of the collision-free candidates.
-    pub fn kept(&self) -> &[usize] {
-        &self.kept
-    }
-
-    /// Their clustering at the cluster horizon (assignment in `kept` order).
-    pub fn clustering(&self) -> &Clustering {
-        &self.clustering
-    }
 }
 
 /// Steps 1 and 2 of a batch's selection (see the crate's documentation): refuses an empty or

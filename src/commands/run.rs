@@ -155,14 +155,23 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
         );
     }
     println!("interventions {}", result.score.takeovers.len());
-    for t in &result.score.takeovers {
+    for (i, t) in result.score.takeovers.iter().enumerate() {
         let pos = t.position.map_or(String::new(), |[x, y]| format!(" at ({x:.2}, {y:.2})"));
+        let why = result.attributions.get(i).map_or(String::new(), |a| format!(" [{}: {}]", a.stage, a.why));
         println!(
-            "  {:7.2} s  {}{}{}",
+            "  {:7.2} s  {}{}{}{why}",
             t.t,
             t.cause,
             t.hit.as_ref().map_or(String::new(), |h| format!(" ({h})")),
             pos
+        );
+    }
+    let p = &result.plans;
+    if p.batches > 0 {
+        println!(
+            "plans       {} batches, {} with no candidate free by ground truth, {} with none kept by the filter; \
+             {} executed, {} overlapping by ground truth",
+            p.batches, p.none_free_gt, p.none_free_vm, p.executed, p.executed_margin[0]
         );
     }
     println!();

@@ -22,6 +22,7 @@ use egonav_stack::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::attribution::{Analyst, Attribution, PlanStats};
 use crate::faults::inject::{FaultRuntime, FaultyPredictor, FaultyTiming, Thresholds};
 use crate::faults::{FaultEvent, measure};
 use crate::operator::{OperatorAction, SafetyOperator};
@@ -166,6 +167,13 @@ pub struct EpisodeResult {
     /// suites without faults keep their old form).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<FaultEvent>,
+    /// Why each takeover happened, in the order of `score.takeovers` (absent for served episodes,
+    /// whose stack the bench does not see).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub attributions: Vec<Attribution>,
+    /// The delivered batches and the executed plans by ground truth.
+    #[serde(default)]
+    pub plans: PlanStats,
     /// The controller's choice every [`RIBBON_EVERY_S`], for the episode map (kept out of
     /// `report.json`: figures only).
     #[serde(skip)]
@@ -246,6 +254,8 @@ struct Bench<'o> {
     path: Vec<[f64; 3]>,
     faults: Rc<RefCell<FaultRuntime>>,
     observer: Box<dyn EpisodeObserver + 'o>,
+    /// Attributes every takeover (episodes whose stack runs here).
+    analyst: Option<Analyst>,
 }
 
 impl Bench<'_> {
@@ -273,7 +283,14 @@ impl Bench<'_> {
         let mut moved_by_operator = false;
         for action in self.operator.take_actions() {
             match action {
-                OperatorAction::TakeOver { reset: [x, y, yaw] } => {
+                OperatorAction::TakeOver { reset: [x, y, yaw], hit } => {
+                    if let Some(analyst) = &mut self.analyst
+                        && let Some(takeover) = self.operator.takeovers().last()
+                    {
+                        let (t, cause) = (takeover.t, takeover.cause.clone());
+                        let stage = analyst.on_takeover(&self.sim.world, t, &cause, hit);
+                        self.operator.attribute_latest(stage);
+                    }
                     if let Some(takeover) = self.operator.takeovers().last() {
                         self.observer.takeover(takeover);
                     }
@@ -385,11 +402,12 @@ pub fn stack_config(scenario: &Scenario) -> StackConfig {
 }
 
 /// The world, operator and fault runtime of an episode with `observer` watching (started), sensed
-/// once at time 0.
+/// once at time 0; with `analyse`, the takeovers are attributed (the stack runs here).
 fn new_bench<'o>(
     scenario: &Scenario,
     id: &EpisodeId,
     mut observer: Box<dyn EpisodeObserver + 'o>,
+    analyse: bool,
 ) -> Result<(Bench<'o>, Rc<RefCell<FaultRuntime>>, StackConfig, CameraMount)> {
     let scene = scenario.scene(id.seed)?;
     let area = scenario.allowed_area.unwrap_or(scene.bounds);
@@ -409,6 +427,7 @@ fn new_bench<'o>(
         id,
         thresholds,
     )));
+    let analyst = analyse.then(|| Analyst::new(&sim.world, &config.rhc));
     let mut bench = Bench {
         sim,
         operator: SafetyOperator::new(scenario.operator, area, start),
@@ -419,6 +438,7 @@ fn new_bench<'o>(
         path: vec![[0.0, f64::from(start[0]), f64::from(start[1])]],
         faults: faults.clone(),
         observer,
+        analyst,
     };
     bench.sense().map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
     Ok((bench, faults, config, mount))
@@ -448,6 +468,7 @@ fn episode_result(
         t.duration_s = t.duration_s.min(duration_s - t.t).max(0.0);
     }
     let fault_events = measure::events(&faults.borrow(), &takeovers, duration_s);
+    let (attributions, plans) = bench.analyst.map(Analyst::finish).unwrap_or_default();
     let category: Category = scenario.category;
     EpisodeResult {
         predictor: stack.predictor,
@@ -457,6 +478,8 @@ fn episode_result(
         stops: stack.stops,
         path: bench.path,
         faults: fault_events,
+        attributions,
+        plans,
         ribbons: stack.ribbons,
         id,
     }
@@ -489,7 +512,7 @@ impl ServedEpisode {
                     .into(),
             });
         }
-        let (bench, faults, _, _) = new_bench(scenario, &id, Box::new(Unobserved))?;
+        let (bench, faults, _, _) = new_bench(scenario, &id, Box::new(Unobserved), false)?;
         Ok(Self { bench, faults, scenario: scenario.clone(), id, ticks: 0 })
     }
 
@@ -556,7 +579,7 @@ pub fn run_episode_observed(
     // Everything logged inside (the stack's stops, the operator's interventions) names the episode.
     let _span = tracing::info_span!("episode", id = %id.label()).entered();
     tracing::info!(duration_s = scenario.duration_s, "episode starts");
-    let (bench, faults, config, mount) = new_bench(scenario, &id, Box::new(observer))?;
+    let (bench, faults, config, mount) = new_bench(scenario, &id, Box::new(observer), true)?;
     let bench = Rc::new(RefCell::new(bench));
     let episode_error = |message: String| BenchError::Episode { episode: id.label(), message };
     let inner = factory.predictor(scenario, id.stream_seed("predictor")).map_err(episode_error)?;
@@ -579,7 +602,14 @@ pub fn run_episode_observed(
         &mut BenchClock(bench.clone()),
         scenario.duration_s,
         &mut |now, tick, stack| {
-            bench.borrow_mut().observer.tick(now, tick, stack);
+            {
+                let mut b = bench.borrow_mut();
+                let b = &mut *b;
+                b.observer.tick(now, tick, stack);
+                if let Some(analyst) = &mut b.analyst {
+                    analyst.on_tick(now, tick, stack, &b.sim.world);
+                }
+            }
             batches += u64::from(tick.selection.is_some());
             // Every 5 s, and every batch the controller could not use (the map shows why).
             if let Some(batch) = &tick.batch

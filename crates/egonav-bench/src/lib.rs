@@ -5,6 +5,9 @@
 //!   with errors naming the file, the key path and the value; overrides applied to the raw tree.
 //! - [`operator`]: the virtual safety operator (takeovers on contact, imminent contact, being stuck,
 //!   leaving the area, stairs; 3 s each; back to a safe pose).
+//! - [`attribution`]: why each intervention happened (perception, prediction, selection,
+//!   tracking, dynamic, other), decided from the ground truth at the takeover, and the episode's
+//!   plan figures by ground truth.
 //! - [`episode`]: one episode in lockstep through the stack's `Robot`/`Clock` seam, scored as an
 //!   `egonav_score::EpisodeScore`.
 //! - [`faults`]: a scenario's `[faults]` (frame drops, delay, stalls, odometry jumps and drift,
@@ -22,6 +25,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod attribution;
 pub mod episode;
 pub mod faults;
 pub mod operator;

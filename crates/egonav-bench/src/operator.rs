@@ -94,6 +94,8 @@ pub enum OperatorAction {
     TakeOver {
         /// The safe pose.
         reset: [Real; 3],
+        /// What was (nearly) hit, if a body.
+        hit: Option<Body>,
     },
     /// The takeover ended: tell the stack it has the robot again.
     HandBack,
@@ -162,6 +164,13 @@ impl SafetyOperator {
         &self.takeovers
     }
 
+    /// Puts the latest takeover down to a pipeline stage.
+    pub fn attribute_latest(&mut self, stage: egonav_score::Stage) {
+        if let Some(t) = self.takeovers.last_mut() {
+            t.stage = Some(stage);
+        }
+    }
+
     /// Whether the operator holds the robot now.
     pub fn holding(&self) -> bool {
         self.active.is_some()
@@ -187,7 +196,7 @@ impl SafetyOperator {
                 return VelocityCommand::STOP;
             }
         }
-        if let Some((cause, hit)) = self.check(world, t) {
+        if let Some((cause, body, hit)) = self.check(world, t) {
             let [x, y, _] = world.robot_planar();
             tracing::info!(t, cause = %cause, hit = hit.as_deref().unwrap_or(""), x, y, "intervention");
             self.takeovers.push(Takeover {
@@ -196,32 +205,36 @@ impl SafetyOperator {
                 cause: cause.to_string(),
                 hit,
                 position: Some([f64::from(x), f64::from(y)]),
+                stage: None,
             });
             let reset = self.reset_pose(world, t);
             self.active = Some(Active { until: t + self.params.takeover_s });
-            self.actions.push(OperatorAction::TakeOver { reset });
+            self.actions.push(OperatorAction::TakeOver { reset, hit: body });
             self.safe.clear();
             return VelocityCommand::STOP;
         }
         stack_command
     }
 
-    /// Why the operator must take over now, and what was (nearly) hit.
-    fn check(&mut self, world: &World, t: f64) -> Option<(&'static str, Option<String>)> {
+    /// Why the operator must take over now, and what was (nearly) hit: the body, if one, and its
+    /// name in reports.
+    fn check(&mut self, world: &World, t: f64) -> Option<(&'static str, Option<Body>, Option<String>)> {
         let [x, y, yaw] = world.robot_planar();
         let p = [x, y];
         let r = world.config().robot_radius;
         let contacts = world.contacts();
         if let Some(c) = contacts.iter().find(|c| c.glass).or_else(|| contacts.first()) {
             let cause = if c.class == SemanticClass::Stair { "stairs" } else { "contact" };
-            return Some((cause, Some(body_name(world, c.body))));
+            return Some((cause, Some(c.body), Some(body_name(world, c.body))));
         }
         let [ax0, ay0, ax1, ay1] = self.area;
         if !(ax0..=ax1).contains(&x) || !(ay0..=ay1).contains(&y) {
-            return Some(("left_area", None));
+            return Some(("left_area", None, None));
         }
-        if world.scene().solids.iter().any(|s| s.class == SemanticClass::Stair && s.distance_2d(p) < r) {
-            return Some(("stairs", Some("stair".into())));
+        if let Some(i) =
+            world.scene().solids.iter().position(|s| s.class == SemanticClass::Stair && s.distance_2d(p) < r)
+        {
+            return Some(("stairs", Some(Body::Static(i)), Some("stair".into())));
         }
         // Imminent contact: the disc moved by the current velocity for the horizon.
         let [vx, vy, _] = world.locomotion().velocity();
@@ -231,8 +244,8 @@ impl SafetyOperator {
         let h = self.params.imminent_horizon_s as Real;
         if speed > self.params.imminent_min_speed && h > 0.0 {
             let q = [x + v[0] * h, y + v[1] * h];
-            if let Some(hit) = self.overlap(world, q, r, h) {
-                return Some(("imminent_contact", Some(hit)));
+            if let Some(body) = self.overlap(world, q, r, h) {
+                return Some(("imminent_contact", Some(body), Some(body_name(world, body))));
             }
         }
         // Stuck.
@@ -256,7 +269,7 @@ impl SafetyOperator {
             None => t - self.anchor.0 > self.params.stuck_after_s,
         };
         if stuck {
-            return Some(("stuck", reason));
+            return Some(("stuck", None, reason));
         }
         // Remember safe poses every 0.25 s.
         if t - self.last_safe_check >= 0.25 {
@@ -271,33 +284,30 @@ impl SafetyOperator {
         None
     }
 
-    /// The name of what a disc of radius `r` at `q` overlaps, with people moved by their velocity
-    /// for `h` seconds.
-    fn overlap(&self, world: &World, q: [Real; 2], r: Real, h: Real) -> Option<String> {
+    /// What a disc of radius `r` at `q` overlaps, with people moved by their velocity for `h`
+    /// seconds.
+    fn overlap(&self, world: &World, q: [Real; 2], r: Real, h: Real) -> Option<Body> {
         for (i, s) in world.robot_blocking_solids() {
             if s.distance_2d(q) < r {
-                return Some(body_name(world, Body::Static(i)));
+                return Some(Body::Static(i));
             }
         }
         let openness = world.door_openness();
         for (i, door) in world.scene().doors.iter().enumerate() {
             if door.leaf(openness.get(i).copied().unwrap_or(0.0)).distance_2d(q) < r {
-                return Some(body_name(world, Body::Door(i)));
+                return Some(Body::Door(i));
             }
         }
         let pr = world.config().pedestrians.radius;
-        for p in world.crowd().pedestrians.iter().filter(|p| p.active) {
+        for (i, p) in world.crowd().pedestrians.iter().enumerate().filter(|(_, p)| p.active) {
             let pq = [p.pos[0] + p.vel[0] * h, p.pos[1] + p.vel[1] * h];
             if (pq[0] - q[0]).hypot(pq[1] - q[1]) < r + pr {
-                return Some("person".into());
+                return Some(Body::Pedestrian(i));
             }
         }
         // `dynamic_solids` lists door leaves, then active people, then carts.
         let skip = world.scene().doors.len() + world.crowd().pedestrians.iter().filter(|p| p.active).count();
-        if world.dynamic_solids().iter().skip(skip).any(|cart| cart.distance_2d(q) < r) {
-            return Some("cart".into());
-        }
-        None
+        world.dynamic_solids().iter().skip(skip).position(|cart| cart.distance_2d(q) < r).map(Body::Cart)
     }
 
     /// Distance from `q` to the nearest blocking thing (static solids, door leaves, people, carts).

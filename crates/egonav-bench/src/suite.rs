@@ -28,10 +28,11 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use egonav_score::{Category, EpisodeScore, Row, TableII};
+use egonav_score::{Category, EpisodeScore, Row, Stage, TableII, stage_table};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::attribution::PlanStats;
 use crate::episode::{
     EpisodeId, EpisodeResult, EpisodeTiming, ObserverFactory, PredictorFactory, Unobserved,
     run_episode_observed,
@@ -682,6 +683,18 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
         report.suite_identity
     );
     let _ = writeln!(md, "## Table II\n\n{}", report.table.to_markdown());
+    let scores: Vec<EpisodeScore> = report.episodes.iter().map(|e| e.score.clone()).collect();
+    if scores.iter().any(|s| !s.takeovers.is_empty()) {
+        let _ = writeln!(
+            md,
+            "\n## Interventions by cause\n\nThe stage of the pipeline each takeover is put down to, decided from the \
+             ground truth at the takeover (`egonav_bench::attribution`).\n\n{}",
+            stage_table(&scores)
+        );
+    }
+    if report.episodes.iter().any(|e| e.plans.batches > 0) {
+        let _ = writeln!(md, "\n## Plans by ground truth\n\n{}", plans_markdown(report));
+    }
     if !report.faults.is_empty() {
         let _ = writeln!(md, "\n## Faults\n\n{}", fault_markdown(&report.faults, report.panics()));
         let _ = writeln!(
@@ -769,19 +782,31 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
     }
     let _ = writeln!(
         md,
-        "\n## Interventions\n\n| Episode | t (s) | Position (m) | Cause | Hit |\n|---|---|---|---|---|"
+        "\n## Interventions\n\nClearances are of the executed plan's centre line (the footprint's radius is not \
+         taken off), by ground truth and to the visual memory's obstacle points; free: candidates of its batch free by \
+         ground truth and kept by the controller's filter.\n\n\
+         | Episode | t (s) | Position (m) | Cause | Hit | Stage | Plan age (s) | Clearance GT / VM (m) | Free GT / VM | Off plan (m) | Why |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|"
     );
+    let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.2}"));
     for e in &report.episodes {
-        for t in &e.score.takeovers {
+        for (i, t) in e.score.takeovers.iter().enumerate() {
             let pos = t.position.map_or(String::new(), |[x, y]| format!("({x:.2}, {y:.2})"));
+            let a = e.attributions.get(i);
             let _ = writeln!(
                 md,
-                "| {} | {:.2} | {} | {} | {} |",
+                "| {} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 e.id.label(),
                 t.t,
                 pos,
                 t.cause,
-                t.hit.as_deref().unwrap_or("")
+                t.hit.as_deref().unwrap_or(""),
+                t.stage.map_or("", Stage::name),
+                f(a.and_then(|a| a.plan_age_s)),
+                a.map_or(String::new(), |a| format!("{} / {}", f(a.clearance_gt_m), f(a.clearance_vm_m))),
+                a.map_or(String::new(), |a| format!("{} / {} of {}", a.free_gt, a.free_vm, a.candidates)),
+                f(a.and_then(|a| a.off_plan_m)),
+                a.map_or(String::new(), |a| a.why.replace('|', "\\|")),
             );
         }
     }
@@ -792,6 +817,46 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
         let _ = writeln!(md, "\n![{caption}]({file})");
     }
     md
+}
+
+/// Per category and in total: the delivered batches and the executed plans by ground truth.
+fn plans_markdown(report: &SuiteReport) -> String {
+    let mut columns: Vec<(String, PlanStats)> = categories(report)
+        .into_iter()
+        .map(|c| {
+            let mut sum = PlanStats::default();
+            report.episodes.iter().filter(|e| e.score.category == c).for_each(|e| sum.add(&e.plans));
+            (capitalise(c.name()), sum)
+        })
+        .collect();
+    let mut total = PlanStats::default();
+    report.episodes.iter().for_each(|e| total.add(&e.plans));
+    columns.push(("Total".into(), total));
+    let pct = |n: u64, of: u64| {
+        if of == 0 { String::new() } else { format!("{:.1}", 100.0 * n as f64 / of as f64) }
+    };
+    let mut md = String::new();
+    let names: Vec<&str> = columns.iter().map(|c| c.0.as_str()).collect();
+    let _ = writeln!(md, "| | {} |\n|---|{}", names.join(" | "), "---|".repeat(columns.len()));
+    let mut line = |label: &str, cell: &dyn Fn(&PlanStats) -> String| {
+        let cells: Vec<String> = columns.iter().map(|c| cell(&c.1)).collect();
+        let _ = writeln!(md, "| {label} | {} |", cells.join(" | "));
+    };
+    line("Batches delivered", &|s| s.batches.to_string());
+    line("No candidate free by ground truth (%)", &|s| pct(s.none_free_gt, s.batches));
+    line("No candidate kept by the filter (%)", &|s| pct(s.none_free_vm, s.batches));
+    line("Plans executed", &|s| s.executed.to_string());
+    let bins = ["overlapping", "0–5 cm", "5–15 cm", "15–30 cm", "30–50 cm", "≥ 50 cm"];
+    for (k, bin) in bins.iter().enumerate() {
+        let label = format!("Executed, margin by ground truth {bin} (%)");
+        line(&label, &|s| pct(s.executed_margin.get(k).copied().unwrap_or(0), s.executed));
+    }
+    md
+}
+
+fn capitalise(s: &str) -> String {
+    let mut c = s.chars();
+    c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
 }
 
 fn predictors(report: &SuiteReport) -> String {
@@ -833,7 +898,10 @@ pub fn junit(report: &SuiteReport, checks: &[Check]) -> String {
             .score
             .takeovers
             .iter()
-            .map(|t| format!("{:.1} s {} {}", t.t, t.cause, t.hit.as_deref().unwrap_or("")))
+            .map(|t| {
+                let stage = t.stage.map(|s| format!(" ({s})")).unwrap_or_default();
+                format!("{:.1} s {} {}{stage}", t.t, t.cause, t.hit.as_deref().unwrap_or(""))
+            })
             .collect();
         let _ = writeln!(
             x,

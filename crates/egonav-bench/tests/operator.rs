@@ -41,7 +41,7 @@ fn drive(
         let cmd = op.on_step(&world, script(world.time()));
         world.step(cmd);
         for action in op.take_actions() {
-            if let OperatorAction::TakeOver { reset: [x, y, yaw] } = action {
+            if let OperatorAction::TakeOver { reset: [x, y, yaw], .. } = action {
                 world.teleport_robot(x, y, yaw);
             }
         }

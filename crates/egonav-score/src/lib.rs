@@ -12,4 +12,4 @@
 mod table;
 pub mod trial_log;
 
-pub use self::table::{Category, EpisodeScore, Row, TableII, Takeover};
+pub use self::table::{Category, EpisodeScore, Row, Stage, TableII, Takeover, stage_table};

@@ -38,6 +38,51 @@ impl Category {
     }
 }
 
+/// The stage of the navigation pipeline an intervention is put down to. The bench decides it from
+/// the ground truth it knows (`egonav_bench::attribution`); a field-trial log may carry one a
+/// person assigned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// What was hit was missing from the visual memory at the last prediction, or misplaced there
+    /// (glass, outside the buffer's field of view, stale keyframes).
+    Perception,
+    /// No candidate of the last batch was free by the world's ground-truth geometry.
+    Prediction,
+    /// Free candidates existed, but the executed one collides by ground truth.
+    Selection,
+    /// The executed plan was free, but the robot's actual path left it and met the obstacle.
+    Tracking,
+    /// A moving person, door or cart entered a path that was free when planned.
+    Dynamic,
+    /// Anything else: stuck, left the allowed area, stairs.
+    Other,
+}
+
+impl Stage {
+    /// All, in pipeline order.
+    pub const ALL: [Self; 6] =
+        [Self::Perception, Self::Prediction, Self::Selection, Self::Tracking, Self::Dynamic, Self::Other];
+
+    /// The snake_case name used in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Perception => "perception",
+            Self::Prediction => "prediction",
+            Self::Selection => "selection",
+            Self::Tracking => "tracking",
+            Self::Dynamic => "dynamic",
+            Self::Other => "other",
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// One takeover by the safety operator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -54,6 +99,9 @@ pub struct Takeover {
     /// Where the robot was, world x and y, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub position: Option<[f64; 2]>,
+    /// The pipeline stage it is put down to, when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stage: Option<Stage>,
 }
 
 /// The score of one episode (a bench run or a field trial).
@@ -164,6 +212,40 @@ impl TableII {
     }
 }
 
+/// Interventions by stage (rows) and category (columns, then the total), Markdown; `unknown`
+/// counts takeovers without a stage. Only the stages that occur are listed.
+pub fn stage_table(episodes: &[EpisodeScore]) -> String {
+    let categories: Vec<Category> =
+        Category::ALL.into_iter().filter(|c| episodes.iter().any(|e| e.category == *c)).collect();
+    let count = |stage: Option<Stage>, category: Option<Category>| {
+        episodes
+            .iter()
+            .filter(|e| category.is_none_or(|c| e.category == c))
+            .flat_map(|e| &e.takeovers)
+            .filter(|t| t.stage == stage)
+            .count()
+    };
+    let mut out = String::new();
+    let header: Vec<String> = categories.iter().map(|c| capitalise(c.name())).collect();
+    writeln!(out, "| Stage | {} | Total |", header.join(" | ")).ok();
+    writeln!(out, "|---|{}---|", "---|".repeat(categories.len())).ok();
+    let stages = Stage::ALL.into_iter().map(Some).chain([None]);
+    for stage in stages.filter(|s| count(*s, None) > 0) {
+        let cells: Vec<String> = categories.iter().map(|c| count(stage, Some(*c)).to_string()).collect();
+        let name = stage.map_or("unknown", Stage::name);
+        writeln!(out, "| {name} | {} | {} |", cells.join(" | "), count(stage, None)).ok();
+    }
+    let totals: Vec<String> = categories
+        .iter()
+        .map(|c| {
+            episodes.iter().filter(|e| e.category == *c).map(|e| e.takeovers.len()).sum::<usize>().to_string()
+        })
+        .collect();
+    let all: usize = episodes.iter().map(|e| e.takeovers.len()).sum();
+    writeln!(out, "| all | {} | {all} |", totals.join(" | ")).ok();
+    out
+}
+
 fn capitalise(s: &str) -> String {
     let mut c = s.chars();
     c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
@@ -187,6 +269,7 @@ mod tests {
                 cause: "contact".into(),
                 hit: None,
                 position: None,
+                stage: None,
             })
             .collect()
     }
@@ -214,6 +297,25 @@ mod tests {
         let without = TableII::from_episodes(&[episode(Category::Glass, 5.0, 120.0, 11)]);
         let glass = without.row("glass").unwrap();
         assert_eq!(format!("{:.1} {:.1}", glass.interventions_per_min, glass.autonomous_pct), "2.2 89.0");
+    }
+
+    /// Counts by stage and category, hand-made: the rows that occur, `unknown` for unstaged
+    /// takeovers, and the totals.
+    #[test]
+    fn stage_table_counts_by_stage_and_category() {
+        let mut glass = episode(Category::Glass, 1.0, 10.0, 3);
+        glass.takeovers[0].stage = Some(Stage::Perception);
+        glass.takeovers[1].stage = Some(Stage::Perception);
+        let mut room = episode(Category::Static, 1.0, 10.0, 2);
+        room.takeovers[0].stage = Some(Stage::Selection);
+        room.takeovers[1].stage = Some(Stage::Perception);
+        let md = stage_table(&[room, glass]);
+        assert!(md.starts_with("| Stage | Static | Glass | Total |\n"), "{md}");
+        assert!(md.contains("| perception | 1 | 2 | 3 |"), "{md}");
+        assert!(md.contains("| selection | 1 | 0 | 1 |"), "{md}");
+        assert!(md.contains("| unknown | 0 | 1 | 1 |"), "{md}");
+        assert!(md.contains("| all | 2 | 3 | 5 |"), "{md}");
+        assert!(!md.contains("tracking"), "{md}");
     }
 
     #[test]

@@ -14,7 +14,9 @@
 //!   gives none (the paper's 3.0 s);
 //! - odometry lines: time (s) and planar position (m) of the robot, strictly increasing in time;
 //!   the distance is their path length;
-//! - takeover lines: start time, optional `duration_s`, `cause`, optional `hit` and `position`;
+//! - takeover lines: start time, optional `duration_s`, `cause`, optional `hit`, `position` and `stage`
+//!   (the pipeline stage a person put it down to: `perception`, `prediction`, `selection`, `tracking`,
+//!   `dynamic`, `other`);
 //! - the `end` line closes the trial; its time minus the first odometry time is the duration.
 //!   A log without it was cut short and is refused.
 
@@ -76,6 +78,8 @@ enum Record {
         hit: Option<String>,
         #[serde(default)]
         position: Option<[f64; 2]>,
+        #[serde(default)]
+        stage: Option<crate::Stage>,
     },
     End {
         t: f64,
@@ -163,14 +167,14 @@ pub fn parse(text: &str, path: &Path) -> Result<TrialLog, LogError> {
                 start.get_or_insert(t);
                 last_odometry = Some((t, x, y));
             }
-            Record::Takeover { t, duration_s, cause, hit, position } => {
+            Record::Takeover { t, duration_s, cause, hit, position, stage } => {
                 finite("t", t)?;
                 let default = header.as_ref().map_or(3.0, |h| h.2);
                 let duration_s = duration_s.unwrap_or(default);
                 if !(duration_s.is_finite() && duration_s >= 0.0) {
                     return Err(err(line, format!("field `duration_s` = {duration_s}, must be >= 0")));
                 }
-                takeovers.push(Takeover { t, duration_s, cause, hit, position });
+                takeovers.push(Takeover { t, duration_s, cause, hit, position, stage });
             }
             Record::End { t } => {
                 finite("t", t)?;

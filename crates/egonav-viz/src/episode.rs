@@ -252,7 +252,9 @@ impl EpisodeObserver for Recorder {
     fn takeover(&mut self, takeover: &Takeover) {
         let hit = takeover.hit.as_deref().map(|h| format!(" ({h})")).unwrap_or_default();
         let at = takeover.position.map(|[x, y]| format!(" at ({x:.2}, {y:.2})")).unwrap_or_default();
-        let text = TextLog::new(format!("intervention: {}{hit}{at}", takeover.cause)).with_level("WARN");
+        let stage = takeover.stage.map(|s| format!(", put down to {s}")).unwrap_or_default();
+        let text =
+            TextLog::new(format!("intervention: {}{hit}{at}{stage}", takeover.cause)).with_level("WARN");
         if let Some([x, y]) = takeover.position {
             self.interventions.push([x as f32, y as f32, 0.1]);
         }

@@ -477,7 +477,8 @@ pub const MAP_PIXELS_PER_METRE: f32 = 30.0;
 /// The episode map: the scene from above (doors as at the start), the candidate futures the
 /// controller took every few seconds and every batch it could not use (grey when dropped as
 /// colliding, one colour per cluster otherwise, the executed one in black), the robot's path (blue, one dot a second), the
-/// interventions (red rings, numbered in order) and a title line.
+/// interventions (red rings, numbered in order, each with the pipeline stage it was put down to) and
+/// a title line.
 pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::EpisodeResult) -> RgbImage {
     use egonav_sim::scene::{MapStyle, render_map};
     let style = MapStyle { pixels_per_metre: MAP_PIXELS_PER_METRE, ..MapStyle::default() };
@@ -531,7 +532,11 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
                 );
             }
         }
-        let label = (i + 1).to_string();
+        // The number, and the pipeline stage the bench put the intervention down to.
+        let label = match t.stage {
+            Some(stage) => format!("{} {stage}", i + 1),
+            None => (i + 1).to_string(),
+        };
         draw_text(
             &mut img,
             (u + 9.0).max(0.0) as u32,
@@ -643,6 +648,7 @@ mod tests {
                     cause: "contact".into(),
                     hit: None,
                     position: Some([f64::from(sx) + 3.0, f64::from(sy)]),
+                    stage: None,
                 }],
             },
             ticks: 40,
@@ -650,6 +656,8 @@ mod tests {
             stops: Default::default(),
             path: vec![[0.0, f64::from(sx), f64::from(sy)], [2.0, f64::from(sx) + 2.0, f64::from(sy)]],
             faults: Vec::new(),
+            attributions: Vec::new(),
+            plans: Default::default(),
             ribbons: vec![ribbon],
         };
         let img = episode_map(&scene, &result);

@@ -505,8 +505,14 @@ mod tests {
         drive(&mut r, 12.0, (2.0, 3.0), &|t| (t > 2.46 && t < 3.49) || (t > 6.46 && t < 7.99));
         // Frames kept coming during the second and third stalls (only the first had a gap), so
         // their data never went bad: the second's stop counts as a stop, with no deadline.
-        let takeover =
-            Takeover { t: 9.0, duration_s: 3.0, cause: "manual".into(), hit: None, position: None };
+        let takeover = Takeover {
+            t: 9.0,
+            duration_s: 3.0,
+            cause: "manual".into(),
+            hit: None,
+            position: None,
+            stage: None,
+        };
         let ev = events(&r, &[takeover], 12.0);
         let id = EpisodeId { index: 0, scenario: "m".into(), seed: 0, repeat: 0 };
         let episode = EpisodeResult {
@@ -523,6 +529,8 @@ mod tests {
             stops: Default::default(),
             path: Vec::new(),
             faults: ev,
+            attributions: Vec::new(),
+            plans: Default::default(),
             ribbons: Vec::new(),
         };
         let rows = fault_table(std::slice::from_ref(&episode));

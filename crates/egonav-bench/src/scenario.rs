@@ -173,6 +173,13 @@ pub struct RhcOverrides {
     /// Radius of the collision query around each future position, m (the paper's 0.16; the
     /// bench's G1 collision cylinder is 0.25 in radius).
     pub collision_radius_m: Option<f32>,
+    /// Whether the collision query runs in the plane over the heights of the robot's body (a disc
+    /// of `collision_radius_m` around the path) instead of the paper's ball at the rig's height.
+    pub collision_footprint: Option<bool>,
+    /// With `collision_footprint`: the lowest height of the body relative to the rig, m (`-1.05`).
+    pub footprint_bottom_m: Option<f32>,
+    /// Highest, m (`0.21`).
+    pub footprint_top_m: Option<f32>,
     /// Path follower lookahead, s.
     pub lookahead_s: Option<f64>,
     /// Forward speed limit of the follower, m/s.
@@ -200,6 +207,15 @@ impl RhcOverrides {
             max_forward => p.follower.max_forward,
             max_yaw_rate => p.follower.max_yaw_rate,
         );
+        match self.collision_footprint {
+            Some(true) => {
+                let mut f = p.collision.footprint.unwrap_or_default();
+                set!(footprint_bottom_m => f.bottom, footprint_top_m => f.top);
+                p.collision.footprint = Some(f);
+            }
+            Some(false) => p.collision.footprint = None,
+            None => {}
+        }
         p
     }
 }
@@ -703,6 +719,24 @@ mod tests {
         set_key(&mut tree, "stack.rhc.momentum", parse_value("1.5"), &path).unwrap();
         let err = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap_err().to_string();
         assert!(err.contains("stack.rhc.momentum"), "{err}");
+    }
+
+    /// `collision_footprint` turns the planar footprint query on with its bands, and off again.
+    #[test]
+    fn the_footprint_query_is_a_choice_of_the_scenario() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &base());
+        let mut tree = read_toml(&path).unwrap();
+        let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
+        assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None, "the paper's by default");
+        set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("true"), &path).unwrap();
+        set_key(&mut tree, "stack.rhc.footprint_top_m", parse_value("0.3"), &path).unwrap();
+        let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
+        let f = crate::episode::stack_config(&s).rhc.collision.footprint.unwrap();
+        assert_eq!((f.bottom, f.top), (egonav_vm::Footprint::default().bottom, 0.3));
+        set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("false"), &path).unwrap();
+        let s = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap();
+        assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None);
     }
 
     #[test]

@@ -50,7 +50,10 @@ impl VmPointCloud {
 }
 
 /// The paper's collision test at a point: query the `neighbours` nearest cloud points; a collision
-/// when more than `max_within` of them lie within `radius`.
+/// when more than `max_within` of them lie within `radius`. With a [`Footprint`] the same test
+/// runs in the plane, over the points at the heights the robot's body spans: a disc of `radius`
+/// around the path instead of a ball at the rig's height (which a desk top 0.6 m below never
+/// meets).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CollisionQuery {
     /// Nearest points queried (`20`).
@@ -59,11 +62,29 @@ pub struct CollisionQuery {
     pub radius: f32,
     /// A collision needs strictly more than this many points within the radius (`10`).
     pub max_within: usize,
+    /// The body's height band for the planar test (`None`: the paper's test in 3D).
+    pub footprint: Option<Footprint>,
 }
 
 impl Default for CollisionQuery {
     fn default() -> Self {
-        Self { neighbours: 20, radius: 0.16, max_within: 10 }
+        Self { neighbours: 20, radius: 0.16, max_within: 10, footprint: None }
+    }
+}
+
+/// The heights the robot's body spans, relative to the rig (the egocentric frame's z = 0), m.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Footprint {
+    /// Lowest, m (`-1.05`: the bench G1's rig is about 1.19 m above the floor, and what lies lower
+    /// than about 0.14 m, a rail or a threshold, the legs step over).
+    pub bottom: f32,
+    /// Highest, m (`0.21`: the top of the G1 at about 1.4 m).
+    pub top: f32,
+}
+
+impl Default for Footprint {
+    fn default() -> Self {
+        Self { bottom: -1.05, top: 0.21 }
     }
 }
 
@@ -84,14 +105,25 @@ impl CollisionQuery {
                 reason: "positive and finite",
             });
         }
+        if let Some(f) = self.footprint
+            && !(f.bottom.is_finite() && f.top.is_finite() && f.bottom < f.top)
+        {
+            return Err(VmError::Config {
+                field: "collision.footprint",
+                value: format!("{}..{}", f.bottom, f.top),
+                reason: "finite, bottom below top",
+            });
+        }
         Ok(())
     }
 }
 
-/// A KD-tree over the cloud points of the chosen classes.
+/// A KD-tree over the cloud points of the chosen classes (in the plane, within the body's heights,
+/// for a footprint query).
 #[derive(Debug)]
 pub struct ObstacleIndex {
     tree: Option<ImmutableKdTree<f32, 3>>,
+    plane: Option<ImmutableKdTree<f32, 2>>,
     len: usize,
     query: CollisionQuery,
     neighbours: NonZeroUsize,
@@ -101,16 +133,19 @@ impl ObstacleIndex {
     /// Indexes the points of `cloud` whose class is in `classes`.
     pub fn new(cloud: &VmPointCloud, classes: ClassSet, query: CollisionQuery) -> Result<Self> {
         query.validate()?;
-        let points: Vec<[f32; 3]> = cloud
-            .points
-            .iter()
-            .zip(&cloud.classes)
-            .filter(|(_, c)| classes.contains_index(**c))
-            .map(|(p, _)| *p)
-            .collect();
-        let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
+        let points = cloud.points.iter().zip(&cloud.classes).filter(|(_, c)| classes.contains_index(**c));
         let neighbours = NonZeroUsize::new(query.neighbours).unwrap_or(NonZeroUsize::MIN);
-        Ok(Self { tree, len: points.len(), query, neighbours })
+        if let Some(f) = query.footprint {
+            let flat: Vec<[f32; 2]> = points
+                .filter(|(p, _)| (f.bottom..=f.top).contains(&p[2]))
+                .map(|(p, _)| [p[0], p[1]])
+                .collect();
+            let plane = if flat.is_empty() { None } else { ImmutableKdTree::new_from_slice(&flat).ok() };
+            return Ok(Self { tree: None, plane, len: flat.len(), query, neighbours });
+        }
+        let points: Vec<[f32; 3]> = points.map(|(p, _)| *p).collect();
+        let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
+        Ok(Self { tree, plane: None, len: points.len(), query, neighbours })
     }
 
     /// Number of indexed points.
@@ -123,10 +158,20 @@ impl ObstacleIndex {
         self.len == 0
     }
 
-    /// Number of the nearest `neighbours` points within the radius of `p` (egocentric frame).
+    /// Number of the nearest `neighbours` points within the radius of `p` (egocentric frame; in
+    /// the plane for a footprint query, whatever `p`'s height).
     pub fn count_within(&self, p: &Point3) -> usize {
-        let Some(tree) = &self.tree else { return 0 };
         let r2 = self.query.radius * self.query.radius;
+        if let Some(plane) = &self.plane {
+            return plane
+                .query(&[p.x, p.y])
+                .nearest_n::<SquaredEuclidean<f32>>(self.neighbours)
+                .execute()
+                .iter()
+                .filter(|n| n.distance <= r2)
+                .count();
+        }
+        let Some(tree) = &self.tree else { return 0 };
         tree.query(&[p.x, p.y, p.z])
             .nearest_n::<SquaredEuclidean<f32>>(self.neighbours)
             .execute()
@@ -201,6 +246,35 @@ mod tests {
         cloud.classes.pop();
         let ten = ObstacleIndex::new(&cloud, ClassSet::ALL, CollisionQuery::default()).unwrap();
         assert!(!ten.collides(&origin));
+    }
+
+    /// A desk top 0.6 m below the rig: the paper's ball at the rig's height passes over it, the
+    /// footprint's disc does not; a rail below the body's band is stepped over.
+    #[test]
+    fn the_footprint_meets_what_lies_below_the_rig() {
+        let mut desk = VmPointCloud::default();
+        for i in -20..=20 {
+            for j in -20..=20 {
+                desk.points.push([2.0 + i as f32 * 0.01, j as f32 * 0.01, -0.6]);
+                desk.classes.push(SemanticClass::Obstacle.index());
+            }
+        }
+        let over = Point3::new(2.0, 0.0, 0.0);
+        let paper = ObstacleIndex::new(&desk, ClassSet::ALL, CollisionQuery::default()).unwrap();
+        assert!(!paper.collides(&over));
+        let query =
+            CollisionQuery { radius: 0.3, footprint: Some(Footprint::default()), ..Default::default() };
+        let body = ObstacleIndex::new(&desk, ClassSet::ALL, query).unwrap();
+        assert!(body.collides(&over));
+        assert!(body.collides(&Point3::new(1.55, 0.0, 0.0)), "25 cm short of its edge: the disc reaches it");
+        assert!(!body.collides(&Point3::new(1.4, 0.0, 0.0)), "40 cm short of its edge");
+        let rail = VmPointCloud {
+            points: desk.points.iter().map(|p| [p[0], p[1], -1.12]).collect(),
+            classes: desk.classes.clone(),
+        };
+        assert!(!ObstacleIndex::new(&rail, ClassSet::ALL, query).unwrap().collides(&over));
+        let upside_down = CollisionQuery { footprint: Some(Footprint { bottom: 0.2, top: -0.2 }), ..query };
+        assert!(ObstacleIndex::new(&desk, ClassSet::ALL, upside_down).is_err());
     }
 
     #[test]

@@ -29,7 +29,7 @@ pub mod synthetic;
 
 pub use self::buffer::{FrameBuffer, KeyframePolicy, PreparedFrame};
 pub use self::cleaning::DepthCleaning;
-pub use self::cloud::{CollisionQuery, ObstacleIndex, VmPointCloud};
+pub use self::cloud::{CollisionQuery, Footprint, ObstacleIndex, VmPointCloud};
 pub use self::panorama::{VisualMemory, VmConfig};
 
 /// Errors of the visual memory.

@@ -307,6 +307,8 @@ pub fn attribute(takeover: &Takeover<'_>, executed: Option<&PlannedBatch>, fixed
     let window = (k_now + (LOOKAHEAD_S / batch.step_dt).round() as usize + 1).min(path.len());
     let meeting = hit_then.and_then(|s| path[..window].iter().find(|p| s.distance_2d(**p) < r).copied());
     let near = meeting.unwrap_or(takeover.robot);
+    // The body as the visual memory could have seen it: where it stood at the observation.
+    let seen_body = hit_then.unwrap_or(hit_now);
     // Points on what was hit: on its footprint at a height it spans, and clearly nearer to it than
     // to anything else at that height (a pane's frame and the walls it meets are not the pane).
     let spans = |s: &Solid, z: Real| {
@@ -318,9 +320,9 @@ pub fn attribute(takeover: &Takeover<'_>, executed: Option<&PlannedBatch>, fixed
     let seen = batch
         .vm_points
         .iter()
-        .filter(|q| (q[0] - near[0]).hypot(q[1] - near[1]) < NEAR_MEETING_M && spans(hit_now, q[2]))
+        .filter(|q| (q[0] - near[0]).hypot(q[1] - near[1]) < NEAR_MEETING_M && spans(seen_body, q[2]))
         .filter(|q| {
-            let d = hit_now.distance_2d([q[0], q[1]]);
+            let d = seen_body.distance_2d([q[0], q[1]]);
             d < ON_SURFACE_M
                 && others.iter().all(|o| !spans(o, q[2]) || o.distance_2d([q[0], q[1]]) > d + OWNER_MARGIN_M)
         })

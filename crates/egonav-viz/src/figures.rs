@@ -532,25 +532,31 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
                 );
             }
         }
-        // The number, and the pipeline stage the bench put the intervention down to.
+        // The number, and the pipeline stage the bench put the intervention down to; left of the
+        // ring where the right edge would cut it.
         let label = match t.stage {
-            Some(stage) => format!("{} {stage}", i + 1),
+            Some(stage) => format!("{} {}", i + 1, stage_code(stage)),
             None => (i + 1).to_string(),
         };
-        draw_text(
-            &mut img,
-            (u + 9.0).max(0.0) as u32,
-            (v - 4.0).max(0.0) as u32,
-            &label,
-            1,
-            Rgb([200, 0, 0]),
-        );
+        let w = label.chars().count() as f32 * 8.0;
+        let x = if u + 9.0 + w > img.width() as f32 { u - 9.0 - w } else { u + 9.0 };
+        draw_text(&mut img, x.max(0.0) as u32, (v - 4.0).max(0.0) as u32, &label, 1, Rgb([200, 0, 0]));
     }
+    let mut by_stage: Vec<(egonav_score::Stage, usize)> = Vec::new();
+    for stage in result.score.takeovers.iter().filter_map(|t| t.stage) {
+        match by_stage.iter_mut().find(|(s, _)| *s == stage) {
+            Some((_, n)) => *n += 1,
+            None => by_stage.push((stage, 1)),
+        }
+    }
+    by_stage.sort();
+    let stages: Vec<String> = by_stage.iter().map(|(s, n)| format!("{} {n}", stage_code(*s))).collect();
+    let stages = if stages.is_empty() { String::new() } else { format!(" ({})", stages.join(", ")) };
     let s = &result.score;
     let lines = [
         result.id.label(),
         format!(
-            "{:.0} s, {:.1} m, {} interventions, {}",
+            "{:.0} s, {:.1} m, {} interventions{stages}, {}",
             s.duration_s,
             s.distance_m,
             s.takeovers.len(),
@@ -558,6 +564,19 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
         ),
     ];
     titled(&img, &lines)
+}
+
+/// The short name of a stage on the episode map.
+fn stage_code(stage: egonav_score::Stage) -> &'static str {
+    use egonav_score::Stage;
+    match stage {
+        Stage::Perception => "perc",
+        Stage::Prediction => "pred",
+        Stage::Selection => "sel",
+        Stage::Tracking => "track",
+        Stage::Dynamic => "dyn",
+        Stage::Other => "other",
+    }
 }
 
 /// Height of the title band above an episode map, px.
@@ -648,7 +667,7 @@ mod tests {
                     cause: "contact".into(),
                     hit: None,
                     position: Some([f64::from(sx) + 3.0, f64::from(sy)]),
-                    stage: None,
+                    stage: Some(egonav_score::Stage::Selection),
                 }],
             },
             ticks: 40,
@@ -680,7 +699,7 @@ mod tests {
             &[],
         );
         assert_eq!(img.height(), map.height() + MAP_TITLE_BAND);
-        let second = "2 s, 2.0 m, 1 interventions, p";
+        let second = "2 s, 2.0 m, 1 interventions (sel 1), p";
         let title = result.id.label().len().max(second.len()) as u32 * 8 + 8;
         assert_eq!(img.width(), map.width().max(title));
         let ink = (4..12).any(|x| (0..MAP_TITLE_BAND).any(|y| img.get_pixel(x, y).0 == [20, 20, 20]));

@@ -100,7 +100,7 @@ fn drive_config(dir: &Path) -> PathBuf {
 }
 
 fn drive_config_for(dir: &Path, scenario: &str) -> PathBuf {
-    let seed = egonav_sim::rng::fnv1a(format!("{scenario}/seed0/repeat0/predictor").as_bytes());
+    let seed = egonav_core::hash::fnv1a(format!("{scenario}/seed0/repeat0/predictor").as_bytes());
     let path = dir.join("drive.toml");
     std::fs::write(
         &path,

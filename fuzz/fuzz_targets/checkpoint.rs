@@ -31,7 +31,7 @@ fuzz_target!(|data: &[u8]| {
         kind: "diffusion".into(),
         step: 1,
         tensor_bytes: data.len() as u64,
-        tensor_fnv1a: format!("{:016x}", checkpoint::fnv1a(data)),
+        tensor_fnv1a: format!("{:016x}", egonav_core::hash::fnv1a(data)),
         config: serde_json::Value::Null,
     };
     if let Ok(tensors) = checkpoint::parse_tensors(&manifest, data, tpath, &Device::Cpu) {

@@ -13,7 +13,7 @@ const SCENE_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/fuzz.to
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else { return };
     if let Ok(spec) = SceneSpec::from_toml_str(text, Path::new(SCENE_FILE)) {
-        let seed = egonav_sim::rng::fnv1a(data);
+        let seed = egonav_core::hash::fnv1a(data);
         let _ = generate(&spec, seed);
     }
 });

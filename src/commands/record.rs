@@ -147,7 +147,7 @@ struct PlannedWalk {
 /// consecutive seeds of a scene give 8 train, 1 val and 1 test walk, at offsets that differ
 /// between scenes.
 pub fn split_of(scene: &str, seed: u64) -> &'static str {
-    match seed.wrapping_add(egonav_sim::rng::fnv1a(scene.as_bytes())) % 10 {
+    match seed.wrapping_add(egonav_core::hash::fnv1a(scene.as_bytes())) % 10 {
         0 => "val",
         1 => "test",
         _ => "train",

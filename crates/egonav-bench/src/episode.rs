@@ -132,7 +132,7 @@ pub struct EpisodeId {
 impl EpisodeId {
     /// The seed of one of the episode's own streams.
     pub fn stream_seed(&self, stream: &str) -> u64 {
-        egonav_sim::rng::fnv1a(
+        egonav_core::hash::fnv1a(
             format!("{}/seed{}/repeat{}/{stream}", self.scenario, self.seed, self.repeat).as_bytes(),
         )
     }

@@ -222,7 +222,7 @@ impl Suite {
         for entry in &self.entries {
             let _ = writeln!(text, "{}\nseeds={:?}", entry.tree, entry.seeds);
         }
-        format!("{:016x}", egonav_sim::rng::fnv1a(text.as_bytes()))
+        format!("{:016x}", egonav_core::hash::fnv1a(text.as_bytes()))
     }
 }
 

@@ -1,7 +1,7 @@
 //! The vocabulary every EgoNav crate shares: poses and their frames, the `[steps, 9]` trajectory
 //! tensor with its ortho6d rotation encoding, the gravity-aligned egocentric frame, pinhole cameras
 //! and their mounts, RGB-D + semantic frames, the eight semantic classes, and the velocity command
-//! the stack sends to the robot.
+//! the stack sends to the robot, and the one fixed hash ([`hash::fnv1a`]).
 //!
 //! Conventions (DESIGN.md §4), fixed here once:
 //! - metres, seconds, radians; `f32` geometry ([`math::Real`]), `f64` time stamps;
@@ -18,6 +18,7 @@ pub mod camera;
 pub mod command;
 pub mod egocentric;
 pub mod frame;
+pub mod hash;
 pub mod math;
 pub mod pose;
 pub mod semantic;

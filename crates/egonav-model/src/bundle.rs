@@ -355,7 +355,7 @@ struct WeightsFile {
 
 fn read_weights(path: &Path) -> Result<WeightsFile, std::io::Error> {
     let bytes = std::fs::read(path)?;
-    let fnv1a = format!("{:016x}", checkpoint::fnv1a(&bytes));
+    let fnv1a = format!("{:016x}", egonav_core::hash::fnv1a(&bytes));
     Ok(WeightsFile { path: path.to_path_buf(), bytes, fnv1a })
 }
 
@@ -978,7 +978,7 @@ impl ModelBundle {
                 Some(VideoPart::DinoV3(DinoPart {
                     weights: DINOV3_COPY.into(),
                     bytes: Some(bytes.len() as u64),
-                    fnv1a: Some(format!("{:016x}", checkpoint::fnv1a(&bytes))),
+                    fnv1a: Some(format!("{:016x}", egonav_core::hash::fnv1a(&bytes))),
                     config: c.clone(),
                 }))
             }

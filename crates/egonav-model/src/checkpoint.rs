@@ -57,16 +57,6 @@ pub struct Manifest {
     pub config: serde_json::Value,
 }
 
-/// FNV-1a 64-bit hash.
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
 /// Writes `bytes` to `path` atomically: `path.tmp`, fsync, rename, fsync of the folder.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     let io = |source| CheckpointError::Io { path: path.to_path_buf(), source };
@@ -116,7 +106,7 @@ pub fn save(
         kind: kind.into(),
         step,
         tensor_bytes: bytes.len() as u64,
-        tensor_fnv1a: format!("{:016x}", fnv1a(&bytes)),
+        tensor_fnv1a: format!("{:016x}", egonav_core::hash::fnv1a(&bytes)),
         config,
     };
     let json = serde_json::to_vec_pretty(&manifest)
@@ -163,7 +153,7 @@ pub fn parse_tensors(
             reason: format!("{} bytes, manifest says {}", bytes.len(), manifest.tensor_bytes),
         });
     }
-    let sum = format!("{:016x}", fnv1a(bytes));
+    let sum = format!("{:016x}", egonav_core::hash::fnv1a(bytes));
     if sum != manifest.tensor_fnv1a {
         return Err(CheckpointError::Corrupted {
             path: path.to_path_buf(),

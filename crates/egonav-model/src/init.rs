@@ -72,12 +72,9 @@ impl ParamStore {
 
     fn name_seed(&self, name: &str) -> u64 {
         // FNV-1a: specified, so stable across platforms and Rust versions.
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325 ^ self.seed;
-        for b in name.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        h
+        let mut h = egonav_core::hash::Fnv1a::salted(self.seed);
+        h.update(name.as_bytes());
+        h.finish()
     }
 
     fn init_tensor(&self, shape: &Shape, name: &str, init: Init) -> Result<Tensor> {

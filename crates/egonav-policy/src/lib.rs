@@ -93,12 +93,11 @@ impl PredictorOverrides {
 /// The seed of one episode, from the scenario's name, the episode number and the run seed
 /// (FNV-1a over the three, so it is stable across platforms).
 pub fn episode_seed(scenario: &str, episode: u64, seed: u64) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in scenario.bytes().chain(episode.to_le_bytes()).chain(seed.to_le_bytes()) {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
+    let mut h = egonav_core::hash::Fnv1a::default();
+    for part in [scenario.as_bytes(), &episode.to_le_bytes(), &seed.to_le_bytes()] {
+        h.update(part);
     }
-    h
+    h.finish()
 }
 
 /// The sampler seed of cycle `cycle` of a predictor seeded with `seed` (SplitMix64 of the pair,

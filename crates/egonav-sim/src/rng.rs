@@ -2,39 +2,9 @@
 //! scene (or scenario) name, the seed and the stream's purpose, never from process state
 //! (DESIGN.md §4), so one episode replays bit-identically whatever ran before it.
 
+use egonav_core::hash::fnv1a;
 use rand::SeedableRng as _;
 use rand_chacha::ChaCha8Rng;
-
-/// 64-bit FNV-1a, a fixed hash (std's hashers are not stable across releases).
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h = Fnv1a::default();
-    h.update(bytes);
-    h.finish()
-}
-
-/// Streaming 64-bit FNV-1a.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Fnv1a(u64);
-
-impl Default for Fnv1a {
-    fn default() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-}
-
-impl Fnv1a {
-    /// Feeds bytes.
-    pub fn update(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 = (self.0 ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-
-    /// The hash so far.
-    pub fn finish(&self) -> u64 {
-        self.0
-    }
-}
 
 /// The RNG for one purpose (`stream`, e.g. "furniture", "depth_noise") of one scene and seed.
 pub fn rng_for(scope: &str, seed: u64, stream: &str) -> ChaCha8Rng {

@@ -4,13 +4,14 @@
 
 use std::path::Path;
 
+use egonav_core::hash::{Fnv1a, fnv1a};
 use egonav_core::math::Real;
 use egonav_core::{CameraMount, PinholeIntrinsics, RgbdFrame, StampedPose};
 
 use crate::locomotion::VelocityCommand;
 use crate::odometry::{Odometry, OdometryDrift};
 use crate::render::{CameraConfig, DepthNoise, Renderer};
-use crate::rng::{Fnv1a, fnv1a, rng_for};
+use crate::rng::rng_for;
 use crate::scene::Scene;
 use crate::world::{World, WorldConfig};
 use crate::{Result, SimError};

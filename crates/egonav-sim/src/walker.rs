@@ -29,6 +29,7 @@
 
 use std::collections::VecDeque;
 
+use egonav_core::hash::fnv1a;
 use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, wrap_angle, yaw_rotation};
 use egonav_core::{RgbdFrame, SemanticClass, StampedPose};
 use rand::Rng as _;
@@ -37,7 +38,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::Result;
 use crate::geometry::{ShapeKind, Solid};
 use crate::locomotion::{LocomotionParams, VelocityCommand};
-use crate::rng::{fnv1a, normal, rng_for};
+use crate::rng::{normal, rng_for};
 use crate::scene::{DoorKind, DoorMode, Scene};
 use crate::sequence::{FRAME_RATE_HZ, SequenceConfig, Simulation};
 use crate::world::{World, WorldConfig};

@@ -8,8 +8,8 @@
 use std::path::{Path, PathBuf};
 
 use egonav_core::SemanticClass;
+use egonav_core::hash::Fnv1a;
 use egonav_sim::geometry::Solid;
-use egonav_sim::rng::Fnv1a;
 use egonav_sim::scene::{Scene, SceneSpec, generate};
 use egonav_sim::walker::{Walk, WalkConfig};
 use egonav_sim::world::Body;

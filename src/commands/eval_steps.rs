@@ -13,7 +13,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use egonav_bench::suite::write_atomic;
+use egonav_fsio::write_atomic;
 use egonav_policy::metrics::{RowAccumulator, TableRow};
 use egonav_policy::{PredictorOverrides, load_predictor};
 use egonav_vm::ObstacleIndex;

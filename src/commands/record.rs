@@ -238,7 +238,7 @@ fn write_index(out: &Path, config: &RunConfig, walks: &[WalkEntry]) -> anyhow::R
     };
     let mut text = serde_json::to_string_pretty(&index)?;
     text.push('\n');
-    egonav_bench::suite::write_atomic(&out.join(INDEX_FILE), &text)?;
+    egonav_fsio::write_atomic(&out.join(INDEX_FILE), &text)?;
     Ok(index)
 }
 

@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context as _;
-use egonav_bench::suite::{Check, compare, junit, markdown, write_atomic};
+use egonav_bench::suite::{Check, compare, junit, markdown};
 use egonav_bench::sweep::{Axis, grid, label};
 use egonav_bench::{ObserverFactory, Shard, Suite, SuiteReport, Unobserved, run_suite_observed};
+use egonav_fsio::write_atomic;
 use indicatif::ProgressBar;
 
 use super::predictors::Factory;

@@ -195,7 +195,7 @@ impl Log {
                 points.push((step, loss));
             }
         }
-        egonav_bench::suite::write_atomic(&path, &text)?;
+        egonav_fsio::write_atomic(&path, &text)?;
         let file = std::fs::OpenOptions::new()
             .append(true)
             .open(&path)

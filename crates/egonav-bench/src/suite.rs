@@ -893,17 +893,6 @@ pub fn junit(report: &SuiteReport, checks: &[Check]) -> String {
     x
 }
 
-/// Writes `text` to `path` atomically (temp file in the same folder, fsync, rename).
-pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    use std::io::Write as _;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| BenchError::io(dir, e))?;
-    let tmp = dir.join(format!(".{}.tmp", path.file_name().and_then(|n| n.to_str()).unwrap_or("out")));
-    let mut f = std::fs::File::create(&tmp).map_err(|e| BenchError::io(&tmp, e))?;
-    f.write_all(text.as_bytes()).and_then(|()| f.sync_all()).map_err(|e| BenchError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| BenchError::io(path, e))
-}
-
 /// The rows of a report as (row, metric, value), for sweeps.
 pub fn metrics(table: &TableII) -> Vec<(String, &'static str, f64)> {
     let mut out = Vec::new();

@@ -877,7 +877,7 @@ impl ModelBundle {
                         std::fs::create_dir_all(parent)
                             .map_err(|source| BundleError::Io { path: parent.to_path_buf(), source })?;
                     }
-                    checkpoint::write_atomic(&dst, &file.bytes)?;
+                    egonav_fsio::write_atomic(&dst, &file.bytes).map_err(CheckpointError::from)?;
                     DINOV3_COPY.to_string()
                 } else {
                     weights_reference(out, weights)?
@@ -974,7 +974,7 @@ impl ModelBundle {
                     std::fs::create_dir_all(parent)
                         .map_err(|source| BundleError::Io { path: parent.to_path_buf(), source })?;
                 }
-                checkpoint::write_atomic(&path, &bytes)?;
+                egonav_fsio::write_atomic(&path, &bytes).map_err(CheckpointError::from)?;
                 Some(VideoPart::DinoV3(DinoPart {
                     weights: DINOV3_COPY.into(),
                     bytes: Some(bytes.len() as u64),
@@ -1000,7 +1000,7 @@ impl ModelBundle {
         std::fs::create_dir_all(dir).map_err(|source| BundleError::Io { path: dir.to_path_buf(), source })?;
         let json =
             serde_json::to_vec_pretty(manifest).map_err(|e| manifest_field(&path, "", e.to_string()))?;
-        checkpoint::write_atomic(&path, &json)?;
+        egonav_fsio::write_atomic(&path, &json).map_err(CheckpointError::from)?;
         Ok(())
     }
 

@@ -5,7 +5,6 @@
 //! Layout of a checkpoint `NAME` in a folder: `NAME.safetensors` and `NAME.json`.
 
 use std::collections::HashMap;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
@@ -57,24 +56,10 @@ pub struct Manifest {
     pub config: serde_json::Value,
 }
 
-/// Writes `bytes` to `path` atomically: `path.tmp`, fsync, rename, fsync of the folder.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io { path: path.to_path_buf(), source };
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
+impl From<egonav_fsio::WriteError> for CheckpointError {
+    fn from(e: egonav_fsio::WriteError) -> Self {
+        Self::Io { path: e.path, source: e.source }
     }
-    std::fs::rename(&tmp, path).map_err(io)?;
-    if let Some(dir) = path.parent() {
-        let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
-        if let Ok(d) = std::fs::File::open(dir) {
-            // Directory fsync is not supported everywhere; the rename itself is already atomic.
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
 }
 
 /// Paths of checkpoint `name` in `dir`: (tensors, manifest).
@@ -100,7 +85,7 @@ pub fn save(
         path: tpath.clone(),
         reason: format!("serialising: {e}"),
     })?;
-    write_atomic(&tpath, &bytes)?;
+    egonav_fsio::write_atomic(&tpath, &bytes)?;
     let manifest = Manifest {
         version: 1,
         kind: kind.into(),
@@ -111,7 +96,7 @@ pub fn save(
     };
     let json = serde_json::to_vec_pretty(&manifest)
         .map_err(|e| CheckpointError::Corrupted { path: mpath.clone(), reason: e.to_string() })?;
-    write_atomic(&mpath, &json)?;
+    egonav_fsio::write_atomic(&mpath, &json)?;
     Ok(manifest)
 }
 

@@ -43,26 +43,14 @@ pub struct RecordingWriter {
     options: WriterOptions,
 }
 
-/// Writes `bytes` to `path` atomically: a temp file beside it, optionally synced, then renamed.
+/// Writes `bytes` to `path` atomically (`egonav_fsio`), durably when `sync`.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let mut file = File::create(&tmp).map_err(io(&tmp))?;
-    file.write_all(bytes).map_err(io(&tmp))?;
-    if sync {
-        file.sync_all().map_err(io(&tmp))?;
-    }
-    drop(file);
-    std::fs::rename(&tmp, path).map_err(io(path))?;
-    if sync && let Some(parent) = path.parent() {
-        sync_dir(parent)?;
-    }
-    Ok(())
-}
-
-fn sync_dir(dir: &Path) -> Result<()> {
-    File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))
+    let written = if sync {
+        egonav_fsio::write_atomic(path, bytes)
+    } else {
+        egonav_fsio::write_atomic_unsynced(path, bytes)
+    };
+    written.map_err(|e| RecordingError::Io { path: e.path, source: e.source })
 }
 
 fn png(width: u32, height: u32, bytes: &[u8], color: image::ExtendedColorType) -> Result<Vec<u8>, String> {

@@ -247,18 +247,13 @@ pub fn loss_png(points: &[(u64, f32)], title: &str) -> Result<RgbImage> {
     Ok(img)
 }
 
-/// Saves a PNG atomically (temp file, then rename), so a reader never sees half an image.
+/// Saves a PNG atomically (`egonav_fsio::write_atomic`), so a reader never sees half an image.
 pub fn save_png_atomic(img: &RgbImage, path: &Path) -> Result<()> {
-    let io =
-        |p: &Path, e: &dyn std::fmt::Display| VizError::Io { path: p.to_path_buf(), message: e.to_string() };
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| io(path, &e))?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, &bytes).map_err(|e| io(&tmp, &e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io(path, &e))?;
-    Ok(())
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| VizError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    egonav_fsio::write_atomic(path, &bytes)
+        .map_err(|e| VizError::Io { path: e.path, message: e.source.to_string() })
 }
 
 /// A named line of a plot.

@@ -4,6 +4,12 @@ use crate::camera::PinholeIntrinsics;
 use crate::semantic::SemanticClass;
 use crate::{CoreError, Result};
 
+/// Height of the image the video branch sees: the latest frame resized to
+/// `VIDEO_FRAME_HEIGHT × VIDEO_FRAME_WIDTH` (240 × 432). Declared once here.
+pub const VIDEO_FRAME_HEIGHT: usize = 240;
+/// Width of the image the video branch sees (see [`VIDEO_FRAME_HEIGHT`]).
+pub const VIDEO_FRAME_WIDTH: usize = 432;
+
 /// An aligned RGB, depth and semantic frame from one camera at one instant.
 ///
 /// All three images share the intrinsics and are stored row-major (`v * width + u`). Depth is the

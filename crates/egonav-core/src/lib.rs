@@ -30,10 +30,12 @@ pub use self::camera::{CameraMount, PinholeIntrinsics, body_from_optical};
 pub use self::command::VelocityCommand;
 pub use self::egocentric::EgocentricFrame;
 pub use self::error::{CoreError, Result};
-pub use self::frame::RgbdFrame;
+pub use self::frame::{RgbdFrame, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
 pub use self::pose::{PoseTrack, StampedPose};
 pub use self::semantic::{ClassSet, SemanticClass};
-pub use self::trajectory::{Trajectory, ortho6d_from_rotation, rotation_from_ortho6d};
+pub use self::trajectory::{
+    STEP_WIDTH, TRAJECTORY_STEPS, Trajectory, ortho6d_from_rotation, rotation_from_ortho6d,
+};
 
 /// Third-party crates whose types appear in this crate's API.
 pub mod external {

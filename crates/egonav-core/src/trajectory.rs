@@ -7,6 +7,10 @@ use crate::{CoreError, Result};
 /// Values per trajectory step.
 pub const STEP_WIDTH: usize = 9;
 
+/// Steps of the past and of the future trajectory the predictor sees and draws: 5 s at 20 Hz, so a
+/// past or a future is `TRAJECTORY_STEPS × STEP_WIDTH` (100 × 9). Declared once here.
+pub const TRAJECTORY_STEPS: usize = 100;
+
 /// The ortho6d encoding of a rotation: its first column, then its second column.
 pub fn ortho6d_from_rotation(rotation: &UnitQuaternion) -> [Real; 6] {
     let m = rotation.to_rotation_matrix();

@@ -37,8 +37,8 @@ pub struct SampleConfig {
 impl Default for SampleConfig {
     fn default() -> Self {
         Self {
-            past_steps: 100,
-            future_steps: 100,
+            past_steps: egonav_core::TRAJECTORY_STEPS,
+            future_steps: egonav_core::TRAJECTORY_STEPS,
             dt: 0.05,
             window_stride: 5,
             min_history_steps: 99,
@@ -46,8 +46,8 @@ impl Default for SampleConfig {
             keyframes: KeyframePolicy::EveryFrame,
             cleaning: DepthCleaning::default(),
             vm: VmConfig::default(),
-            video_width: 432,
-            video_height: 240,
+            video_width: egonav_core::VIDEO_FRAME_WIDTH as u32,
+            video_height: egonav_core::VIDEO_FRAME_HEIGHT as u32,
         }
     }
 }

@@ -53,12 +53,13 @@ use crate::checkpoint::{self, CheckpointError, Manifest};
 use crate::init::{ParamStore, frozen_var_builder};
 use crate::model::{Conditions, ModelConfig, TrajectoryModel};
 use crate::sampler::{HybridConfig, SamplerState};
-use crate::train::{RGB_SHAPE, TRAJ_DIM, TRAJ_STEPS, VM_SHAPE};
+use crate::train::{RGB_SHAPE, VM_SHAPE};
 use crate::vae::{VaeConfig, VmVae};
 use crate::video::{
     Backbone, BackboneConfig, BackboneKind, ConvBackbone, ConvBackboneConfig, VideoBackbone as _,
 };
 use crate::vit::{self, DinoConfig, DinoV3};
+use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS};
 
 /// `model.json`'s `format` value.
 pub const BUNDLE_FORMAT: &str = "egonav-model";
@@ -1036,14 +1037,14 @@ impl ModelBundle {
     /// the hybrid-step sweep does.
     pub fn encode(&self, inputs: &ConditionInputs<'_>, video: bool) -> candle_core::Result<Conditions> {
         let dev = Device::Cpu;
-        if inputs.past.len() != TRAJ_STEPS * TRAJ_DIM {
+        if inputs.past.len() != TRAJECTORY_STEPS * STEP_WIDTH {
             candle_core::bail!(
                 "past trajectory: {} values, expected {}",
                 inputs.past.len(),
-                TRAJ_STEPS * TRAJ_DIM
+                TRAJECTORY_STEPS * STEP_WIDTH
             );
         }
-        let past = Tensor::from_slice(inputs.past, (1, TRAJ_STEPS, TRAJ_DIM), &dev)?;
+        let past = Tensor::from_slice(inputs.past, (1, TRAJECTORY_STEPS, STEP_WIDTH), &dev)?;
         let vm_latent = match (&self.vae, inputs.vm) {
             (Some(vae), Some(vm)) => {
                 let vm = Tensor::from_slice(vm, (1, VM_SHAPE[0], VM_SHAPE[1], VM_SHAPE[2]), &dev)?;

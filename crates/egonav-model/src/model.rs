@@ -49,7 +49,7 @@ impl ModelConfig {
         video_in: usize,
     ) -> Self {
         let condition = ConditionConfig {
-            past_steps: 100,
+            past_steps: egonav_core::TRAJECTORY_STEPS,
             traj_dim: unet.traj_dim,
             past_hidden,
             past_dim: past_hidden / 2,

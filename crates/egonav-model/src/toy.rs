@@ -12,7 +12,9 @@ use candle_core::{Device, Result, Tensor};
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 
-use crate::train::{DiffusionCache, TRAJ_DIM, TRAJ_STEPS};
+use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
+
+use crate::train::DiffusionCache;
 
 /// Which branches of the junction are open.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -102,13 +104,13 @@ pub fn tjunction_cases(n: usize, p_left_both: f64, seed: u64) -> Vec<ToyCase> {
             let junction = Junction::ALL[i % 3];
             let left = rng.random::<f64>() < junction.p_left(p_left_both);
             let speed: f32 = rng.random_range(1.0..1.4);
-            let mut past = Vec::with_capacity(TRAJ_STEPS * TRAJ_DIM);
-            for k in 0..TRAJ_STEPS {
-                let back = (TRAJ_STEPS - 1 - k) as f32 * dt * speed;
+            let mut past = Vec::with_capacity(TRAJECTORY_STEPS * STEP_WIDTH);
+            for k in 0..TRAJECTORY_STEPS {
+                let back = (TRAJECTORY_STEPS - 1 - k) as f32 * dt * speed;
                 push_step(&mut past, -back, 0.0, 0.0);
             }
-            let mut future = Vec::with_capacity(TRAJ_STEPS * TRAJ_DIM);
-            for k in 1..=TRAJ_STEPS {
+            let mut future = Vec::with_capacity(TRAJECTORY_STEPS * STEP_WIDTH);
+            for k in 1..=TRAJECTORY_STEPS {
                 let (x, y, yaw) = path_point(k as f32 * dt * speed, left);
                 push_step(&mut future, x, y, yaw);
             }
@@ -124,8 +126,8 @@ pub fn cache_of(cases: &[ToyCase], device: &Device) -> Result<DiffusionCache> {
     let future: Vec<f32> = cases.iter().flat_map(|c| c.future.iter().copied()).collect();
     let latent: Vec<f32> = cases.iter().flat_map(|c| c.latent.iter().copied()).collect();
     Ok(DiffusionCache {
-        past: Tensor::from_vec(past, (n, TRAJ_STEPS, TRAJ_DIM), device)?,
-        future: Tensor::from_vec(future, (n, TRAJ_STEPS, TRAJ_DIM), device)?,
+        past: Tensor::from_vec(past, (n, TRAJECTORY_STEPS, STEP_WIDTH), device)?,
+        future: Tensor::from_vec(future, (n, TRAJECTORY_STEPS, STEP_WIDTH), device)?,
         vm_latent: Some(Tensor::from_vec(latent, (n, 8, 20, 8), device)?),
         video_tokens: None,
     })
@@ -178,7 +180,7 @@ pub fn junction_vms(cases: &[ToyCase], device: &Device) -> Result<Tensor> {
 /// Synthetic forward camera images `[N, 3, 240, 432]` of the cases: floor below the middle row,
 /// wall above, and a darker opening at the image edge on each open side.
 pub fn junction_images(cases: &[ToyCase], device: &Device) -> Result<Tensor> {
-    let (h, w) = (240usize, 432usize);
+    let (h, w) = (VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH);
     let plane = h * w;
     let mut data = vec![0f32; cases.len() * 3 * plane];
     for (i, c) in cases.iter().enumerate() {
@@ -209,10 +211,11 @@ pub fn junction_images(cases: &[ToyCase], device: &Device) -> Result<Tensor> {
 
 /// Average displacement error (over all steps) between two trajectories `[100 × 9]` (x, y only).
 pub fn ade(a: &[f32], b: &[f32]) -> f32 {
-    let n = a.len() / TRAJ_DIM;
+    let n = a.len() / STEP_WIDTH;
     (0..n)
         .map(|k| {
-            let (dx, dy) = (a[k * TRAJ_DIM] - b[k * TRAJ_DIM], a[k * TRAJ_DIM + 1] - b[k * TRAJ_DIM + 1]);
+            let (dx, dy) =
+                (a[k * STEP_WIDTH] - b[k * STEP_WIDTH], a[k * STEP_WIDTH + 1] - b[k * STEP_WIDTH + 1]);
             (dx * dx + dy * dy).sqrt()
         })
         .sum::<f32>()
@@ -221,19 +224,19 @@ pub fn ade(a: &[f32], b: &[f32]) -> f32 {
 
 /// Final displacement error (x, y).
 pub fn fde(a: &[f32], b: &[f32]) -> f32 {
-    let k = a.len() / TRAJ_DIM - 1;
-    let (dx, dy) = (a[k * TRAJ_DIM] - b[k * TRAJ_DIM], a[k * TRAJ_DIM + 1] - b[k * TRAJ_DIM + 1]);
+    let k = a.len() / STEP_WIDTH - 1;
+    let (dx, dy) = (a[k * STEP_WIDTH] - b[k * STEP_WIDTH], a[k * STEP_WIDTH + 1] - b[k * STEP_WIDTH + 1]);
     (dx * dx + dy * dy).sqrt()
 }
 
 /// Constant-velocity extrapolation of a past `[steps × 9]` for `steps` future steps (the
 /// trajectory-only baseline).
 pub fn constant_velocity(past: &[f32], steps: usize) -> Vec<f32> {
-    let n = past.len() / TRAJ_DIM;
-    let last = &past[(n - 1) * TRAJ_DIM..n * TRAJ_DIM];
-    let prev = &past[(n - 2) * TRAJ_DIM..(n - 1) * TRAJ_DIM];
+    let n = past.len() / STEP_WIDTH;
+    let last = &past[(n - 1) * STEP_WIDTH..n * STEP_WIDTH];
+    let prev = &past[(n - 2) * STEP_WIDTH..(n - 1) * STEP_WIDTH];
     let (vx, vy, vz) = (last[0] - prev[0], last[1] - prev[1], last[2] - prev[2]);
-    let mut out = Vec::with_capacity(steps * TRAJ_DIM);
+    let mut out = Vec::with_capacity(steps * STEP_WIDTH);
     for k in 1..=steps {
         let f = k as f32;
         out.extend_from_slice(&[last[0] + f * vx, last[1] + f * vy, last[2] + f * vz]);
@@ -250,7 +253,7 @@ mod tests {
     fn toy_paths_turn_the_right_way() {
         let cases = tjunction_cases(30, 0.7, 1);
         for c in &cases {
-            let end_y = c.future[(TRAJ_STEPS - 1) * TRAJ_DIM + 1];
+            let end_y = c.future[(TRAJECTORY_STEPS - 1) * STEP_WIDTH + 1];
             assert_eq!(end_y > 1.0, c.left);
             assert_eq!(end_y < -1.0, !c.left);
             match c.junction {
@@ -259,8 +262,8 @@ mod tests {
                 Junction::Both => {}
             }
             // The past ends at the origin and the constant-velocity guess goes straight on.
-            assert!(c.past[(TRAJ_STEPS - 1) * TRAJ_DIM].abs() < 1e-6);
-            let cv = constant_velocity(&c.past, TRAJ_STEPS);
+            assert!(c.past[(TRAJECTORY_STEPS - 1) * STEP_WIDTH].abs() < 1e-6);
+            let cv = constant_velocity(&c.past, TRAJECTORY_STEPS);
             assert!(fde(&cv, &c.future) > 2.0);
         }
     }
@@ -301,10 +304,10 @@ pub fn evaluate(
     let mut modes: Vec<(String, usize, usize, usize)> =
         Junction::ALL.iter().map(|j| (format!("{j:?}"), 0, 0, 0)).collect();
     let (mut ade_sum, mut cv_sum) = (0.0f32, 0.0f32);
-    let per = TRAJ_STEPS * TRAJ_DIM;
+    let per = TRAJECTORY_STEPS * STEP_WIDTH;
     for (i, case) in cases.iter().enumerate() {
         let cond = crate::Conditions {
-            past: Tensor::from_vec(case.past.clone(), (1, TRAJ_STEPS, TRAJ_DIM), &dev)?,
+            past: Tensor::from_vec(case.past.clone(), (1, TRAJECTORY_STEPS, STEP_WIDTH), &dev)?,
             vm_latent: Some(Tensor::from_vec(case.latent.clone(), (1, 8, 20, 8), &dev)?),
             video_tokens: None,
         };
@@ -313,11 +316,11 @@ pub fn evaluate(
             model.sample(&cond, n, guidance, &sampler, &mut state)?.flatten_all()?.to_vec1()?;
         let trajs: Vec<&[f32]> = out.chunks_exact(per).collect();
         let k = Junction::ALL.iter().position(|j| *j == case.junction).unwrap_or(0);
-        modes[k].1 += trajs.iter().filter(|t| t[per - TRAJ_DIM + 1] > 0.5).count();
-        modes[k].2 += trajs.iter().filter(|t| t[per - TRAJ_DIM + 1] < -0.5).count();
+        modes[k].1 += trajs.iter().filter(|t| t[per - STEP_WIDTH + 1] > 0.5).count();
+        modes[k].2 += trajs.iter().filter(|t| t[per - STEP_WIDTH + 1] < -0.5).count();
         modes[k].3 += n;
         ade_sum += trajs.iter().take(20).map(|t| ade(t, &case.future)).fold(f32::INFINITY, f32::min);
-        cv_sum += ade(&constant_velocity(&case.past, TRAJ_STEPS), &case.future);
+        cv_sum += ade(&constant_velocity(&case.past, TRAJECTORY_STEPS), &case.future);
     }
     let m = cases.len().max(1) as f32;
     Ok(ToyReport { modes, min_ade_20: ade_sum / m, cv_ade: cv_sum / m })

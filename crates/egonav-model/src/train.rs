@@ -17,6 +17,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::adapter::KeepMasks;
+use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
+
 use crate::checkpoint::{self, CheckpointError, Manifest};
 use crate::init::ParamStore;
 use crate::init::rand_distr_free::normal;
@@ -25,14 +27,10 @@ use crate::schedule::Schedule;
 use crate::vae::{VaeConfig, VmVae};
 use crate::video::{ConvBackbone, ConvBackboneConfig, VideoBackbone};
 
-/// Steps in the past and future trajectories.
-pub const TRAJ_STEPS: usize = 100;
-/// Channels per trajectory step.
-pub const TRAJ_DIM: usize = 9;
 /// VM shape: channels, rows, columns.
 pub const VM_SHAPE: [usize; 3] = [5, 180, 360];
 /// RGB shape: channels, rows, columns.
-pub const RGB_SHAPE: [usize; 3] = [3, 240, 432];
+pub const RGB_SHAPE: [usize; 3] = [3, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH];
 
 /// One training sample, in the egocentric frame at its time t (DESIGN §4).
 #[derive(Debug, Clone, PartialEq)]
@@ -50,7 +48,7 @@ pub struct Sample {
 impl Sample {
     /// Checks the lengths of every field.
     pub fn validate(&self) -> std::result::Result<(), String> {
-        let n = TRAJ_STEPS * TRAJ_DIM;
+        let n = TRAJECTORY_STEPS * STEP_WIDTH;
         if self.past.len() != n || self.future.len() != n {
             return Err(format!(
                 "past/future must have {n} values, got {}/{}",
@@ -220,8 +218,8 @@ impl<'a> DiffusionCacheBuilder<'a> {
             candle_core::bail!("dataset is empty");
         }
         Ok(DiffusionCache {
-            past: Tensor::from_vec(self.past, (n, TRAJ_STEPS, TRAJ_DIM), &self.device)?,
-            future: Tensor::from_vec(self.future, (n, TRAJ_STEPS, TRAJ_DIM), &self.device)?,
+            past: Tensor::from_vec(self.past, (n, TRAJECTORY_STEPS, STEP_WIDTH), &self.device)?,
+            future: Tensor::from_vec(self.future, (n, TRAJECTORY_STEPS, STEP_WIDTH), &self.device)?,
             vm_latent: if self.latents.is_empty() { None } else { Some(Tensor::cat(&self.latents, 0)?) },
             video_tokens: if self.tokens.is_empty() { None } else { Some(Tensor::cat(&self.tokens, 0)?) },
         })
@@ -807,7 +805,9 @@ pub fn stack_images(source: &dyn SampleSource, device: &Device) -> Result<(Optio
         }
     }
     let vm = (with_vm > 0).then(|| Tensor::from_vec(vms, (with_vm, 5, 180, 360), device)).transpose()?;
-    let rgb = (with_rgb > 0).then(|| Tensor::from_vec(rgbs, (with_rgb, 3, 240, 432), device)).transpose()?;
+    let rgb = (with_rgb > 0)
+        .then(|| Tensor::from_vec(rgbs, (with_rgb, RGB_SHAPE[0], RGB_SHAPE[1], RGB_SHAPE[2]), device))
+        .transpose()?;
     Ok((vm, rgb))
 }
 

@@ -42,8 +42,8 @@ impl Config {
     /// The paper-sized model: Diffusion-Policy dims 256/512/1024, ≈46M parameters.
     pub fn paper() -> Self {
         Self {
-            horizon: 100,
-            traj_dim: 9,
+            horizon: egonav_core::TRAJECTORY_STEPS,
+            traj_dim: egonav_core::STEP_WIDTH,
             down_dims: vec![256, 512, 1024],
             kernel: 3,
             groups: 8,
@@ -56,8 +56,8 @@ impl Config {
     /// The bench default: small enough to train and sample on 2 CPU cores (DESIGN.md §7).
     pub fn bench() -> Self {
         Self {
-            horizon: 100,
-            traj_dim: 9,
+            horizon: egonav_core::TRAJECTORY_STEPS,
+            traj_dim: egonav_core::STEP_WIDTH,
             down_dims: vec![24, 48, 64],
             kernel: 3,
             groups: 8,

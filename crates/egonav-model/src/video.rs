@@ -11,13 +11,11 @@ use candle_core::{Module as _, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
+use egonav_core::{VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
+
 use crate::nn::{self, Linear};
 use crate::vit::{DinoConfig, DinoV3};
 
-/// Input image height.
-pub const IMAGE_HEIGHT: usize = 240;
-/// Input image width.
-pub const IMAGE_WIDTH: usize = 432;
 /// Token grid rows (240 / 16).
 pub const GRID_ROWS: usize = 15;
 /// Token grid columns (432 / 16).
@@ -104,7 +102,7 @@ impl ConvBackbone {
 impl VideoBackbone for ConvBackbone {
     fn tokens(&self, rgb: &Tensor) -> Result<Tensor> {
         let (_, c, h, w) = rgb.dims4()?;
-        if (c, h, w) != (3, IMAGE_HEIGHT, IMAGE_WIDTH) {
+        if (c, h, w) != (3, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH) {
             candle_core::bail!("conv backbone: expected [B, 3, 240, 432], got {:?}", rgb.dims());
         }
         let x = nn::mish_act(&self.stem.forward(&(rgb - 0.5)?)?)?;

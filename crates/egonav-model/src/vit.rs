@@ -71,7 +71,7 @@ impl DinoConfig {
     /// Checks that the configuration can serve as the video backbone (patch 16, so 240 × 432
     /// gives the 15 × 27 grid; a head width RoPE can split in four). `Err` is (field, reason).
     pub fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
-        let grid = crate::video::IMAGE_HEIGHT / crate::video::GRID_ROWS;
+        let grid = egonav_core::VIDEO_FRAME_HEIGHT / crate::video::GRID_ROWS;
         if self.patch_size != grid {
             return Err((
                 "patch_size",

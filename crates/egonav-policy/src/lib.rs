@@ -21,16 +21,9 @@ pub mod metrics;
 use std::path::Path;
 use std::sync::Arc;
 
-use egonav_core::Trajectory;
+use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS, Trajectory, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
 use egonav_model::{BundleError, ConditionInputs, ModelBundle, SampleOptions};
 use egonav_stack::{PredictionInput, Predictor, PredictorError};
-
-/// Steps of a past or future trajectory.
-const STEPS: usize = 100;
-/// Values per trajectory step.
-const STEP_WIDTH: usize = 9;
-/// Video-branch image size (width, height).
-const VIDEO_SIZE: (u32, u32) = (432, 240);
 
 /// Why a predictor could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -182,7 +175,9 @@ impl LearnedPredictor {
         cycle: u64,
     ) -> Result<Vec<Trajectory>, PredictorError> {
         let rgb = match (self.options.video && self.bundle.has_video(), input.latest_frame) {
-            (true, Some(frame)) => Some(egonav_data::resize_rgb(frame, VIDEO_SIZE.0, VIDEO_SIZE.1)),
+            (true, Some(frame)) => {
+                Some(egonav_data::resize_rgb(frame, VIDEO_FRAME_WIDTH as u32, VIDEO_FRAME_HEIGHT as u32))
+            }
             _ => None,
         };
         self.predict_buffers(input.past, input.vm, rgb.as_deref(), cycle)
@@ -197,9 +192,9 @@ impl LearnedPredictor {
         rgb: Option<&[f32]>,
         cycle: u64,
     ) -> Result<Vec<Trajectory>, PredictorError> {
-        if past.steps() != STEPS {
+        if past.steps() != TRAJECTORY_STEPS {
             return Err(PredictorError(format!(
-                "the past trajectory has {} steps, the model takes {STEPS}",
+                "the past trajectory has {} steps, the model takes {TRAJECTORY_STEPS}",
                 past.steps()
             )));
         }
@@ -220,9 +215,9 @@ impl LearnedPredictor {
         vm: &egonav_vm::VisualMemory,
         rgb: Option<&[f32]>,
     ) -> Result<egonav_model::Conditions, PredictorError> {
-        if past.steps() != STEPS {
+        if past.steps() != TRAJECTORY_STEPS {
             return Err(PredictorError(format!(
-                "the past trajectory has {} steps, the model takes {STEPS}",
+                "the past trajectory has {} steps, the model takes {TRAJECTORY_STEPS}",
                 past.steps()
             )));
         }
@@ -255,13 +250,13 @@ impl LearnedPredictor {
             return Err(PredictorError(format!(
                 "{}: future {} step {} is not finite ({})",
                 self.name,
-                i / (STEPS * STEP_WIDTH),
-                i % (STEPS * STEP_WIDTH) / STEP_WIDTH,
+                i / (TRAJECTORY_STEPS * STEP_WIDTH),
+                i % (TRAJECTORY_STEPS * STEP_WIDTH) / STEP_WIDTH,
                 values[i]
             )));
         }
         values
-            .chunks_exact(STEPS * STEP_WIDTH)
+            .chunks_exact(TRAJECTORY_STEPS * STEP_WIDTH)
             .map(|c| Trajectory::from_tensor(c.to_vec()).map_err(|e| PredictorError(e.to_string())))
             .collect()
     }

@@ -80,7 +80,7 @@ impl Predictor for ConstantVelocity {
             .map(|_| {
                 let w = yaw_rate + self.yaw_rate_spread * rng.random_range(-1.0f32..=1.0);
                 let (mut x, mut y, mut yaw) = (now.translation.x, now.translation.y, heading);
-                let poses: Vec<Isometry3> = (0..100)
+                let poses: Vec<Isometry3> = (0..egonav_core::TRAJECTORY_STEPS)
                     .map(|_| {
                         yaw += w * 0.05;
                         x += speed * 0.05 * yaw.cos();

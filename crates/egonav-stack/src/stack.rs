@@ -76,7 +76,7 @@ impl Default for StackConfig {
             max_pose_speed: 2.5,
             max_pose_yaw_rate: 3.0,
             control_hz: 20.0,
-            past_steps: 100,
+            past_steps: egonav_core::TRAJECTORY_STEPS,
         }
     }
 }

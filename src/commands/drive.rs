@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::{Context as _, bail};
 use egonav_dds::codec::OverrideKey;
 use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
-use egonav_dds::{DdsRobot, DriveConfig, Network, STOPPED, TimeBase, WallClock, WatchdogConfig};
+use egonav_dds::{DdsRobot, DriveConfig, Network, TimeBase, WallClock, WatchdogConfig};
 use egonav_stack::{ConstantVelocity, LatencyModel, PlanTiming, Predictor, Stack, StackConfig};
 use serde::Deserialize;
 
@@ -288,7 +288,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     match outcome {
         Ok(_) => Ok(()),
-        Err(egonav_stack::StackError::Robot(e)) if e.0 == STOPPED => {
+        Err(egonav_stack::StackError::Robot(egonav_stack::RobotError::Stopped)) => {
             eprintln!("egonav drive: stopped by a signal; zero velocity sent");
             Ok(())
         }

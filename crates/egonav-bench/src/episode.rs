@@ -250,7 +250,7 @@ struct Bench<'o> {
 
 impl Bench<'_> {
     fn sense(&mut self) -> std::result::Result<(), RobotError> {
-        let obs = self.sim.observe().map_err(|e| RobotError(e.to_string()))?;
+        let obs = self.sim.observe().map_err(|e| RobotError::Failed(e.to_string()))?;
         // The stack sees what a real robot has: T265-like odometry, not the ground truth, after
         // whatever the faults do to it.
         let t = self.sim.world.time();

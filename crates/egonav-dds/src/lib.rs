@@ -27,7 +27,7 @@ pub mod topics;
 mod transport;
 mod watchdog;
 
-pub use self::robot::{DdsRobot, DriveConfig, DriveStats, STOPPED, TimeBase, WallClock, epoch_now};
+pub use self::robot::{DdsRobot, DriveConfig, DriveStats, TimeBase, WallClock, epoch_now};
 pub use self::served::{ReceivedCommand, ServedRobot, ServedStats};
 pub use self::transport::{Network, Reader, Writer, drain, drain_stamped, reader, write, writer};
 pub use self::watchdog::{Watchdog, WatchdogConfig, WatchdogReport};

@@ -251,7 +251,7 @@ impl DdsRobot {
         if let (Some(limit), Some(since)) = (self.config.give_up_after_s, self.lost_since)
             && since.elapsed().as_secs_f64() >= limit
         {
-            return Err(RobotError(format!(
+            return Err(RobotError::ConnectionLost(format!(
                 "no state on {} for {silent:.1} s: giving up",
                 self.config.topics.low_state
             )));
@@ -404,8 +404,8 @@ impl Robot for DdsRobot {
     fn send(&mut self, command: VelocityCommand) -> std::result::Result<(), RobotError> {
         // While the robot is unreachable the stack's data goes stale and it sends stops anyway;
         // sending them keeps the watchdog from reporting a stall.
-        let watchdog = self.watchdog.as_ref().ok_or_else(|| RobotError("the robot was shut down".into()))?;
-        watchdog.send(command).map_err(|e| RobotError(e.to_string()))
+        let watchdog = self.watchdog.as_ref().ok_or(RobotError::ShutDown)?;
+        watchdog.send(command).map_err(|e| RobotError::Failed(e.to_string()))
     }
 
     fn camera_mount(&self) -> CameraMount {
@@ -428,9 +428,6 @@ impl WallClock {
     }
 }
 
-/// The message of the error [`WallClock::wait_until`] returns once the stop flag is set.
-pub const STOPPED: &str = "stopped by a signal";
-
 impl Clock for WallClock {
     fn now(&self) -> f64 {
         self.time.now_local()
@@ -439,7 +436,7 @@ impl Clock for WallClock {
     fn wait_until(&mut self, t: f64) -> std::result::Result<(), RobotError> {
         loop {
             if self.stop.load(Ordering::Relaxed) {
-                return Err(RobotError(STOPPED.into()));
+                return Err(RobotError::Stopped);
             }
             let left = t - self.now();
             if left <= 0.0 {
@@ -452,6 +449,6 @@ impl Clock for WallClock {
 
 impl From<DdsError> for RobotError {
     fn from(e: DdsError) -> Self {
-        RobotError(e.to_string())
+        RobotError::Failed(e.to_string())
     }
 }

@@ -193,7 +193,7 @@ impl LearnedPredictor {
         cycle: u64,
     ) -> Result<Vec<Trajectory>, PredictorError> {
         if past.steps() != TRAJECTORY_STEPS {
-            return Err(PredictorError(format!(
+            return Err(PredictorError::InvalidInput(format!(
                 "the past trajectory has {} steps, the model takes {TRAJECTORY_STEPS}",
                 past.steps()
             )));
@@ -203,7 +203,7 @@ impl LearnedPredictor {
         let values = self
             .bundle
             .predict(&inputs, &self.options, cycle_seed(self.seed, cycle))
-            .map_err(|e| PredictorError(format!("{}: sampling failed: {e}", self.name)))?;
+            .map_err(|e| PredictorError::Failed(format!("{}: sampling failed: {e}", self.name)))?;
         self.futures(values)
     }
 
@@ -216,7 +216,7 @@ impl LearnedPredictor {
         rgb: Option<&[f32]>,
     ) -> Result<egonav_model::Conditions, PredictorError> {
         if past.steps() != TRAJECTORY_STEPS {
-            return Err(PredictorError(format!(
+            return Err(PredictorError::InvalidInput(format!(
                 "the past trajectory has {} steps, the model takes {TRAJECTORY_STEPS}",
                 past.steps()
             )));
@@ -225,7 +225,7 @@ impl LearnedPredictor {
         let inputs = ConditionInputs { past: past.as_tensor(), vm: Some(vm.as_tensor()), rgb };
         self.bundle
             .encode(&inputs, self.options.video)
-            .map_err(|e| PredictorError(format!("{}: encoding failed: {e}", self.name)))
+            .map_err(|e| PredictorError::Failed(format!("{}: encoding failed: {e}", self.name)))
     }
 
     /// Draws the futures of encoded conditions with the noise of cycle `cycle` and the sampler
@@ -240,14 +240,14 @@ impl LearnedPredictor {
         let values = self
             .bundle
             .sample(conditions, &options, cycle_seed(self.seed, cycle))
-            .map_err(|e| PredictorError(format!("{}: sampling failed: {e}", self.name)))?;
+            .map_err(|e| PredictorError::Failed(format!("{}: sampling failed: {e}", self.name)))?;
         self.futures(values)
     }
 
     /// Sampler output → trajectories; a non-finite value is an error naming the future and step.
     fn futures(&self, values: Vec<f32>) -> Result<Vec<Trajectory>, PredictorError> {
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(PredictorError(format!(
+            return Err(PredictorError::BadOutput(format!(
                 "{}: future {} step {} is not finite ({})",
                 self.name,
                 i / (TRAJECTORY_STEPS * STEP_WIDTH),
@@ -257,7 +257,9 @@ impl LearnedPredictor {
         }
         values
             .chunks_exact(TRAJECTORY_STEPS * STEP_WIDTH)
-            .map(|c| Trajectory::from_tensor(c.to_vec()).map_err(|e| PredictorError(e.to_string())))
+            .map(|c| {
+                Trajectory::from_tensor(c.to_vec()).map_err(|e| PredictorError::BadOutput(e.to_string()))
+            })
             .collect()
     }
 }
@@ -386,7 +388,7 @@ mod tests {
             vm: &vm,
             latest_frame: None,
         };
-        let err = p.predict_at(&input, 0).unwrap_err().0;
+        let err = p.predict_at(&input, 0).unwrap_err().message().to_string();
         assert!(err.contains("not finite"), "{err}");
         let short = Trajectory::from_tensor(vec![0.0; 90]).unwrap();
         assert!(p.predict_at(&PredictionInput { past: &short, ..input }, 0).is_err());

@@ -21,10 +21,33 @@ pub struct PredictionInput<'a> {
     pub latest_frame: Option<&'a RgbdFrame>,
 }
 
-/// A predictor failure: the stack stops safely and retries next cycle.
+/// A predictor failure: the stack stops safely and retries next cycle. The message says what
+/// happened; the variant says which kind of failure it was.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("predictor: {0}")]
-pub struct PredictorError(pub String);
+pub enum PredictorError {
+    /// The input cannot be predicted from (a past too short or of the wrong length).
+    #[error("predictor: {0}")]
+    InvalidInput(String),
+    /// The predictor ran but its output is unusable (non-finite values, a malformed trajectory).
+    #[error("predictor: {0}")]
+    BadOutput(String),
+    /// The prediction worker is gone (it panicked, or its thread ended): every later prediction
+    /// of that stack fails.
+    #[error("predictor: {0}")]
+    WorkerLost(String),
+    /// The predictor itself failed (sampling, encoding, an injected fault).
+    #[error("predictor: {0}")]
+    Failed(String),
+}
+
+impl PredictorError {
+    /// What happened, without the `predictor: ` prefix of the message.
+    pub fn message(&self) -> &str {
+        match self {
+            Self::InvalidInput(m) | Self::BadOutput(m) | Self::WorkerLost(m) | Self::Failed(m) => m,
+        }
+    }
+}
 
 /// Draws candidate futures (100 × 9 each, egocentric, steps t+1 … t+100).
 pub trait Predictor {
@@ -65,7 +88,11 @@ impl Predictor for ConstantVelocity {
         let (now, before) =
             match (input.past.pose(steps.saturating_sub(1)), input.past.pose(steps.saturating_sub(11))) {
                 (Some(a), Some(b)) if steps >= 11 => (a, b),
-                _ => return Err(PredictorError("the past trajectory needs at least 11 valid steps".into())),
+                _ => {
+                    return Err(PredictorError::InvalidInput(
+                        "the past trajectory needs at least 11 valid steps".into(),
+                    ));
+                }
             };
         let dt: f32 = 0.5;
         let velocity = (now.translation.vector - before.translation.vector) / dt;

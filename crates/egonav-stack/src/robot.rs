@@ -19,10 +19,23 @@ pub enum SensorEvent {
     },
 }
 
-/// A robot failure the stack cannot fix by itself.
+/// Why the robot (or its clock) ended the loop: a failure the stack cannot fix by itself, or a
+/// stop that was asked for. Callers tell the cases apart by variant, never by message.
 #[derive(Debug, thiserror::Error)]
-#[error("robot: {0}")]
-pub struct RobotError(pub String);
+pub enum RobotError {
+    /// Asked to stop (a signal: SIGINT, SIGTERM): not a failure.
+    #[error("robot: stopped by a signal")]
+    Stopped,
+    /// The robot was shut down, and no more commands can reach it.
+    #[error("robot: the robot was shut down")]
+    ShutDown,
+    /// The connection to the robot is lost for good (what was lost and for how long).
+    #[error("robot: {0}")]
+    ConnectionLost(String),
+    /// Any other failure of the robot or of its transport.
+    #[error("robot: {0}")]
+    Failed(String),
+}
 
 /// A robot: sensors in, velocity commands out.
 pub trait Robot {

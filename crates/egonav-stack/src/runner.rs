@@ -77,7 +77,7 @@ pub(crate) struct Done {
 }
 
 fn gone(id: u64, why: &str) -> Done {
-    let failed = PredictorError(format!("the prediction worker is gone ({why})"));
+    let failed = PredictorError::WorkerLost(format!("the prediction worker is gone ({why})"));
     Done { id, vm: None, outcome: Err(StopCause::Predictor(failed)), compute_s: 0.0, fatal: true }
 }
 
@@ -213,7 +213,7 @@ impl Worker {
                             .or_else(|| panic.downcast_ref::<String>().cloned())
                             .unwrap_or_else(|| "no message".into());
                         // The predictor may be half-updated: it predicts nothing more.
-                        let failed = PredictorError(format!("the predictor panicked: {what}"));
+                        let failed = PredictorError::WorkerLost(format!("the predictor panicked: {what}"));
                         let outcome = Err(StopCause::Predictor(failed));
                         outbox.send(Done { id, vm: None, outcome, compute_s: 0.0, fatal: true }).ok();
                         return;
@@ -253,7 +253,7 @@ impl Worker {
                     }
                     if let (true, Err(cause)) = (done.fatal, &done.outcome) {
                         let why = match cause {
-                            StopCause::Predictor(e) => e.0.clone(),
+                            StopCause::Predictor(e) => e.message().to_string(),
                             other => other.to_string(),
                         };
                         self.gone.get_or_insert(why);

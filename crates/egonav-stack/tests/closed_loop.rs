@@ -245,7 +245,7 @@ impl Predictor for Flaky {
         input: &PredictionInput<'_>,
     ) -> Result<Vec<egonav_core::Trajectory>, PredictorError> {
         self.1 += 1;
-        if self.1 == 2 { Err(PredictorError("out of memory".into())) } else { self.0.predict(input) }
+        if self.1 == 2 { Err(PredictorError::Failed("out of memory".into())) } else { self.0.predict(input) }
     }
     fn name(&self) -> &str {
         "flaky"
@@ -470,7 +470,7 @@ impl Predictor for Gated {
         self.entered.send(input.observed_at).ok();
         let out = match self.tokens.recv_timeout(PATIENCE) {
             Ok(()) => self.inner.predict(input),
-            Err(_) => Err(PredictorError("the test never opened the gate: the loop waited".into())),
+            Err(_) => Err(PredictorError::Failed("the test never opened the gate: the loop waited".into())),
         };
         self.left.send(input.observed_at).ok();
         out
@@ -718,14 +718,13 @@ fn a_predictor_that_panics_on_the_worker_stops_the_robot_for_good_saying_why() {
     let (_, moving) = lp.tick_until(|tick| tick.command.vx > 0.1);
     assert!(moving.stop.is_none());
     let (_, failed) = lp.tick_until(|tick| matches!(tick.stop, Some(StopCause::Predictor(_))));
-    let Some(StopCause::Predictor(e)) = failed.stop else { unreachable!() };
-    assert!(e.0.contains("the predictor panicked: weights went missing"), "{e}");
+    let Some(StopCause::Predictor(PredictorError::WorkerLost(e))) = failed.stop else { unreachable!() };
+    assert!(e.contains("the predictor panicked: weights went missing"), "{e}");
     // The predictor is not called again: every later prediction fails, naming the panic.
-    let gone =
-        |tick: &Tick| matches!(&tick.stop, Some(StopCause::Predictor(e)) if e.0.contains("worker is gone"));
+    let gone = |tick: &Tick| matches!(&tick.stop, Some(StopCause::Predictor(PredictorError::WorkerLost(e))) if e.contains("worker is gone"));
     let (_, again) = lp.tick_until(gone);
-    let Some(StopCause::Predictor(e)) = again.stop else { unreachable!() };
-    assert!(e.0.contains("weights went missing"), "{e}");
+    let Some(StopCause::Predictor(PredictorError::WorkerLost(e))) = again.stop else { unreachable!() };
+    assert!(e.contains("weights went missing"), "{e}");
     let after = lp.log.len();
     for _ in 0..40 {
         lp.tick(Vec::new());

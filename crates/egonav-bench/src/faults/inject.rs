@@ -332,7 +332,10 @@ impl FaultRuntime {
                     self.counters[i].seen += 1;
                     self.counters[i].hit += 1;
                     corrupted_by = Some(i);
-                    out = Err(PredictorError(format!("injected fault: predictor error ({})", e.describe())));
+                    out = Err(PredictorError::Failed(format!(
+                        "injected fault: predictor error ({})",
+                        e.describe()
+                    )));
                 }
                 EventParams::NonFinite { value, fraction } => {
                     self.injected[i] = true;
@@ -714,7 +717,7 @@ mod tests {
         assert!(ok(&rt.on_predict(0.5, good())));
         let bad = rt.on_predict(1.5, good()).unwrap();
         assert!(bad.iter().all(|t| t.as_tensor().contains(&f32::INFINITY)));
-        assert!(rt.on_predict(3.2, good()).unwrap_err().0.contains("injected"));
+        assert!(rt.on_predict(3.2, good()).unwrap_err().message().contains("injected"));
         assert!(ok(&rt.on_predict(4.5, good())));
         assert_eq!(rt.on_arrival(4.5, 5.0), 5.0, "started before the onset: no spike");
         assert_eq!(rt.on_arrival(5.05, 5.55), 7.55);

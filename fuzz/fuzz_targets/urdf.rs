@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use egonav_sim::robot::{JointPositions, RobotModel, SensorRig, parse_stl};
+use egonav_robot::{JointPositions, RobotModel, SensorRig, parse_stl};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

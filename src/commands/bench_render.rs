@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use egonav_robot::SensorRig;
 use egonav_sim::render::{CameraConfig, DepthNoise, Renderer};
-use egonav_sim::robot::SensorRig;
 use egonav_sim::scene::Scene;
 use egonav_sim::world::{World, WorldConfig};
 

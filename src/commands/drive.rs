@@ -196,7 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--duration-s {d}: expected a positive number of seconds");
     }
-    let rig = egonav_sim::robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
+    let rig = egonav_robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
     let mut stack_config = StackConfig::default();
     if let Some(s) = file.stack.plan_stale_after_s {

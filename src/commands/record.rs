@@ -18,7 +18,7 @@ use anyhow::Context as _;
 use egonav_core::StampedPose;
 use egonav_core::math::Isometry3;
 use egonav_recording::{RecordingInfo, RecordingReader, RecordingWriter, SourceKind, WriterOptions, layout};
-use egonav_sim::robot::SensorRig;
+use egonav_robot::SensorRig;
 use egonav_sim::scene::{Scene, SceneSpec};
 use egonav_sim::walker::{Walk, WalkConfig};
 use serde::{Deserialize, Serialize};

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use egonav_sim::robot::{JointKind, LinkShape, RobotModel};
+use egonav_robot::{JointKind, LinkShape, RobotModel};
 
 /// Inspect a robot description.
 #[derive(Debug, clap::Args)]

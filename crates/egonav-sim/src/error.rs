@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-/// Everything that can go wrong while loading robots and scenes or building a world.
+/// Everything that can go wrong while loading scenes or building a world.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// A file could not be read.
@@ -13,30 +13,9 @@ pub enum SimError {
         /// The cause.
         source: std::io::Error,
     },
-    /// A URDF file did not parse.
-    #[error("{path}: not a URDF robot description: {message}")]
-    Urdf {
-        /// The file.
-        path: PathBuf,
-        /// The parser's message.
-        message: String,
-    },
-    /// A robot description is well-formed XML but not a usable kinematic tree.
-    #[error("{path}: {message}")]
-    Robot {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// An STL mesh did not parse.
-    #[error("{path}: not an STL mesh: {message}")]
-    Stl {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
+    /// The robot's description (URDF, STL meshes, rig file) was refused (`egonav-robot`).
+    #[error(transparent)]
+    RobotModel(#[from] egonav_robot::RobotModelError),
     /// A TOML file did not parse (the message names line, column and key).
     #[error("{path}: {message}")]
     Toml {

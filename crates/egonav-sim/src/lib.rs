@@ -1,11 +1,11 @@
-//! `egonav-sim`: the bench world the EgoNav stack is tested in. It holds the G1 robot model and
-//! its sensor rig ([`robot`]), a G1-like locomotion model ([`locomotion`]), scene generators driven
+//! `egonav-sim`: the bench world the EgoNav stack is tested in. It moves the G1 robot model and
+//! its sensor rig (`egonav-robot`) with a G1-like locomotion model ([`locomotion`]), scene generators driven
 //! by `scenes/*.toml` ([`scene`]), a deterministic rapier3d world with doors, carts and
 //! social-force pedestrians ([`world`], [`agents`]), and simulated D455/T265-like sensors
 //! ([`render`], [`odometry`]). [`sequence`] yields camera sequences for the recording writer;
 //! [`walker`] is the human-like walker that wears the chest rig for training data.
 //!
-//! Invariant: this crate depends on `egonav-core` and on no other egonav crate: it knows nothing of
+//! Invariant: this crate depends on `egonav-core` and `egonav-robot` and on no other egonav crate: it knows nothing of
 //! the stack (VM, model, controller), the recording format or the CLI. Every random draw comes from
 //! a seeded stream ([`rng`]); the same scene, seed and commands give bit-identical results.
 //! rapier/parry use glam; conversion to egonav-core's nalgebra types happens only in [`world`].
@@ -36,7 +36,6 @@ pub mod locomotion;
 pub mod odometry;
 pub mod render;
 pub mod rng;
-pub mod robot;
 pub mod scene;
 pub mod sequence;
 pub mod walker;

@@ -3,14 +3,14 @@
 //! Simplified model, not a walking controller: commands are clamped to the G1's speed and
 //! yaw-rate limits, followed with a first-order lag under acceleration limits, and perturbed by
 //! seeded Ornstein–Uhlenbeck tracking noise (stronger on rough ground). A procedural gait
-//! ([`crate::robot::GaitPhase`]) gives the torso's bob, sway and small roll/pitch, which move the
+//! ([`egonav_robot::GaitPhase`]) gives the torso's bob, sway and small roll/pitch, which move the
 //! chest camera as walking does.
 
 use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion};
 use rand_chacha::ChaCha8Rng;
 
 use crate::rng::normal;
-use crate::robot::GaitPhase;
+use egonav_robot::GaitPhase;
 
 /// The command the stack sends (forward, left, counter-clockwise, in the heading frame): the same
 /// type on the bench and on the robot.

@@ -21,8 +21,8 @@ use crate::agents::{Crowd, SocialForceParams};
 use crate::geometry::{Material, ShapeKind, Solid};
 use crate::locomotion::{Locomotion, LocomotionParams, VelocityCommand};
 use crate::rng::rng_for;
-use crate::robot::{JointPositions, RobotModel, SensorRig, gait_joint_positions};
 use crate::scene::{DoorMode, Scene};
+use egonav_robot::{JointPositions, RobotModel, RobotModelError, SensorRig, gait_joint_positions};
 
 /// World settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -270,10 +270,10 @@ impl World {
         };
         let robot_shape = Cylinder::new(config.robot_half_height + config.robot_radius, config.robot_radius);
         let torso = model.link_pose(&JointPositions::new(), &rig.parent_link).ok_or_else(|| {
-            crate::SimError::Robot {
+            crate::SimError::RobotModel(RobotModelError::Robot {
                 path: model.source().to_owned(),
                 message: format!("rig parent link {} not in the model", rig.parent_link),
-            }
+            })
         })?;
         let pelvis_from_rig = torso * rig.link_from_rig;
         let locomotion = Locomotion::new(config.locomotion, rng_for(&scope, seed, "locomotion"));

@@ -1,7 +1,15 @@
-//! Robot descriptions: a URDF loader on `urdf-rs` that reads both our simplified `robots/g1` model
-//! and Unitree's official files (with their STL meshes), forward kinematics, the sensor rig, and a
-//! procedural gait for the legs.
+//! `egonav-robot`: the robot's description, shared by the robot path (`egonav drive`) and the
+//! bench world: a URDF loader on `urdf-rs` that reads both our simplified `robots/g1` model and
+//! Unitree's official files (with their STL meshes), forward kinematics, the sensor rig
+//! (`robots/g1/rig.toml`: where the camera sits and what it sees), and a procedural gait for the
+//! legs.
+//!
+//! Invariant: depends on `egonav-core` only among our crates, and on no physics engine (no rapier,
+//! no parry): the robot build takes its camera mount from here without pulling in the simulator.
 
+#![forbid(unsafe_code)]
+
+mod error;
 mod gait;
 mod rig;
 mod stl;
@@ -11,10 +19,10 @@ use std::path::{Path, PathBuf};
 
 use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, Vector3};
 
+pub use self::error::{Result, RobotModelError};
 pub use self::gait::{GaitPhase, gait_joint_positions};
 pub use self::rig::{CameraSection, G1_RIG_TEXT, RigFile, RigMount, SensorRig};
 pub use self::stl::{StlMesh, parse_stl, read_stl};
-use crate::{Result, SimError};
 
 /// The kind of a joint, as URDF names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -186,8 +194,8 @@ fn shape_from_urdf(geometry: &urdf_rs::Geometry, base: &Path) -> LinkShape {
 impl RobotModel {
     /// Loads a URDF file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| SimError::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| RobotModelError::Io { path: path.to_owned(), source })?;
         Self::from_urdf_str(&text, path)
     }
 
@@ -198,9 +206,9 @@ impl RobotModel {
     /// joints without `<axis>`, and no floating base joint.
     pub fn from_urdf_str(text: &str, path: &Path) -> Result<Self> {
         let urdf = urdf_rs::read_from_string(text)
-            .map_err(|e| SimError::Urdf { path: path.to_owned(), message: e.to_string() })?;
+            .map_err(|e| RobotModelError::Urdf { path: path.to_owned(), message: e.to_string() })?;
         let base = path.parent().unwrap_or(Path::new(".")).to_owned();
-        let robot_err = |message: String| SimError::Robot { path: path.to_owned(), message };
+        let robot_err = |message: String| RobotModelError::Robot { path: path.to_owned(), message };
         let links: Vec<Link> = urdf
             .links
             .iter()
@@ -383,7 +391,7 @@ pub const G1_URDF: &str = "robots/g1/g1_29dof.urdf";
 pub const G1_RIG: &str = "robots/g1/rig.toml";
 
 /// Our G1 URDF, compiled in so the bench does not depend on the working directory.
-pub const G1_URDF_TEXT: &str = include_str!("../../../../robots/g1/g1_29dof.urdf");
+pub const G1_URDF_TEXT: &str = include_str!("../../../robots/g1/g1_29dof.urdf");
 
 impl RobotModel {
     /// Our simplified G1 (`robots/g1/g1_29dof.urdf`).

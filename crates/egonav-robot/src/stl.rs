@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::{Result, SimError};
+use crate::{Result, RobotModelError};
 
 /// A triangle soup read from an STL file, in the file's units (metres for the G1 meshes).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -29,8 +29,9 @@ impl StlMesh {
 
 /// Reads a binary or ASCII STL file.
 pub fn read_stl(path: &Path) -> Result<StlMesh> {
-    let bytes = std::fs::read(path).map_err(|source| SimError::Io { path: path.to_owned(), source })?;
-    parse_stl(&bytes).map_err(|message| SimError::Stl { path: path.to_owned(), message })
+    let bytes =
+        std::fs::read(path).map_err(|source| RobotModelError::Io { path: path.to_owned(), source })?;
+    parse_stl(&bytes).map_err(|message| RobotModelError::Stl { path: path.to_owned(), message })
 }
 
 /// Parses STL bytes. Binary when the size is exactly `84 + 50 n` with `n` the count in the header.

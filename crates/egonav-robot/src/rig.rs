@@ -11,7 +11,7 @@ use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion};
 use egonav_core::{CameraMount, PinholeIntrinsics, body_from_optical};
 use serde::Deserialize;
 
-use crate::{Result, SimError};
+use crate::{Result, RobotModelError};
 
 /// One sensor's mount as written in the rig file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -82,26 +82,26 @@ pub struct SensorRig {
 }
 
 /// Our G1 rig file, compiled in so the bench does not depend on the working directory.
-pub const G1_RIG_TEXT: &str = include_str!("../../../../robots/g1/rig.toml");
+pub const G1_RIG_TEXT: &str = include_str!("../../../robots/g1/rig.toml");
 
 impl SensorRig {
     /// Loads a rig file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| SimError::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| RobotModelError::Io { path: path.to_owned(), source })?;
         Self::from_toml_str(&text, path)
     }
 
     /// The rig of our G1 model (`robots/g1/rig.toml`).
     pub fn g1() -> Result<Self> {
-        Self::from_toml_str(G1_RIG_TEXT, Path::new(super::G1_RIG))
+        Self::from_toml_str(G1_RIG_TEXT, Path::new(crate::G1_RIG))
     }
 
     /// Parses rig TOML; `path` names the file in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
         let file: RigFile = toml::from_str(text)
-            .map_err(|e| SimError::Toml { path: path.to_owned(), message: e.to_string() })?;
-        let invalid = |field: &str, value: String, reason: &str| SimError::Invalid {
+            .map_err(|e| RobotModelError::Toml { path: path.to_owned(), message: e.to_string() })?;
+        let invalid = |field: &str, value: String, reason: &str| RobotModelError::Invalid {
             path: path.to_owned(),
             field: field.into(),
             value,

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use egonav_sim::robot::{JointKind, JointPositions, LinkShape, RobotModel, SensorRig};
+use egonav_robot::{JointKind, JointPositions, LinkShape, RobotModel, SensorRig};
 
 fn official_urdf() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -185,7 +185,7 @@ fn rig_puts_the_camera_on_the_chest() {
     assert!(forward.x > 0.95 && forward.z < -0.1 && forward.z > -0.35, "{forward:?}");
     assert_eq!((rig.intrinsics.width, rig.intrinsics.height), (424, 240));
     assert!((rig.intrinsics.hfov().to_degrees() - 87.0).abs() < 0.01);
-    let text = egonav_sim::robot::G1_RIG_TEXT.replace("hfov_deg = 87.0", "hfov_deg = 200.0");
+    let text = egonav_robot::G1_RIG_TEXT.replace("hfov_deg = 87.0", "hfov_deg = 200.0");
     let bad = SensorRig::from_toml_str(&text, std::path::Path::new("rig.toml"));
     let msg = bad.unwrap_err().to_string();
     assert!(msg.contains("rig.toml") && msg.contains("camera.hfov_deg") && msg.contains("200"), "{msg}");

@@ -6,7 +6,7 @@
 
 use egonav_core::math::Real;
 
-use super::JointPositions;
+use crate::JointPositions;
 
 /// Where the gait is in its stride cycle.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

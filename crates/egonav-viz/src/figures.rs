@@ -11,7 +11,9 @@ use egonav_vm::VisualMemory;
 use egonav_vm::panorama::{COLS, ROWS};
 use image::{Rgb, RgbImage};
 
-/// Colour of each semantic class in every figure (index order).
+/// Colour of each semantic class in the VM figure ([`vm_png`], index order) only. The episode maps,
+/// the rendered semantic images and the rerun recordings use the renderer's palette,
+/// `egonav_sim::scene::class_color`, whose colours differ.
 pub const CLASS_PALETTE: [[u8; 3]; SemanticClass::COUNT] = [
     [128, 64, 128],  // ground
     [250, 170, 30],  // stair

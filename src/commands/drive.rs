@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::{Context as _, bail};
 use egonav_dds::codec::OverrideKey;
 use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
-use egonav_dds::{DdsRobot, DriveConfig, Network, STOPPED, TimeBase, WallClock, WatchdogConfig};
+use egonav_dds::{DdsRobot, DriveConfig, Network, TimeBase, WallClock, WatchdogConfig};
 use egonav_stack::{ConstantVelocity, LatencyModel, PlanTiming, Predictor, Stack, StackConfig};
 use serde::Deserialize;
 
@@ -196,7 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--duration-s {d}: expected a positive number of seconds");
     }
-    let rig = egonav_sim::robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
+    let rig = egonav_robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
     let mut stack_config = StackConfig::default();
     if let Some(s) = file.stack.plan_stale_after_s {
@@ -288,7 +288,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     match outcome {
         Ok(_) => Ok(()),
-        Err(egonav_stack::StackError::Robot(e)) if e.0 == STOPPED => {
+        Err(egonav_stack::StackError::Robot(egonav_stack::RobotError::Stopped)) => {
             eprintln!("egonav drive: stopped by a signal; zero velocity sent");
             Ok(())
         }

@@ -18,7 +18,7 @@ use anyhow::Context as _;
 use egonav_core::StampedPose;
 use egonav_core::math::Isometry3;
 use egonav_recording::{RecordingInfo, RecordingReader, RecordingWriter, SourceKind, WriterOptions, layout};
-use egonav_sim::robot::SensorRig;
+use egonav_robot::SensorRig;
 use egonav_sim::scene::{Scene, SceneSpec};
 use egonav_sim::walker::{Walk, WalkConfig};
 use serde::{Deserialize, Serialize};
@@ -147,7 +147,7 @@ struct PlannedWalk {
 /// consecutive seeds of a scene give 8 train, 1 val and 1 test walk, at offsets that differ
 /// between scenes.
 pub fn split_of(scene: &str, seed: u64) -> &'static str {
-    match seed.wrapping_add(egonav_sim::rng::fnv1a(scene.as_bytes())) % 10 {
+    match seed.wrapping_add(egonav_core::hash::fnv1a(scene.as_bytes())) % 10 {
         0 => "val",
         1 => "test",
         _ => "train",
@@ -238,7 +238,7 @@ fn write_index(out: &Path, config: &RunConfig, walks: &[WalkEntry]) -> anyhow::R
     };
     let mut text = serde_json::to_string_pretty(&index)?;
     text.push('\n');
-    egonav_bench::suite::write_atomic(&out.join(INDEX_FILE), &text)?;
+    egonav_fsio::write_atomic(&out.join(INDEX_FILE), &text)?;
     Ok(index)
 }
 

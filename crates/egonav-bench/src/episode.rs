@@ -133,7 +133,7 @@ pub struct EpisodeId {
 impl EpisodeId {
     /// The seed of one of the episode's own streams.
     pub fn stream_seed(&self, stream: &str) -> u64 {
-        egonav_sim::rng::fnv1a(
+        egonav_core::hash::fnv1a(
             format!("{}/seed{}/repeat{}/{stream}", self.scenario, self.seed, self.repeat).as_bytes(),
         )
     }
@@ -260,7 +260,7 @@ struct Bench<'o> {
 
 impl Bench<'_> {
     fn sense(&mut self) -> std::result::Result<(), RobotError> {
-        let obs = self.sim.observe().map_err(|e| RobotError(e.to_string()))?;
+        let obs = self.sim.observe().map_err(|e| RobotError::Failed(e.to_string()))?;
         // The stack sees what a real robot has: T265-like odometry, not the ground truth, after
         // whatever the faults do to it.
         let t = self.sim.world.time();

@@ -53,12 +53,13 @@ use crate::checkpoint::{self, CheckpointError, Manifest};
 use crate::init::{ParamStore, frozen_var_builder};
 use crate::model::{Conditions, ModelConfig, TrajectoryModel};
 use crate::sampler::{HybridConfig, SamplerState};
-use crate::train::{RGB_SHAPE, TRAJ_DIM, TRAJ_STEPS, VM_SHAPE};
+use crate::train::{RGB_SHAPE, VM_SHAPE};
 use crate::vae::{VaeConfig, VmVae};
 use crate::video::{
     Backbone, BackboneConfig, BackboneKind, ConvBackbone, ConvBackboneConfig, VideoBackbone as _,
 };
 use crate::vit::{self, DinoConfig, DinoV3};
+use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS};
 
 /// `model.json`'s `format` value.
 pub const BUNDLE_FORMAT: &str = "egonav-model";
@@ -355,7 +356,7 @@ struct WeightsFile {
 
 fn read_weights(path: &Path) -> Result<WeightsFile, std::io::Error> {
     let bytes = std::fs::read(path)?;
-    let fnv1a = format!("{:016x}", checkpoint::fnv1a(&bytes));
+    let fnv1a = format!("{:016x}", egonav_core::hash::fnv1a(&bytes));
     Ok(WeightsFile { path: path.to_path_buf(), bytes, fnv1a })
 }
 
@@ -877,7 +878,7 @@ impl ModelBundle {
                         std::fs::create_dir_all(parent)
                             .map_err(|source| BundleError::Io { path: parent.to_path_buf(), source })?;
                     }
-                    checkpoint::write_atomic(&dst, &file.bytes)?;
+                    egonav_fsio::write_atomic(&dst, &file.bytes).map_err(CheckpointError::from)?;
                     DINOV3_COPY.to_string()
                 } else {
                     weights_reference(out, weights)?
@@ -974,11 +975,11 @@ impl ModelBundle {
                     std::fs::create_dir_all(parent)
                         .map_err(|source| BundleError::Io { path: parent.to_path_buf(), source })?;
                 }
-                checkpoint::write_atomic(&path, &bytes)?;
+                egonav_fsio::write_atomic(&path, &bytes).map_err(CheckpointError::from)?;
                 Some(VideoPart::DinoV3(DinoPart {
                     weights: DINOV3_COPY.into(),
                     bytes: Some(bytes.len() as u64),
-                    fnv1a: Some(format!("{:016x}", checkpoint::fnv1a(&bytes))),
+                    fnv1a: Some(format!("{:016x}", egonav_core::hash::fnv1a(&bytes))),
                     config: c.clone(),
                 }))
             }
@@ -1000,7 +1001,7 @@ impl ModelBundle {
         std::fs::create_dir_all(dir).map_err(|source| BundleError::Io { path: dir.to_path_buf(), source })?;
         let json =
             serde_json::to_vec_pretty(manifest).map_err(|e| manifest_field(&path, "", e.to_string()))?;
-        checkpoint::write_atomic(&path, &json)?;
+        egonav_fsio::write_atomic(&path, &json).map_err(CheckpointError::from)?;
         Ok(())
     }
 
@@ -1036,14 +1037,14 @@ impl ModelBundle {
     /// the hybrid-step sweep does.
     pub fn encode(&self, inputs: &ConditionInputs<'_>, video: bool) -> candle_core::Result<Conditions> {
         let dev = Device::Cpu;
-        if inputs.past.len() != TRAJ_STEPS * TRAJ_DIM {
+        if inputs.past.len() != TRAJECTORY_STEPS * STEP_WIDTH {
             candle_core::bail!(
                 "past trajectory: {} values, expected {}",
                 inputs.past.len(),
-                TRAJ_STEPS * TRAJ_DIM
+                TRAJECTORY_STEPS * STEP_WIDTH
             );
         }
-        let past = Tensor::from_slice(inputs.past, (1, TRAJ_STEPS, TRAJ_DIM), &dev)?;
+        let past = Tensor::from_slice(inputs.past, (1, TRAJECTORY_STEPS, STEP_WIDTH), &dev)?;
         let vm_latent = match (&self.vae, inputs.vm) {
             (Some(vae), Some(vm)) => {
                 let vm = Tensor::from_slice(vm, (1, VM_SHAPE[0], VM_SHAPE[1], VM_SHAPE[2]), &dev)?;

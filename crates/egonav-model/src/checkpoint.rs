@@ -5,7 +5,6 @@
 //! Layout of a checkpoint `NAME` in a folder: `NAME.safetensors` and `NAME.json`.
 
 use std::collections::HashMap;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
@@ -57,34 +56,10 @@ pub struct Manifest {
     pub config: serde_json::Value,
 }
 
-/// FNV-1a 64-bit hash.
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
+impl From<egonav_fsio::WriteError> for CheckpointError {
+    fn from(e: egonav_fsio::WriteError) -> Self {
+        Self::Io { path: e.path, source: e.source }
     }
-    h
-}
-
-/// Writes `bytes` to `path` atomically: `path.tmp`, fsync, rename, fsync of the folder.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io { path: path.to_path_buf(), source };
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(io)?;
-    if let Some(dir) = path.parent() {
-        let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
-        if let Ok(d) = std::fs::File::open(dir) {
-            // Directory fsync is not supported everywhere; the rename itself is already atomic.
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
 }
 
 /// Paths of checkpoint `name` in `dir`: (tensors, manifest).
@@ -110,18 +85,18 @@ pub fn save(
         path: tpath.clone(),
         reason: format!("serialising: {e}"),
     })?;
-    write_atomic(&tpath, &bytes)?;
+    egonav_fsio::write_atomic(&tpath, &bytes)?;
     let manifest = Manifest {
         version: 1,
         kind: kind.into(),
         step,
         tensor_bytes: bytes.len() as u64,
-        tensor_fnv1a: format!("{:016x}", fnv1a(&bytes)),
+        tensor_fnv1a: format!("{:016x}", egonav_core::hash::fnv1a(&bytes)),
         config,
     };
     let json = serde_json::to_vec_pretty(&manifest)
         .map_err(|e| CheckpointError::Corrupted { path: mpath.clone(), reason: e.to_string() })?;
-    write_atomic(&mpath, &json)?;
+    egonav_fsio::write_atomic(&mpath, &json)?;
     Ok(manifest)
 }
 
@@ -163,7 +138,7 @@ pub fn parse_tensors(
             reason: format!("{} bytes, manifest says {}", bytes.len(), manifest.tensor_bytes),
         });
     }
-    let sum = format!("{:016x}", fnv1a(bytes));
+    let sum = format!("{:016x}", egonav_core::hash::fnv1a(bytes));
     if sum != manifest.tensor_fnv1a {
         return Err(CheckpointError::Corrupted {
             path: path.to_path_buf(),

@@ -21,16 +21,9 @@ pub mod metrics;
 use std::path::Path;
 use std::sync::Arc;
 
-use egonav_core::Trajectory;
+use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS, Trajectory, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
 use egonav_model::{BundleError, ConditionInputs, ModelBundle, SampleOptions};
 use egonav_stack::{PredictionInput, Predictor, PredictorError};
-
-/// Steps of a past or future trajectory.
-const STEPS: usize = 100;
-/// Values per trajectory step.
-const STEP_WIDTH: usize = 9;
-/// Video-branch image size (width, height).
-const VIDEO_SIZE: (u32, u32) = (432, 240);
 
 /// Why a predictor could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -93,12 +86,11 @@ impl PredictorOverrides {
 /// The seed of one episode, from the scenario's name, the episode number and the run seed
 /// (FNV-1a over the three, so it is stable across platforms).
 pub fn episode_seed(scenario: &str, episode: u64, seed: u64) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in scenario.bytes().chain(episode.to_le_bytes()).chain(seed.to_le_bytes()) {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
+    let mut h = egonav_core::hash::Fnv1a::default();
+    for part in [scenario.as_bytes(), &episode.to_le_bytes(), &seed.to_le_bytes()] {
+        h.update(part);
     }
-    h
+    h.finish()
 }
 
 /// The sampler seed of cycle `cycle` of a predictor seeded with `seed` (SplitMix64 of the pair,
@@ -183,7 +175,9 @@ impl LearnedPredictor {
         cycle: u64,
     ) -> Result<Vec<Trajectory>, PredictorError> {
         let rgb = match (self.options.video && self.bundle.has_video(), input.latest_frame) {
-            (true, Some(frame)) => Some(egonav_data::resize_rgb(frame, VIDEO_SIZE.0, VIDEO_SIZE.1)),
+            (true, Some(frame)) => {
+                Some(egonav_data::resize_rgb(frame, VIDEO_FRAME_WIDTH as u32, VIDEO_FRAME_HEIGHT as u32))
+            }
             _ => None,
         };
         self.predict_buffers(input.past, input.vm, rgb.as_deref(), cycle)
@@ -198,9 +192,9 @@ impl LearnedPredictor {
         rgb: Option<&[f32]>,
         cycle: u64,
     ) -> Result<Vec<Trajectory>, PredictorError> {
-        if past.steps() != STEPS {
-            return Err(PredictorError(format!(
-                "the past trajectory has {} steps, the model takes {STEPS}",
+        if past.steps() != TRAJECTORY_STEPS {
+            return Err(PredictorError::InvalidInput(format!(
+                "the past trajectory has {} steps, the model takes {TRAJECTORY_STEPS}",
                 past.steps()
             )));
         }
@@ -209,7 +203,7 @@ impl LearnedPredictor {
         let values = self
             .bundle
             .predict(&inputs, &self.options, cycle_seed(self.seed, cycle))
-            .map_err(|e| PredictorError(format!("{}: sampling failed: {e}", self.name)))?;
+            .map_err(|e| PredictorError::Failed(format!("{}: sampling failed: {e}", self.name)))?;
         self.futures(values)
     }
 
@@ -221,9 +215,9 @@ impl LearnedPredictor {
         vm: &egonav_vm::VisualMemory,
         rgb: Option<&[f32]>,
     ) -> Result<egonav_model::Conditions, PredictorError> {
-        if past.steps() != STEPS {
-            return Err(PredictorError(format!(
-                "the past trajectory has {} steps, the model takes {STEPS}",
+        if past.steps() != TRAJECTORY_STEPS {
+            return Err(PredictorError::InvalidInput(format!(
+                "the past trajectory has {} steps, the model takes {TRAJECTORY_STEPS}",
                 past.steps()
             )));
         }
@@ -231,7 +225,7 @@ impl LearnedPredictor {
         let inputs = ConditionInputs { past: past.as_tensor(), vm: Some(vm.as_tensor()), rgb };
         self.bundle
             .encode(&inputs, self.options.video)
-            .map_err(|e| PredictorError(format!("{}: encoding failed: {e}", self.name)))
+            .map_err(|e| PredictorError::Failed(format!("{}: encoding failed: {e}", self.name)))
     }
 
     /// Draws the futures of encoded conditions with the noise of cycle `cycle` and the sampler
@@ -246,24 +240,26 @@ impl LearnedPredictor {
         let values = self
             .bundle
             .sample(conditions, &options, cycle_seed(self.seed, cycle))
-            .map_err(|e| PredictorError(format!("{}: sampling failed: {e}", self.name)))?;
+            .map_err(|e| PredictorError::Failed(format!("{}: sampling failed: {e}", self.name)))?;
         self.futures(values)
     }
 
     /// Sampler output → trajectories; a non-finite value is an error naming the future and step.
     fn futures(&self, values: Vec<f32>) -> Result<Vec<Trajectory>, PredictorError> {
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(PredictorError(format!(
+            return Err(PredictorError::BadOutput(format!(
                 "{}: future {} step {} is not finite ({})",
                 self.name,
-                i / (STEPS * STEP_WIDTH),
-                i % (STEPS * STEP_WIDTH) / STEP_WIDTH,
+                i / (TRAJECTORY_STEPS * STEP_WIDTH),
+                i % (TRAJECTORY_STEPS * STEP_WIDTH) / STEP_WIDTH,
                 values[i]
             )));
         }
         values
-            .chunks_exact(STEPS * STEP_WIDTH)
-            .map(|c| Trajectory::from_tensor(c.to_vec()).map_err(|e| PredictorError(e.to_string())))
+            .chunks_exact(TRAJECTORY_STEPS * STEP_WIDTH)
+            .map(|c| {
+                Trajectory::from_tensor(c.to_vec()).map_err(|e| PredictorError::BadOutput(e.to_string()))
+            })
             .collect()
     }
 }
@@ -392,7 +388,7 @@ mod tests {
             vm: &vm,
             latest_frame: None,
         };
-        let err = p.predict_at(&input, 0).unwrap_err().0;
+        let err = p.predict_at(&input, 0).unwrap_err().message().to_string();
         assert!(err.contains("not finite"), "{err}");
         let short = Trajectory::from_tensor(vec![0.0; 90]).unwrap();
         assert!(p.predict_at(&PredictionInput { past: &short, ..input }, 0).is_err());

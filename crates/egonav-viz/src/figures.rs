@@ -11,7 +11,9 @@ use egonav_vm::VisualMemory;
 use egonav_vm::panorama::{COLS, ROWS};
 use image::{Rgb, RgbImage};
 
-/// Colour of each semantic class in every figure (index order).
+/// Colour of each semantic class in the VM figure ([`vm_png`], index order) only. The episode maps,
+/// the rendered semantic images and the rerun recordings use the renderer's palette,
+/// `egonav_sim::scene::class_color`, whose colours differ.
 pub const CLASS_PALETTE: [[u8; 3]; SemanticClass::COUNT] = [
     [128, 64, 128],  // ground
     [250, 170, 30],  // stair
@@ -247,18 +249,13 @@ pub fn loss_png(points: &[(u64, f32)], title: &str) -> Result<RgbImage> {
     Ok(img)
 }
 
-/// Saves a PNG atomically (temp file, then rename), so a reader never sees half an image.
+/// Saves a PNG atomically (`egonav_fsio::write_atomic`), so a reader never sees half an image.
 pub fn save_png_atomic(img: &RgbImage, path: &Path) -> Result<()> {
-    let io =
-        |p: &Path, e: &dyn std::fmt::Display| VizError::Io { path: p.to_path_buf(), message: e.to_string() };
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| io(path, &e))?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, &bytes).map_err(|e| io(&tmp, &e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io(path, &e))?;
-    Ok(())
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| VizError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    egonav_fsio::write_atomic(path, &bytes)
+        .map_err(|e| VizError::Io { path: e.path, message: e.source.to_string() })
 }
 
 /// A named line of a plot.

@@ -180,6 +180,9 @@ pub struct RhcOverrides {
     pub footprint_bottom_m: Option<f32>,
     /// Highest, m (`0.21`).
     pub footprint_top_m: Option<f32>,
+    /// Whether the robot turns in place toward the most open bearing when no candidate is free
+    /// (`false`: it stands, as the paper's stack does).
+    pub recovery_turn: Option<bool>,
     /// Path follower lookahead, s.
     pub lookahead_s: Option<f64>,
     /// Forward speed limit of the follower, m/s.
@@ -206,6 +209,7 @@ impl RhcOverrides {
             lookahead_s => p.follower.lookahead_s,
             max_forward => p.follower.max_forward,
             max_yaw_rate => p.follower.max_yaw_rate,
+            recovery_turn => p.recovery.turn,
         );
         match self.collision_footprint {
             Some(true) => {

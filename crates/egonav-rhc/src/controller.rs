@@ -1,6 +1,6 @@
 //! The controller's state machine: batches in, selections and commands out.
 
-use egonav_core::math::{Isometry3, Point3};
+use egonav_core::math::{Isometry3, Point3, wrap_angle, yaw_of};
 use egonav_core::{Trajectory, VelocityCommand};
 use egonav_vm::ObstacleIndex;
 
@@ -34,6 +34,9 @@ pub enum StopReason {
     NoCollisionFreeCandidate {
         /// How many there were.
         candidates: usize,
+        /// With a turning recovery: the most open bearing, rad in the batch's egocentric frame
+        /// (left positive).
+        open_bearing: Option<f32>,
     },
     /// No plan yet (or it was reset).
     #[error("no plan yet")]
@@ -107,7 +110,12 @@ pub struct RecedingHorizonController {
     plan: Option<Plan>,
     previous: Option<Plan>,
     blend_start: f64,
+    /// While recovering: the world heading the robot turns to in place.
+    recovery_heading: Option<f32>,
 }
+
+/// A recovery turn ends within this of its heading, rad (about 8.6°).
+const RECOVERY_DONE_RAD: f32 = 0.15;
 
 impl RecedingHorizonController {
     /// A controller with no plan and no intention yet.
@@ -120,6 +128,7 @@ impl RecedingHorizonController {
             plan: None,
             previous: None,
             blend_start: f64::NEG_INFINITY,
+            recovery_heading: None,
         })
     }
 
@@ -144,6 +153,12 @@ impl RecedingHorizonController {
         self.plan = None;
         self.previous = None;
         self.intention_in_world = None;
+        self.recovery_heading = None;
+    }
+
+    /// The world heading of the recovery turn in progress, if one is.
+    pub fn recovery_heading(&self) -> Option<f32> {
+        self.recovery_heading
     }
 
     /// Takes a batch that became available at `now`: filter, cluster, score, select, and replace
@@ -170,9 +185,15 @@ impl RecedingHorizonController {
         now: f64,
     ) -> Result<Selection, StopReason> {
         let result = assessment.and_then(|a| self.select(batch, a, now));
-        if result.is_err() {
+        self.recovery_heading = None;
+        if let Err(reason) = &result {
             self.plan = None;
             self.previous = None;
+            if let StopReason::NoCollisionFreeCandidate { open_bearing: Some(b), .. } = reason
+                && b.abs() > RECOVERY_DONE_RAD
+            {
+                self.recovery_heading = Some(wrap_angle(yaw_of(&batch.world_from_ego.rotation) + b));
+            }
         }
         result
     }
@@ -275,7 +296,20 @@ impl RecedingHorizonController {
     }
 
     /// The velocity command at `now` for a robot at `world_from_rig`.
+    /// While a recovery turn is in progress (no plan): a turn in place toward its heading, then a
+    /// stop once it is reached.
     pub fn command(&self, now: f64, world_from_rig: &Isometry3) -> Result<VelocityCommand, StopReason> {
+        if self.plan.is_none()
+            && let Some(heading) = self.recovery_heading
+        {
+            let error = wrap_angle(heading - yaw_of(&world_from_rig.rotation));
+            if error.abs() <= RECOVERY_DONE_RAD {
+                return Err(StopReason::NoPlan);
+            }
+            let f = &self.params.follower;
+            let wz = (f.heading_gain * error).clamp(-f.max_yaw_rate, f.max_yaw_rate);
+            return Ok(VelocityCommand::new(0.0, 0.0, wz));
+        }
         let plan = self.plan.as_ref().ok_or(StopReason::NoPlan)?;
         let end = plan.end().ok_or(StopReason::NoPlan)?;
         let lookahead = self.params.follower.lookahead_s;
@@ -320,7 +354,8 @@ pub fn assess(
         .filter(|&i| index.first_collision(candidates[i].positions().take(params.collision_steps)).is_none())
         .collect();
     if kept.is_empty() {
-        return Err(StopReason::NoCollisionFreeCandidate { candidates: candidates.len() });
+        let open_bearing = params.recovery.turn.then(|| open_bearing(index, params));
+        return Err(StopReason::NoCollisionFreeCandidate { candidates: candidates.len(), open_bearing });
     }
     let at_horizon: Vec<[f32; 2]> = kept
         .iter()
@@ -332,6 +367,33 @@ pub fn assess(
         .collect();
     let clustering = kmeans(&at_horizon, params.clusters, params.kmeans_iterations);
     Ok(Assessment { candidates: candidates.len(), kept, clustering })
+}
+
+/// The most open bearing of `index` from the egocentric origin, rad (left positive): of
+/// `recovery.bearings` evenly spaced ones, the one whose ray stays free of collision furthest (in
+/// steps of 0.1 m up to `recovery.probe_m`), the smaller turn on a tie within 0.25 m.
+pub fn open_bearing(index: &ObstacleIndex, params: &RhcParams) -> f32 {
+    let r = &params.recovery;
+    let n = r.bearings.max(1);
+    let mut bearings: Vec<f32> =
+        (0..n).map(|k| wrap_angle(k as f32 * std::f32::consts::TAU / n as f32)).collect();
+    bearings.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+    let free = |bearing: f32| {
+        let (s, c) = bearing.sin_cos();
+        let steps = (r.probe_m / 0.1).ceil() as usize;
+        (1..=steps)
+            .map(|k| k as f32 * 0.1)
+            .find(|d| index.collides(&Point3::new(c * d, s * d, 0.0)))
+            .unwrap_or(r.probe_m)
+    };
+    let mut best = (0.0, f32::NEG_INFINITY);
+    for b in bearings {
+        let d = free(b);
+        if d > best.1 + 0.25 {
+            best = (b, d);
+        }
+    }
+    best.0
 }
 
 /// The member whose mean pointwise distance to the other members is smallest (ties: lower index).

@@ -35,10 +35,11 @@ mod plan;
 pub use self::cluster::{Clustering, kmeans};
 pub use self::controller::{
     Assessment, ClusterScore, PredictionBatch, RecedingHorizonController, Selection, StopReason, assess,
+    open_bearing,
 };
 pub use self::follower::follow;
 pub use self::latency::LatencyEstimator;
-pub use self::params::{FollowerParams, LatencyParams, RhcParams};
+pub use self::params::{FollowerParams, LatencyParams, RecoveryParams, RhcParams};
 pub use self::plan::{Plan, PlanPoint};
 
 /// An invalid parameter.

@@ -32,6 +32,8 @@ pub struct RhcParams {
     pub blend_s: f64,
     /// The path follower.
     pub follower: FollowerParams,
+    /// What the robot does when no candidate of a batch is free.
+    pub recovery: RecoveryParams,
 }
 
 impl Default for RhcParams {
@@ -48,6 +50,7 @@ impl Default for RhcParams {
             latency: LatencyParams::default(),
             blend_s: 0.5,
             follower: FollowerParams::default(),
+            recovery: RecoveryParams::default(),
         }
     }
 }
@@ -68,6 +71,25 @@ pub struct LatencyParams {
 impl Default for LatencyParams {
     fn default() -> Self {
         Self { compensate: true, initial_s: 0.5, smoothing: 0.3, max_s: 3.0 }
+    }
+}
+
+/// When no candidate of a batch is free: stand, as the paper's stack does, or turn in place toward
+/// the most open bearing of the obstacle index until the next batch (a robot turning in place
+/// sweeps no new ground, so the turn itself cannot meet a static obstacle).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecoveryParams {
+    /// Whether to turn (`false`: stand).
+    pub turn: bool,
+    /// How far along each bearing free space is probed, m (`3.0`).
+    pub probe_m: f32,
+    /// Bearings probed, evenly round the robot (`24`: every 15°).
+    pub bearings: usize,
+}
+
+impl Default for RecoveryParams {
+    fn default() -> Self {
+        Self { turn: false, probe_m: 3.0, bearings: 24 }
     }
 }
 
@@ -143,6 +165,9 @@ impl RhcParams {
         ] {
             check(v.is_finite() && v >= 0.0, field, v, "finite, >= 0")?;
         }
+        let r = &self.recovery;
+        check(r.probe_m.is_finite() && r.probe_m > 0.0, "rhc.recovery.probe_m", r.probe_m, "positive")?;
+        check((4..=360).contains(&r.bearings), "rhc.recovery.bearings", r.bearings, "4 to 360")?;
         self.collision.validate().map_err(|_| ParamError {
             field: "rhc.collision",
             value: format!("{:?}", self.collision),

@@ -182,7 +182,7 @@ fn bad_batches_stop_the_robot_and_a_good_one_resumes() {
         &wall_ahead(1.0),
         1.2,
     );
-    assert_eq!(e, Err(StopReason::NoCollisionFreeCandidate { candidates: 4 }));
+    assert_eq!(e, Err(StopReason::NoCollisionFreeCandidate { candidates: 4, open_bearing: None }));
     assert_eq!(
         rhc.on_prediction(
             &PredictionBatch { observed_at: 1.0, world_from_ego: robot, candidates: &[] },
@@ -229,4 +229,57 @@ fn a_new_plan_blends_in_over_the_old_one() {
     assert!((half.y - 0.5 * new_at_half).abs() < 0.01, "{half:?}");
     let done = rhc.reference(1.6).unwrap();
     assert!((done.y - 0.6 / 5.0).abs() < 0.01, "{done:?}");
+}
+
+/// A dense wall along x = `x0`..`x1` at y = `y`, from z = −1 to 1.
+fn wall_along(cloud: &mut VmPointCloud, x0: f32, x1: f32, y: f32) {
+    let n = ((x1 - x0) / 0.01) as i32;
+    for i in 0..=n {
+        for j in -50..=50 {
+            cloud.points.push([x0 + i as f32 * 0.01, y, j as f32 * 0.02]);
+            cloud.classes.push(SemanticClass::Wall.index());
+        }
+    }
+}
+
+/// Walled in ahead and on the left, open on the right: with the turning recovery, a batch with
+/// nothing free turns the robot right in place until it faces the open side, then it stands; a
+/// good batch or a reset ends the turn. Without it, the robot stands at once.
+#[test]
+fn with_nothing_free_the_recovery_turns_toward_open_space() {
+    let mut cloud = VmPointCloud::default();
+    wall_along(&mut cloud, -0.3, 0.7, 0.7); // left
+    for i in -60..=60 {
+        for j in -50..=50 {
+            cloud.points.push([0.7, i as f32 * 0.01, j as f32 * 0.02]); // ahead, |y| < 0.6
+            cloud.classes.push(SemanticClass::Wall.index());
+        }
+    }
+    wall_along(&mut cloud, -1.0, -0.3, 0.7); // behind on the left
+    let index = ObstacleIndex::new(&cloud, ClassSet::OBSTACLES, CollisionQuery::default()).unwrap();
+    let mut params = RhcParams::default();
+    params.recovery.turn = true;
+    let bearing = egonav_rhc::open_bearing(&index, &params);
+    assert!(bearing < -1.0, "the open side is to the right: {bearing}");
+
+    let ahead: Vec<Trajectory> = (0..8).map(|k| arc(0.0, 1.0, 0.02 * k as f32)).collect();
+    let robot = at(0.0, 0.0, 0.0);
+    let mut rhc = RecedingHorizonController::new(params).unwrap();
+    let batch = PredictionBatch { observed_at: 0.0, world_from_ego: robot, candidates: &ahead };
+    let e = rhc.on_prediction(&batch, &index, 0.5);
+    assert!(
+        matches!(e, Err(StopReason::NoCollisionFreeCandidate { open_bearing: Some(b), .. }) if (b - bearing).abs() < 1e-6),
+        "{e:?}"
+    );
+    let turn = rhc.command(0.55, &robot).unwrap();
+    assert!(turn.wz < 0.0 && turn.vx == 0.0 && turn.vy == 0.0, "turns right in place: {turn:?}");
+    // Facing the open bearing, the turn is done: it stands.
+    assert_eq!(rhc.command(2.0, &at(0.0, 0.0, bearing)), Err(StopReason::NoPlan));
+    rhc.reset();
+    assert_eq!(rhc.command(2.0, &robot), Err(StopReason::NoPlan), "a reset ends it");
+
+    let mut standing = RecedingHorizonController::new(RhcParams::default()).unwrap();
+    let e = standing.on_prediction(&batch, &index, 0.5);
+    assert_eq!(e, Err(StopReason::NoCollisionFreeCandidate { candidates: 8, open_bearing: None }));
+    assert_eq!(standing.command(0.55, &robot), Err(StopReason::NoPlan), "the paper's stack stands");
 }

@@ -514,6 +514,7 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
             blend(&mut img, u.round() as i64 + dx, v.round() as i64 + dy, [255, 255, 255], 1.0);
         }
     }
+    let mut placed: Vec<(f32, f32, f32)> = Vec::new();
     for (i, t) in result.score.takeovers.iter().enumerate() {
         let Some([x, y]) = t.position else { continue };
         let (u, v) = px(x as f32, y as f32);
@@ -537,7 +538,16 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
         };
         let w = label.chars().count() as f32 * 8.0;
         let x = if u + 9.0 + w > img.width() as f32 { u - 9.0 - w } else { u + 9.0 };
-        draw_text(&mut img, x.max(0.0) as u32, (v - 4.0).max(0.0) as u32, &label, 1, Rgb([200, 0, 0]));
+        // Below the labels already drawn where they would overlap (the same spot met again).
+        let mut y = (v - 4.0).max(0.0);
+        while placed
+            .iter()
+            .any(|&(px, py, pw): &(f32, f32, f32)| x < px + pw && px < x + w && (y - py).abs() < 9.0)
+        {
+            y += 9.0;
+        }
+        placed.push((x, y, w));
+        draw_text(&mut img, x.max(0.0) as u32, y as u32, &label, 1, Rgb([200, 0, 0]));
     }
     let mut by_stage: Vec<(egonav_score::Stage, usize)> = Vec::new();
     for stage in result.score.takeovers.iter().filter_map(|t| t.stage) {

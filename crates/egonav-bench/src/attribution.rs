@@ -148,26 +148,7 @@ impl Obstacles {
 
     /// What moves, as it stands now: door leaves, active people, carts.
     pub fn moving(world: &World) -> Self {
-        let doors = world.scene().doors.len();
-        let people: Vec<usize> =
-            world.crowd().pedestrians.iter().enumerate().filter(|(_, p)| p.active).map(|(i, _)| i).collect();
-        // `dynamic_solids` lists door leaves, then active people, then carts.
-        let solids = world
-            .dynamic_solids()
-            .into_iter()
-            .enumerate()
-            .map(|(k, s)| {
-                let body = if k < doors {
-                    Body::Door(k)
-                } else if let Some(&i) = people.get(k - doors) {
-                    Body::Pedestrian(i)
-                } else {
-                    Body::Cart(k - doors - people.len())
-                };
-                (body, s)
-            })
-            .collect();
-        Self { solids }
+        Self { solids: world.dynamic_bodies() }
     }
 
     /// The footprint of `body`, if it is here.
@@ -454,16 +435,17 @@ impl Analyst {
                     .collect()
             })
             .collect();
-        let standing = Obstacles {
-            solids: self
-                .blocking
+        // Doors and carts as they stood; people are not the prediction's to know.
+        let objects = Obstacles {
+            solids: moving
                 .solids
                 .iter()
-                .chain(moving.solids.iter().filter(|(b, _)| !matches!(b, Body::Pedestrian(_))))
-                .cloned()
+                .filter(|(b, _)| !matches!(b, Body::Pedestrian(_)))
+                .copied()
                 .collect(),
         };
-        let clearance_gt = paths.iter().map(|p| standing.clearance(p)).collect();
+        let clearance_gt =
+            paths.iter().map(|p| self.blocking.clearance(p).min(objects.clearance(p))).collect();
         let cloud = VmPointCloud::from_vm(vm);
         let vm_points = cloud
             .points

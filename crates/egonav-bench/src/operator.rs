@@ -305,9 +305,11 @@ impl SafetyOperator {
                 return Some(Body::Pedestrian(i));
             }
         }
-        // `dynamic_solids` lists door leaves, then active people, then carts.
-        let skip = world.scene().doors.len() + world.crowd().pedestrians.iter().filter(|p| p.active).count();
-        world.dynamic_solids().iter().skip(skip).position(|cart| cart.distance_2d(q) < r).map(Body::Cart)
+        world
+            .dynamic_bodies()
+            .into_iter()
+            .find(|(b, cart)| matches!(b, Body::Cart(_)) && cart.distance_2d(q) < r)
+            .map(|(b, _)| b)
     }
 
     /// Distance from `q` to the nearest blocking thing (static solids, door leaves, people, carts).

@@ -683,7 +683,7 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
         report.suite_identity
     );
     let _ = writeln!(md, "## Table II\n\n{}", report.table.to_markdown());
-    let scores: Vec<EpisodeScore> = report.episodes.iter().map(|e| e.score.clone()).collect();
+    let scores: Vec<&EpisodeScore> = report.episodes.iter().map(|e| &e.score).collect();
     if scores.iter().any(|s| !s.takeovers.is_empty()) {
         let _ = writeln!(
             md,
@@ -821,22 +821,22 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
 
 /// Per category and in total: the delivered batches and the executed plans by ground truth.
 fn plans_markdown(report: &SuiteReport) -> String {
-    let mut columns: Vec<(String, PlanStats)> = categories(report)
+    let mut columns: Vec<(&str, PlanStats)> = categories(report)
         .into_iter()
         .map(|c| {
             let mut sum = PlanStats::default();
             report.episodes.iter().filter(|e| e.score.category == c).for_each(|e| sum.add(&e.plans));
-            (capitalise(c.name()), sum)
+            (c.title(), sum)
         })
         .collect();
     let mut total = PlanStats::default();
     report.episodes.iter().for_each(|e| total.add(&e.plans));
-    columns.push(("Total".into(), total));
+    columns.push(("Total", total));
     let pct = |n: u64, of: u64| {
         if of == 0 { String::new() } else { format!("{:.1}", 100.0 * n as f64 / of as f64) }
     };
     let mut md = String::new();
-    let names: Vec<&str> = columns.iter().map(|c| c.0.as_str()).collect();
+    let names: Vec<&str> = columns.iter().map(|c| c.0).collect();
     let _ = writeln!(md, "| | {} |\n|---|{}", names.join(" | "), "---|".repeat(columns.len()));
     let mut line = |label: &str, cell: &dyn Fn(&PlanStats) -> String| {
         let cells: Vec<String> = columns.iter().map(|c| cell(&c.1)).collect();
@@ -852,11 +852,6 @@ fn plans_markdown(report: &SuiteReport) -> String {
         line(&label, &|s| pct(s.executed_margin.get(k).copied().unwrap_or(0), s.executed));
     }
     md
-}
-
-fn capitalise(s: &str) -> String {
-    let mut c = s.chars();
-    c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
 }
 
 fn predictors(report: &SuiteReport) -> String {

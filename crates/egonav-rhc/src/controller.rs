@@ -156,11 +156,6 @@ impl RecedingHorizonController {
         self.recovery_heading = None;
     }
 
-    /// The world heading of the recovery turn in progress, if one is.
-    pub fn recovery_heading(&self) -> Option<f32> {
-        self.recovery_heading
-    }
-
     /// Takes a batch that became available at `now`: filter, cluster, score, select, and replace
     /// the plan. On a [`StopReason`] the plan is dropped, so the robot stops until a good batch.
     /// The same as [`assess`] followed by [`Self::on_assessed`].

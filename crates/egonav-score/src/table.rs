@@ -32,6 +32,16 @@ impl Category {
         }
     }
 
+    /// The name as a column heading.
+    pub fn title(self) -> &'static str {
+        match self {
+            Self::Static => "Static",
+            Self::Corridor => "Corridor",
+            Self::Glass => "Glass",
+            Self::Dynamic => "Dynamic",
+        }
+    }
+
     /// Parses a name.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|c| c.name() == name)
@@ -214,7 +224,7 @@ impl TableII {
 
 /// Interventions by stage (rows) and category (columns, then the total), Markdown; `unknown`
 /// counts takeovers without a stage. Only the stages that occur are listed.
-pub fn stage_table(episodes: &[EpisodeScore]) -> String {
+pub fn stage_table(episodes: &[&EpisodeScore]) -> String {
     let categories: Vec<Category> =
         Category::ALL.into_iter().filter(|c| episodes.iter().any(|e| e.category == *c)).collect();
     let count = |stage: Option<Stage>, category: Option<Category>| {
@@ -226,7 +236,7 @@ pub fn stage_table(episodes: &[EpisodeScore]) -> String {
             .count()
     };
     let mut out = String::new();
-    let header: Vec<String> = categories.iter().map(|c| capitalise(c.name())).collect();
+    let header: Vec<&str> = categories.iter().map(|c| c.title()).collect();
     writeln!(out, "| Stage | {} | Total |", header.join(" | ")).ok();
     writeln!(out, "|---|{}---|", "---|".repeat(categories.len())).ok();
     let stages = Stage::ALL.into_iter().map(Some).chain([None]);
@@ -309,7 +319,7 @@ mod tests {
         let mut room = episode(Category::Static, 1.0, 10.0, 2);
         room.takeovers[0].stage = Some(Stage::Selection);
         room.takeovers[1].stage = Some(Stage::Perception);
-        let md = stage_table(&[room, glass]);
+        let md = stage_table(&[&room, &glass]);
         assert!(md.starts_with("| Stage | Static | Glass | Total |\n"), "{md}");
         assert!(md.contains("| perception | 1 | 2 | 3 |"), "{md}");
         assert!(md.contains("| selection | 1 | 0 | 1 |"), "{md}");

@@ -431,10 +431,18 @@ impl World {
 
     /// The moving solids now: door leaves, active pedestrians and carts.
     pub fn dynamic_solids(&self) -> Vec<Solid> {
-        let mut out: Vec<Solid> =
-            self.scene.doors.iter().zip(&self.doors).map(|(d, s)| d.leaf(s.openness)).collect();
-        out.extend(self.crowd.solids());
-        out.extend(self.scene.carts.iter().zip(&self.carts).map(|(c, s)| cart_solid(c, s.along)));
+        self.dynamic_bodies().into_iter().map(|(_, s)| s).collect()
+    }
+
+    /// [`Self::dynamic_solids`] with the body each one is: door leaves, active pedestrians (by
+    /// their index in the crowd) and carts, in that order.
+    pub fn dynamic_bodies(&self) -> Vec<(Body, Solid)> {
+        let doors = self.scene.doors.iter().zip(&self.doors).map(|(d, s)| d.leaf(s.openness));
+        let mut out: Vec<(Body, Solid)> = doors.enumerate().map(|(i, s)| (Body::Door(i), s)).collect();
+        let active = self.crowd.pedestrians.iter().enumerate().filter(|(_, p)| p.active).map(|(i, _)| i);
+        out.extend(active.zip(self.crowd.solids()).map(|(i, s)| (Body::Pedestrian(i), s)));
+        let carts = self.scene.carts.iter().zip(&self.carts).map(|(c, s)| cart_solid(c, s.along));
+        out.extend(carts.enumerate().map(|(i, s)| (Body::Cart(i), s)));
         out
     }
 

@@ -549,14 +549,10 @@ pub fn episode_map(scene: &egonav_sim::scene::Scene, result: &egonav_bench::Epis
         placed.push((x, y, w));
         draw_text(&mut img, x.max(0.0) as u32, y as u32, &label, 1, Rgb([200, 0, 0]));
     }
-    let mut by_stage: Vec<(egonav_score::Stage, usize)> = Vec::new();
+    let mut by_stage = std::collections::BTreeMap::<egonav_score::Stage, usize>::new();
     for stage in result.score.takeovers.iter().filter_map(|t| t.stage) {
-        match by_stage.iter_mut().find(|(s, _)| *s == stage) {
-            Some((_, n)) => *n += 1,
-            None => by_stage.push((stage, 1)),
-        }
+        *by_stage.entry(stage).or_default() += 1;
     }
-    by_stage.sort();
     let stages: Vec<String> = by_stage.iter().map(|(s, n)| format!("{} {n}", stage_code(*s))).collect();
     let stages = if stages.is_empty() { String::new() } else { format!(" ({})", stages.join(", ")) };
     let s = &result.score;

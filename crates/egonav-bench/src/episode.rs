@@ -161,6 +161,10 @@ pub struct EpisodeResult {
     pub batches: u64,
     /// Ticks the stack itself commanded a stop, by cause.
     pub stops: BTreeMap<String, u64>,
+    /// Ticks the guard cut the command's translation: `held` to none, `slowed` to part of it
+    /// (absent with the guard off).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub guarded: BTreeMap<String, u64>,
     /// The robot's ground-truth path, `(t, x, y)` every second.
     pub path: Vec<[f64; 3]>,
     /// The injected faults and how the stack took them (absent without faults, so reports of
@@ -450,6 +454,7 @@ struct StackSide {
     ticks: u64,
     batches: u64,
     stops: BTreeMap<String, u64>,
+    guarded: BTreeMap<String, u64>,
     ribbons: Vec<Ribbon>,
 }
 
@@ -476,6 +481,7 @@ fn episode_result(
         ticks: stack.ticks,
         batches: stack.batches,
         stops: stack.stops,
+        guarded: stack.guarded,
         path: bench.path,
         faults: fault_events,
         attributions,
@@ -553,6 +559,7 @@ impl ServedEpisode {
             ticks: self.ticks,
             batches: 0,
             stops: BTreeMap::new(),
+            guarded: BTreeMap::new(),
             ribbons: Vec::new(),
         };
         episode_result(self.bench, &self.faults, &self.scenario, self.id, stack)
@@ -595,6 +602,7 @@ pub fn run_episode_observed(
     });
     let mut stack = Stack::new(config, mount, predictor, timing).map_err(|e| episode_error(e.to_string()))?;
     let (mut batches, mut stops) = (0u64, BTreeMap::<String, u64>::new());
+    let mut guarded = BTreeMap::<String, u64>::new();
     let (mut ribbons, mut next_ribbon) = (Vec::new(), 0.0);
     let ticks = egonav_stack::run(
         &mut stack,
@@ -621,6 +629,9 @@ pub fn run_episode_observed(
             if let Some(cause) = &tick.stop {
                 *stops.entry(cause.name().to_string()).or_default() += 1;
             }
+            if let Some(scale) = tick.guard_scale {
+                *guarded.entry(if scale > 0.0 { "slowed" } else { "held" }.to_string()).or_default() += 1;
+            }
             faults.borrow_mut().on_tick(now, tick);
         },
     )
@@ -630,7 +641,7 @@ pub fn run_episode_observed(
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
     let duration_s = bench.sim.world.time();
     let mut observer = std::mem::replace(&mut bench.observer, Box::new(Unobserved));
-    let stack_side = StackSide { predictor: predictor_name, ticks, batches, stops, ribbons };
+    let stack_side = StackSide { predictor: predictor_name, ticks, batches, stops, guarded, ribbons };
     let result = episode_result(bench, &faults, scenario, id, stack_side);
     observer
         .finish(&result)

@@ -152,10 +152,14 @@ impl Default for LatencySpec {
     }
 }
 
-/// `[stack.rhc]`: controller knobs; the paper's defaults (`RhcParams::default`) when unset.
+/// `[stack.rhc]`: controller knobs; the shipped defaults (`RhcParams::default`) when unset.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RhcOverrides {
+    /// Start from the paper's controller ([`RhcParams::paper`]: the 16 cm ball query, standing
+    /// when nothing is free, no guard) instead of the shipped defaults; the other keys apply on
+    /// top.
+    pub paper: Option<bool>,
     /// Momentum weight per metre.
     pub momentum_weight: Option<f32>,
     /// Whether the estimated latency's segment of each plan is discarded.
@@ -183,6 +187,12 @@ pub struct RhcOverrides {
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
     pub recovery_turn: Option<bool>,
+    /// Whether each command is checked against the newest obstacle index at the control rate,
+    /// its translation cut when it would take the body into an obstacle (`false`: the paper's
+    /// stack follows the plan as it is).
+    pub guard: Option<bool>,
+    /// How far ahead the guard rolls a command out, s (`0.6`).
+    pub guard_horizon_s: Option<f32>,
     /// Path follower lookahead, s.
     pub lookahead_s: Option<f64>,
     /// Forward speed limit of the follower, m/s.
@@ -192,8 +202,11 @@ pub struct RhcOverrides {
 }
 
 impl RhcOverrides {
-    /// The paper's defaults with these overrides applied.
+    /// `p` with these overrides applied (on the paper's controller instead with `paper = true`).
     pub fn apply(&self, mut p: RhcParams) -> RhcParams {
+        if self.paper == Some(true) {
+            p = RhcParams::paper();
+        }
         macro_rules! set {
             ($($field:ident => $target:expr),* $(,)?) => {$( if let Some(v) = self.$field { $target = v; } )*};
         }
@@ -210,6 +223,8 @@ impl RhcOverrides {
             max_forward => p.follower.max_forward,
             max_yaw_rate => p.follower.max_yaw_rate,
             recovery_turn => p.recovery.turn,
+            guard => p.guard.enabled,
+            guard_horizon_s => p.guard.horizon_s,
         );
         match self.collision_footprint {
             Some(true) => {
@@ -723,6 +738,21 @@ mod tests {
         set_key(&mut tree, "stack.rhc.momentum", parse_value("1.5"), &path).unwrap();
         let err = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap_err().to_string();
         assert!(err.contains("stack.rhc.momentum"), "{err}");
+    }
+
+    /// `paper = true` starts from the paper's controller; keys set beside it still apply.
+    #[test]
+    fn the_papers_controller_is_one_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &base());
+        let mut tree = read_toml(&path).unwrap();
+        set_key(&mut tree, "stack.rhc.paper", parse_value("true"), &path).unwrap();
+        let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
+        assert_eq!(crate::episode::stack_config(&s).rhc, RhcParams::paper());
+        set_key(&mut tree, "stack.rhc.guard", parse_value("true"), &path).unwrap();
+        let s = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap();
+        let rhc = crate::episode::stack_config(&s).rhc;
+        assert!(rhc.guard.enabled && rhc.collision.footprint.is_none() && !rhc.recovery.turn);
     }
 
     /// `collision_footprint` turns the planar footprint query on with its bands, and off again.

@@ -12,7 +12,9 @@
 //!    (latency estimated online, [`LatencyEstimator`]) and blend it in over the previous plan.
 //!
 //! Between batches, [`RecedingHorizonController::command`] follows the blended plan with a
-//! pursuit-style path follower within the robot's limits ([`FollowerParams`]).
+//! pursuit-style path follower within the robot's limits ([`FollowerParams`]); with the
+//! [`guard`] on ([`GuardParams`]), each command is checked against the newest obstacle index
+//! before it goes out.
 //!
 //! When nothing is collision-free, the prediction is not finite, or no plan covers the present,
 //! the controller answers with a [`StopReason`] and the caller commands a safe stop; it resumes
@@ -28,6 +30,7 @@
 mod cluster;
 mod controller;
 mod follower;
+mod guard;
 mod latency;
 mod params;
 mod plan;
@@ -38,8 +41,9 @@ pub use self::controller::{
     open_bearing,
 };
 pub use self::follower::follow;
+pub use self::guard::{Guarded, guard};
 pub use self::latency::LatencyEstimator;
-pub use self::params::{FollowerParams, LatencyParams, RecoveryParams, RhcParams};
+pub use self::params::{FollowerParams, GuardParams, LatencyParams, RecoveryParams, RhcParams};
 pub use self::plan::{Plan, PlanPoint};
 
 /// An invalid parameter.

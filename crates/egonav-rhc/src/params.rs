@@ -1,7 +1,7 @@
 //! Every knob of the controller, with the paper's defaults where it gives them.
 
 use egonav_core::ClassSet;
-use egonav_vm::CollisionQuery;
+use egonav_vm::{CollisionQuery, Footprint};
 
 use crate::ParamError;
 
@@ -34,6 +34,8 @@ pub struct RhcParams {
     pub follower: FollowerParams,
     /// What the robot does when no candidate of a batch is free.
     pub recovery: RecoveryParams,
+    /// The check of each command against the newest obstacle index, at the control rate.
+    pub guard: GuardParams,
 }
 
 impl Default for RhcParams {
@@ -51,6 +53,7 @@ impl Default for RhcParams {
             blend_s: 0.5,
             follower: FollowerParams::default(),
             recovery: RecoveryParams::default(),
+            guard: GuardParams::default(),
         }
     }
 }
@@ -90,6 +93,37 @@ pub struct RecoveryParams {
 impl Default for RecoveryParams {
     fn default() -> Self {
         Self { turn: false, probe_m: 3.0, bearings: 24 }
+    }
+}
+
+/// The guard ([`crate::guard`]): each command, rolled out from where the robot is, against the
+/// newest obstacle index; the translation is cut when it would take the body into an obstacle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GuardParams {
+    /// Whether commands are guarded (`false`: the paper's stack follows the plan as it is).
+    pub enabled: bool,
+    /// How far ahead a command is rolled out, s (`0.6`: the operator's 0.3 s horizon for
+    /// imminent contact, plus the locomotion's lag and a step).
+    pub horizon_s: f32,
+    /// The factors tried in turn when the command itself would collide (`0.5, 0.25, 0`).
+    pub scales: [f32; 3],
+    /// The index the guard checks: a planar footprint query (the body's heights, a disc of
+    /// `0.3` m round the rig, as the plan filter's footprint query).
+    pub query: CollisionQuery,
+}
+
+impl Default for GuardParams {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            horizon_s: 0.6,
+            scales: [0.5, 0.25, 0.0],
+            query: CollisionQuery {
+                radius: 0.3,
+                footprint: Some(Footprint::default()),
+                ..CollisionQuery::default()
+            },
+        }
     }
 }
 
@@ -133,6 +167,19 @@ fn check(
 }
 
 impl RhcParams {
+    /// The controller exactly as the paper describes it: the 16 cm ball query at the rig's
+    /// height, standing still when nothing is free, the plan followed unguarded (the baseline the
+    /// bench's additions are measured against; `stack.rhc.paper = true` in a scenario).
+    pub fn paper() -> Self {
+        let d = Self::default();
+        Self {
+            collision: CollisionQuery::default(),
+            recovery: RecoveryParams { turn: false, ..d.recovery },
+            guard: GuardParams { enabled: false, ..d.guard },
+            ..d
+        }
+    }
+
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), ParamError> {
         check((1..=16).contains(&self.clusters), "rhc.clusters", self.clusters, "1 to 16")?;
@@ -168,6 +215,21 @@ impl RhcParams {
         let r = &self.recovery;
         check(r.probe_m.is_finite() && r.probe_m > 0.0, "rhc.recovery.probe_m", r.probe_m, "positive")?;
         check((4..=360).contains(&r.bearings), "rhc.recovery.bearings", r.bearings, "4 to 360")?;
+        let g = &self.guard;
+        check(
+            g.horizon_s.is_finite() && g.horizon_s > 0.0 && g.horizon_s <= 5.0,
+            "rhc.guard.horizon_s",
+            g.horizon_s,
+            "0 to 5 s",
+        )?;
+        for s in g.scales {
+            check((0.0..1.0).contains(&s), "rhc.guard.scales", s, "0 <= scale < 1")?;
+        }
+        g.query.validate().map_err(|_| ParamError {
+            field: "rhc.guard.query",
+            value: format!("{:?}", g.query),
+            reason: "neighbours > max_within >= 0, radius > 0",
+        })?;
         self.collision.validate().map_err(|_| ParamError {
             field: "rhc.collision",
             value: format!("{:?}", self.collision),

@@ -19,6 +19,7 @@
 //! message, so the stack stops safely and says why.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
 use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
 use std::time::Instant;
 
@@ -61,6 +62,9 @@ pub(crate) struct Job {
 pub(crate) struct Predicted {
     pub candidates: Vec<Trajectory>,
     pub assessment: Result<Assessment, StopReason>,
+    /// With the guard on: the index it checks commands against until the next batch (points in
+    /// the job's egocentric frame).
+    pub guard_index: Option<Arc<ObstacleIndex>>,
 }
 
 /// One prediction's outcome.
@@ -86,13 +90,21 @@ fn gone(id: u64, why: &str) -> Done {
 pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
     let clock = Instant::now();
     let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
-        let index =
-            ObstacleIndex::new(&VmPointCloud::from_vm(&vm), job.rhc.collision_classes, job.rhc.collision)?;
-        Ok((vm, index))
+        let cloud = VmPointCloud::from_vm(&vm);
+        let index = Arc::new(ObstacleIndex::new(&cloud, job.rhc.collision_classes, job.rhc.collision)?);
+        let guard = &job.rhc.guard;
+        let guard_index = match (guard.enabled, guard.query == job.rhc.collision) {
+            (false, _) => None,
+            (true, true) => Some(Arc::clone(&index)),
+            (true, false) => {
+                Some(Arc::new(ObstacleIndex::new(&cloud, job.rhc.collision_classes, guard.query)?))
+            }
+        };
+        Ok((vm, index, guard_index))
     });
     let (vm, outcome) = match built {
         Err(e) => (None, Err(StopCause::Vm(e.to_string()))),
-        Ok((vm, index)) => {
+        Ok((vm, index, guard_index)) => {
             let input = PredictionInput {
                 observed_at: job.observed_at,
                 world_from_ego: job.world_from_ego,
@@ -102,7 +114,7 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
             };
             let outcome = predictor.predict(&input).map_err(StopCause::Predictor).map(|candidates| {
                 let assessment = assess(&job.rhc, &candidates, &index);
-                Predicted { candidates, assessment }
+                Predicted { candidates, assessment, guard_index }
             });
             (Some(vm), outcome)
         }

@@ -23,8 +23,8 @@ use egonav_core::math::{Isometry3, wrap_angle, yaw_of};
 use egonav_core::{
     CameraMount, EgocentricFrame, PoseTrack, RgbdFrame, StampedPose, Trajectory, VelocityCommand,
 };
-use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason};
-use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, VisualMemory, VmConfig};
+use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason, guard};
+use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig};
 
 use crate::runner::{Done, Job, Predicted, Runner, Worker, run_job};
 use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, RobotError, SensorEvent};
@@ -210,6 +210,8 @@ pub struct Tick {
     /// The candidates of that batch, when the predictor returned some (for figures and
     /// recordings; shared, not copied).
     pub batch: Option<Arc<DeliveredBatch>>,
+    /// The factor the guard cut the command's translation by, when it cut it.
+    pub guard_scale: Option<f32>,
 }
 
 /// A batch of candidate futures as the controller received it.
@@ -250,6 +252,8 @@ pub struct Stack {
     next_job: u64,
     /// Observation time of the batch behind the controller's plan.
     plan_observed_at: Option<f64>,
+    /// With the guard on: the newest delivered batch's guard index and its egocentric frame.
+    guard_index: Option<(Isometry3, Arc<ObstacleIndex>)>,
     vm: VisualMemory,
     overridden: bool,
     /// While overridden: the newest pose's time when the takeover began. At hand-back the poses
@@ -356,6 +360,7 @@ impl Stack {
             pending: None,
             next_job: 0,
             plan_observed_at: None,
+            guard_index: None,
             vm: VisualMemory::new(),
             overridden: false,
             overridden_after: None,
@@ -387,6 +392,7 @@ impl Stack {
     pub fn reset_plan(&mut self) {
         self.rhc.reset();
         self.pending = None;
+        self.guard_index = None;
     }
 
     fn track(&self) -> Option<PoseTrack> {
@@ -594,6 +600,7 @@ impl Stack {
             started_prediction: false,
             delivered_batch: None,
             batch: None,
+            guard_scale: None,
         };
         let stop = |mut tick: Tick, cause: StopCause| {
             tick.stop = Some(cause);
@@ -634,7 +641,10 @@ impl Stack {
             tick.delivered_batch = Some(pending.observed_at);
             self.plan_observed_at = Some(pending.observed_at);
             match outcome {
-                Ok(Predicted { candidates, assessment }) => {
+                Ok(Predicted { candidates, assessment, guard_index }) => {
+                    if let Some(index) = guard_index {
+                        self.guard_index = Some((pending.world_from_ego, index));
+                    }
                     let batch = PredictionBatch {
                         observed_at: pending.observed_at,
                         world_from_ego: pending.world_from_ego,
@@ -668,6 +678,13 @@ impl Stack {
         match self.rhc.command(now, &world_from_rig) {
             Ok(command) => tick.command = command,
             Err(reason) => return stop(tick, StopCause::Controller(reason)),
+        }
+        if let Some((world_from_ego, index)) = &self.guard_index {
+            let g = guard(tick.command, &world_from_rig, index, world_from_ego, &self.config.rhc.guard);
+            if g.scale < 1.0 {
+                tick.command = g.command;
+                tick.guard_scale = Some(g.scale);
+            }
         }
         tick
     }

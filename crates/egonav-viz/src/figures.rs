@@ -676,6 +676,7 @@ mod tests {
             ticks: 40,
             batches: 1,
             stops: Default::default(),
+            guarded: Default::default(),
             path: vec![[0.0, f64::from(sx), f64::from(sy)], [2.0, f64::from(sx) + 2.0, f64::from(sy)]],
             faults: Vec::new(),
             attributions: Vec::new(),

@@ -158,26 +158,48 @@ impl ObstacleIndex {
         self.len == 0
     }
 
-    /// Number of the nearest `neighbours` points within the radius of `p` (egocentric frame; in
-    /// the plane for a footprint query, whatever `p`'s height).
-    pub fn count_within(&self, p: &Point3) -> usize {
-        let r2 = self.query.radius * self.query.radius;
-        if let Some(plane) = &self.plane {
-            return plane
+    /// Squared distances of the nearest `neighbours` points to `p`, nearest first (egocentric
+    /// frame; in the plane for a footprint query, whatever `p`'s height).
+    fn nearest_squared(&self, p: &Point3) -> Vec<f32> {
+        let mut d: Vec<f32> = if let Some(plane) = &self.plane {
+            plane
                 .query(&[p.x, p.y])
                 .nearest_n::<SquaredEuclidean<f32>>(self.neighbours)
                 .execute()
                 .iter()
-                .filter(|n| n.distance <= r2)
-                .count();
-        }
-        let Some(tree) = &self.tree else { return 0 };
-        tree.query(&[p.x, p.y, p.z])
-            .nearest_n::<SquaredEuclidean<f32>>(self.neighbours)
-            .execute()
-            .iter()
-            .filter(|n| n.distance <= r2)
-            .count()
+                .map(|n| n.distance)
+                .collect()
+        } else if let Some(tree) = &self.tree {
+            tree.query(&[p.x, p.y, p.z])
+                .nearest_n::<SquaredEuclidean<f32>>(self.neighbours)
+                .execute()
+                .iter()
+                .map(|n| n.distance)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        d.sort_by(f32::total_cmp);
+        d
+    }
+
+    /// Number of the nearest `neighbours` points within the radius of `p` (egocentric frame; in
+    /// the plane for a footprint query, whatever `p`'s height).
+    pub fn count_within(&self, p: &Point3) -> usize {
+        let r2 = self.query.radius * self.query.radius;
+        self.nearest_squared(p).iter().filter(|d| **d <= r2).count()
+    }
+
+    /// The query's clearance at `p`, m: the distance to the `max_within + 1`-th nearest point, so
+    /// that `p` [collides](Self::collides) exactly when its clearance is within the radius
+    /// (infinite with fewer points than that).
+    pub fn clearance(&self, p: &Point3) -> f32 {
+        self.nearest_squared(p).get(self.query.max_within).map_or(f32::INFINITY, |d| d.sqrt())
+    }
+
+    /// The query this index answers.
+    pub fn query(&self) -> &CollisionQuery {
+        &self.query
     }
 
     /// Whether `p` collides.
@@ -230,6 +252,32 @@ mod tests {
         let path = (0..10).map(|k| Point3::new(1.0 + 0.1 * k as f32, 0.0, 0.0));
         assert_eq!(index.first_collision(path.clone()), Some(9));
         assert_eq!(index.collision_free_steps(path), 9);
+    }
+
+    /// The clearance is the distance at which the density test starts to collide: 11 points in
+    /// a column 0.5 m away, so the 11th nearest is at 0.5 m in the plane.
+    #[test]
+    fn clearance_is_where_the_density_test_turns() {
+        let mut cloud = VmPointCloud::default();
+        for k in 0..11 {
+            cloud.points.push([0.5, 0.0, -0.5 + 0.05 * k as f32]);
+            cloud.classes.push(SemanticClass::Obstacle.index());
+        }
+        let query = CollisionQuery {
+            radius: 0.3,
+            footprint: Some(Footprint::default()),
+            ..CollisionQuery::default()
+        };
+        let index = ObstacleIndex::new(&cloud, ClassSet::ALL, query).unwrap();
+        assert!((index.clearance(&Point3::origin()) - 0.5).abs() < 1e-6);
+        assert!((index.clearance(&Point3::new(0.25, 0.0, 0.0)) - 0.25).abs() < 1e-6);
+        assert!(
+            index.collides(&Point3::new(0.25, 0.0, 0.0)) && !index.collides(&Point3::new(0.15, 0.0, 0.0))
+        );
+        cloud.points.pop();
+        cloud.classes.pop();
+        let ten = ObstacleIndex::new(&cloud, ClassSet::ALL, query).unwrap();
+        assert_eq!(ten.clearance(&Point3::new(0.5, 0.0, 0.0)), f32::INFINITY, "ten points never collide");
     }
 
     #[test]

@@ -527,6 +527,7 @@ mod tests {
             ticks: 0,
             batches: 0,
             stops: Default::default(),
+            guarded: Default::default(),
             path: Vec::new(),
             faults: ev,
             attributions: Vec::new(),

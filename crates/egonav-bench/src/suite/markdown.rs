@@ -1,0 +1,216 @@
+//! `report.md`.
+
+use std::fmt::Write as _;
+
+use egonav_score::{Category, EpisodeScore, Stage, TableII, stage_table};
+
+use super::{Check, Stat, SuiteReport};
+use crate::attribution::PlanStats;
+use crate::faults::measure::fault_markdown;
+
+/// `report.md`: Table II, mean ± std over repeats, the episodes and the event log.
+pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, String)]) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Suite `{}`\n", report.suite);
+    let _ = writeln!(
+        md,
+        "{} episodes ({} repeat(s)); predictor(s): {}; suite identity `{}`.\n",
+        report.episodes.len(),
+        report.repeats,
+        predictors(report),
+        report.suite_identity
+    );
+    let _ = writeln!(md, "## Table II\n\n{}", report.table.to_markdown());
+    let scores: Vec<&EpisodeScore> = report.episodes.iter().map(|e| &e.score).collect();
+    if scores.iter().any(|s| !s.takeovers.is_empty()) {
+        let _ = writeln!(
+            md,
+            "\n## Interventions by cause\n\nThe stage of the pipeline each takeover is put down to, decided from the \
+             ground truth at the takeover (`egonav_bench::attribution`).\n\n{}",
+            stage_table(&scores)
+        );
+    }
+    if report.episodes.iter().any(|e| e.plans.batches > 0) {
+        let _ = writeln!(md, "\n## Plans by ground truth\n\n{}", plans_markdown(report));
+    }
+    if !report.faults.is_empty() {
+        let _ = writeln!(md, "\n## Faults\n\n{}", fault_markdown(&report.faults, report.panics()));
+        let _ = writeln!(
+            md,
+            "\n| Episode | Fault | Start (s) | End (s) | What | Bad data at (s) | Stop at (s) | Stop cause | Moving again at (s) | Intervention |\n|---|---|---|---|---|---|---|---|---|---|"
+        );
+        let f = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.2}"));
+        for e in &report.episodes {
+            for ev in &e.faults {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} |",
+                    e.id.label(),
+                    ev.kind.name(),
+                    ev.start_s,
+                    ev.end_s,
+                    ev.detail.replace('|', "\\|"),
+                    f(ev.bad_s),
+                    f(ev.stop_s),
+                    ev.stop_cause.as_deref().unwrap_or(""),
+                    f(ev.resumed_s),
+                    if ev.intervention { "yes" } else { "" }
+                );
+            }
+        }
+    }
+    if report.repeats > 1 {
+        let _ = writeln!(md, "\n## Over {} repeats (mean ± std)\n", report.repeats);
+        let _ = writeln!(
+            md,
+            "| | Duration (min) | Distance (m) | Interventions | Interventions/min | Autonomous % |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|");
+        for r in &report.over_repeats {
+            let f = |s: Stat, d: usize| format!("{:.d$} ± {:.d$}", s.mean, s.std);
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} |",
+                r.name,
+                f(r.duration_min, 1),
+                f(r.distance_m, 1),
+                f(r.interventions, 1),
+                f(r.interventions_per_min, 2),
+                f(r.autonomous_pct, 1)
+            );
+        }
+    }
+    if !checks.is_empty() {
+        let _ = writeln!(
+            md,
+            "\n## Against the baseline\n\n| Row | Metric | Baseline | Now | Limit | |\n|---|---|---|---|---|---|"
+        );
+        for c in checks {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {:.2} | {:.2} | {:.2} | {} |",
+                c.row,
+                c.metric,
+                c.baseline,
+                c.current,
+                c.limit,
+                if c.passed { "ok" } else { "**regressed**" }
+            );
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Episodes\n\n| Episode | Category | Duration (s) | Distance (m) | Interventions | Stack stops (ticks) |\n|---|---|---|---|---|---|"
+    );
+    for e in &report.episodes {
+        let stops: Vec<String> = e.stops.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.1} | {:.1} | {} | {} |",
+            e.id.label(),
+            e.score.category.name(),
+            e.score.duration_s,
+            e.score.distance_m,
+            e.score.takeovers.len(),
+            stops.join(", ")
+        );
+    }
+    for f in &report.failures {
+        let _ = writeln!(md, "| {} | failed: {} | | | | |", f.id.label(), f.error.replace('|', "\\|"));
+    }
+    let _ = writeln!(
+        md,
+        "\n## Interventions\n\nClearances are of the executed plan's centre line (the footprint's radius is not \
+         taken off), by ground truth and to the visual memory's obstacle points; free: candidates of its batch free by \
+         ground truth and kept by the controller's filter.\n\n\
+         | Episode | t (s) | Position (m) | Cause | Hit | Stage | Plan age (s) | Clearance GT / VM (m) | Free GT / VM | Off plan (m) | Why |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.2}"));
+    for e in &report.episodes {
+        for (i, t) in e.score.takeovers.iter().enumerate() {
+            let pos = t.position.map_or(String::new(), |[x, y]| format!("({x:.2}, {y:.2})"));
+            let a = e.attributions.get(i);
+            let _ = writeln!(
+                md,
+                "| {} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                e.id.label(),
+                t.t,
+                pos,
+                t.cause,
+                t.hit.as_deref().unwrap_or(""),
+                t.stage.map_or("", Stage::name),
+                f(a.and_then(|a| a.plan_age_s)),
+                a.map_or(String::new(), |a| format!("{} / {}", f(a.clearance_gt_m), f(a.clearance_vm_m))),
+                a.map_or(String::new(), |a| format!("{} / {} of {}", a.free_gt, a.free_vm, a.candidates)),
+                f(a.and_then(|a| a.off_plan_m)),
+                a.map_or(String::new(), |a| a.why.replace('|', "\\|")),
+            );
+        }
+    }
+    if !figures.is_empty() {
+        let _ = writeln!(md, "\n## Figures");
+    }
+    for (caption, file) in figures {
+        let _ = writeln!(md, "\n![{caption}]({file})");
+    }
+    md
+}
+
+/// Per category and in total: the delivered batches and the executed plans by ground truth.
+fn plans_markdown(report: &SuiteReport) -> String {
+    let mut columns: Vec<(&str, PlanStats)> = categories(report)
+        .into_iter()
+        .map(|c| {
+            let mut sum = PlanStats::default();
+            report.episodes.iter().filter(|e| e.score.category == c).for_each(|e| sum.add(&e.plans));
+            (c.title(), sum)
+        })
+        .collect();
+    let mut total = PlanStats::default();
+    report.episodes.iter().for_each(|e| total.add(&e.plans));
+    columns.push(("Total", total));
+    let pct = |n: u64, of: u64| {
+        if of == 0 { String::new() } else { format!("{:.1}", 100.0 * n as f64 / of as f64) }
+    };
+    let mut md = String::new();
+    let names: Vec<&str> = columns.iter().map(|c| c.0).collect();
+    let _ = writeln!(md, "| | {} |\n|---|{}", names.join(" | "), "---|".repeat(columns.len()));
+    let mut line = |label: &str, cell: &dyn Fn(&PlanStats) -> String| {
+        let cells: Vec<String> = columns.iter().map(|c| cell(&c.1)).collect();
+        let _ = writeln!(md, "| {label} | {} |", cells.join(" | "));
+    };
+    line("Batches delivered", &|s| s.batches.to_string());
+    line("No candidate free by ground truth (%)", &|s| pct(s.none_free_gt, s.batches));
+    line("No candidate kept by the filter (%)", &|s| pct(s.none_free_vm, s.batches));
+    line("Plans executed", &|s| s.executed.to_string());
+    let bins = ["overlapping", "0–5 cm", "5–15 cm", "15–30 cm", "30–50 cm", "≥ 50 cm"];
+    for (k, bin) in bins.iter().enumerate() {
+        let label = format!("Executed, margin by ground truth {bin} (%)");
+        line(&label, &|s| pct(s.executed_margin.get(k).copied().unwrap_or(0), s.executed));
+    }
+    md
+}
+
+fn predictors(report: &SuiteReport) -> String {
+    let mut names: Vec<&str> = report.episodes.iter().map(|e| e.predictor.as_str()).collect();
+    names.sort_unstable();
+    names.dedup();
+    names.join(", ")
+}
+
+/// The rows of a report as (row, metric, value), for sweeps.
+pub fn metrics(table: &TableII) -> Vec<(String, &'static str, f64)> {
+    let mut out = Vec::new();
+    for row in &table.rows {
+        out.push((row.name.clone(), "interventions_per_min", row.interventions_per_min));
+        out.push((row.name.clone(), "autonomous_pct", row.autonomous_pct));
+        out.push((row.name.clone(), "distance_m", row.distance_m));
+    }
+    out
+}
+
+/// Categories present in a report, in Table II order.
+pub fn categories(report: &SuiteReport) -> Vec<Category> {
+    Category::ALL.into_iter().filter(|c| report.episodes.iter().any(|e| e.score.category == *c)).collect()
+}

@@ -152,10 +152,19 @@ pub struct Row {
     pub interventions_per_min: f64,
     /// 100 · (1 − takeover time / duration).
     pub autonomous_pct: f64,
+    /// The 95% interval of `interventions_per_min`, `[lower, upper]` (a bootstrap over the row's
+    /// episodes: [`crate::stats`]); absent with fewer than two episodes, and in reports written
+    /// before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interventions_per_min_ci: Option<[f64; 2]>,
+    /// The 95% interval of `autonomous_pct`, as `interventions_per_min_ci`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub autonomous_pct_ci: Option<[f64; 2]>,
 }
 
 impl Row {
-    fn of<'a>(name: &str, episodes: impl IntoIterator<Item = &'a EpisodeScore>) -> Self {
+    /// The row of `episodes`; `stream` is its bootstrap's (rows of one table draw apart).
+    fn of(name: &str, episodes: &[&EpisodeScore], stream: u64) -> Self {
         let (mut n, mut duration_s, mut distance_m, mut interventions, mut takeover_s) =
             (0, 0.0, 0.0, 0, 0.0);
         for e in episodes {
@@ -166,6 +175,7 @@ impl Row {
             takeover_s += e.takeover_s();
         }
         let duration_min = duration_s / 60.0;
+        let intervals = crate::stats::rate_intervals(episodes, stream);
         Self {
             name: name.into(),
             episodes: n,
@@ -174,8 +184,19 @@ impl Row {
             interventions,
             interventions_per_min: if duration_min > 0.0 { interventions as f64 / duration_min } else { 0.0 },
             autonomous_pct: if duration_s > 0.0 { 100.0 * (1.0 - takeover_s / duration_s) } else { 100.0 },
+            interventions_per_min_ci: intervals.map(|i| i.interventions_per_min),
+            autonomous_pct_ci: intervals.map(|i| i.autonomous_pct),
         }
     }
+}
+
+/// The bootstrap stream of the total row (the categories' are their place in [`Category::ALL`]).
+pub const TOTAL_STREAM: u64 = Category::ALL.len() as u64;
+
+/// The bootstrap stream of a row by name: its category's place in [`Category::ALL`], or
+/// [`TOTAL_STREAM`].
+pub fn row_stream(name: &str) -> u64 {
+    Category::ALL.iter().position(|c| c.name() == name).map_or(TOTAL_STREAM, |i| i as u64)
 }
 
 /// Table II: one row per category present, then the total.
@@ -186,14 +207,23 @@ pub struct TableII {
 }
 
 impl TableII {
-    /// Sums episodes per category and in total.
+    /// Sums episodes per category and in total, with the rates' 95% intervals.
     pub fn from_episodes(episodes: &[EpisodeScore]) -> Self {
+        let all: Vec<&EpisodeScore> = episodes.iter().collect();
+        Self::from_scores(&all)
+    }
+
+    /// [`TableII::from_episodes`] of borrowed scores.
+    pub fn from_scores(episodes: &[&EpisodeScore]) -> Self {
         let mut rows: Vec<Row> = Category::ALL
             .iter()
-            .filter(|c| episodes.iter().any(|e| e.category == **c))
-            .map(|c| Row::of(c.name(), episodes.iter().filter(|e| e.category == *c)))
+            .zip(0..)
+            .filter_map(|(c, stream)| {
+                let of: Vec<&EpisodeScore> = episodes.iter().copied().filter(|e| e.category == *c).collect();
+                (!of.is_empty()).then(|| Row::of(c.name(), &of, stream))
+            })
             .collect();
-        rows.push(Row::of("total", episodes));
+        rows.push(Row::of("total", episodes, TOTAL_STREAM));
         Self { rows }
     }
 
@@ -203,7 +233,8 @@ impl TableII {
     }
 
     /// The table in the paper's layout (metrics as rows, categories as columns), Markdown, to the
-    /// paper's printed precision.
+    /// paper's printed precision; below each rate, its 95% interval where a row has one (`—`
+    /// for a row of one episode).
     pub fn to_markdown(&self) -> String {
         let mut out = String::new();
         let cols: Vec<&Row> = self.rows.iter().collect();
@@ -217,7 +248,16 @@ impl TableII {
         out += &line("Distance (m)", &|r| format!("{:.0}", r.distance_m));
         out += &line("Interventions", &|r| r.interventions.to_string());
         out += &line("Interventions/min", &|r| format!("{:.2}", r.interventions_per_min));
+        let ci = |v: Option<[f64; 2]>, d: usize| {
+            v.map_or("—".to_string(), |[a, b]| format!("[{a:.d$}, {b:.d$}]"))
+        };
+        if cols.iter().any(|r| r.interventions_per_min_ci.is_some()) {
+            out += &line("Interventions/min, 95% CI", &|r| ci(r.interventions_per_min_ci, 2));
+        }
         out += &line("Autonomous time %", &|r| format!("{:.1}", r.autonomous_pct));
+        if cols.iter().any(|r| r.autonomous_pct_ci.is_some()) {
+            out += &line("Autonomous time %, 95% CI", &|r| ci(r.autonomous_pct_ci, 1));
+        }
         out
     }
 }
@@ -303,6 +343,11 @@ mod tests {
         assert!(md.contains("| Interventions | 9 | 1 | 5 | 6 | 21 |"), "{md}");
         assert!(md.contains("| Interventions/min | 0.56 | 0.13 | 0.77 | 0.80 | 0.56 |"), "{md}");
         assert!(md.contains("| Autonomous time % | 97.2 | 99.3 | 96.2 | 96.0 | 97.2 |"), "{md}");
+        // One trial per category: intervals for the total only, the rows above unchanged.
+        assert!(md.contains("| Interventions/min, 95% CI | — | — | — | — | ["), "{md}");
+        let total = with.row("total").unwrap();
+        let [lo, hi] = total.interventions_per_min_ci.unwrap();
+        assert!(lo < total.interventions_per_min && total.interventions_per_min < hi, "{lo} {hi}");
         // Glass without DINOv3: 5 min, 120 m, 11 interventions → 2.2/min, 89.0 %.
         let without = TableII::from_episodes(&[episode(Category::Glass, 5.0, 120.0, 11)]);
         let glass = without.row("glass").unwrap();

@@ -30,6 +30,7 @@ fn every_subcommand_has_help() {
         &["run", "--help"],
         &["suite", "--help"],
         &["report", "merge", "--help"],
+        &["report", "compare", "--help"],
         &["sweep", "--help"],
         &["bench", "loop", "--help"],
         &["robot", "info", "--help"],
@@ -325,6 +326,140 @@ fn a_suite_writes_its_reports_and_checks_the_baseline() {
     // A shorter episode changes the suite: still comparable row by row, and a bad shard is refused.
     let e = fails(&["suite", suite, "--out", tmp.path().join("x").to_str().unwrap(), "--shard", "2/2"]);
     assert!(e.contains("shard 2/2"), "{e}");
+}
+
+/// A report of one-minute episodes of `suite` with these intervention counts: `room` (static)
+/// and `hall` (corridor) layouts, seeds 0, 1, …, written to `dir/report.json`.
+fn synthetic_report(dir: &Path, suite: &str, rooms: &[usize], halls: &[usize]) -> String {
+    use egonav_bench::{EpisodeId, EpisodeResult, SuiteReport};
+    use egonav_score::{Category, EpisodeScore, Takeover};
+    let mut episodes = Vec::new();
+    for (scenario, category, counts) in
+        [("room", Category::Static, rooms), ("hall", Category::Corridor, halls)]
+    {
+        for (seed, &n) in counts.iter().enumerate() {
+            let takeover = |i: usize| Takeover {
+                t: 5.0 + 4.0 * i as f64,
+                duration_s: 3.0,
+                cause: "contact".into(),
+                hit: Some("wall".into()),
+                position: None,
+                stage: None,
+            };
+            episodes.push(EpisodeResult {
+                id: EpisodeId {
+                    index: episodes.len(),
+                    scenario: scenario.into(),
+                    seed: seed as u64,
+                    repeat: 0,
+                },
+                predictor: "constant-velocity".into(),
+                score: EpisodeScore {
+                    category,
+                    duration_s: 60.0,
+                    distance_m: 25.0,
+                    takeovers: (0..n).map(takeover).collect(),
+                },
+                ticks: 1200,
+                batches: 60,
+                stops: Default::default(),
+                path: Vec::new(),
+                faults: Vec::new(),
+                attributions: Vec::new(),
+                plans: Default::default(),
+                ribbons: Vec::new(),
+            });
+        }
+    }
+    let report = SuiteReport::of_episodes(suite, "00000000000000aa", 1, Default::default(), episodes);
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("report.json");
+    std::fs::write(&path, report.to_json()).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn report_compare_tells_noise_from_a_regression() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rooms = [1, 2, 0, 1, 3, 1, 2, 1];
+    let halls = [0, 1, 0, 0, 2, 1, 0, 1];
+    let base = synthetic_report(&tmp.path().join("base"), "s", &rooms, &halls);
+    // The same stack, other draws: one more here, one fewer there.
+    let noise = synthetic_report(
+        &tmp.path().join("noise"),
+        "s",
+        &[2, 1, 0, 2, 2, 1, 3, 0],
+        &[1, 0, 0, 1, 1, 1, 0, 1],
+    );
+    // Two more interventions a minute in every episode.
+    let plus_two = |v: &[usize]| v.iter().map(|n| n + 2).collect::<Vec<_>>();
+    let worse_dir = tmp.path().join("worse");
+    let worse = synthetic_report(&worse_dir, "s", &plus_two(&rooms), &plus_two(&halls));
+    std::fs::create_dir_all(worse_dir.join("maps")).unwrap();
+    std::fs::write(worse_dir.join("maps/room-seed0-repeat0.png"), b"map").unwrap();
+
+    let out = tmp.path().join("cmp-noise");
+    let text = ok(&["report", "compare", &base, &noise, "--out", out.to_str().unwrap()]);
+    assert!(text.contains("| total | 16 |") && text.contains("no significant change"), "{text}");
+    assert!(!text.contains("regressed"), "{text}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
+    assert_eq!(json["rows"][2]["interventions_per_min"]["verdict"], "no_significant_change", "{json}");
+
+    let out = tmp.path().join("cmp-worse");
+    let run = egonav(&["report", "compare", &base, &worse, "--out", out.to_str().unwrap()]);
+    assert!(!run.status.success(), "a regression beyond the tolerance exits non-zero");
+    let (stdout, stderr) = (String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("**regressed** (fails)"), "{stdout}");
+    assert!(stderr.contains("regression: total interventions_per_min 1.000 → 3.000"), "{stderr}");
+    let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
+    assert!(
+        md.contains(
+            "| room/seed0/repeat0 | static | 1 → 3 (+2) | [new](../worse/maps/room-seed0-repeat0.png) |"
+        ),
+        "{md}"
+    );
+    // Reports of another suite are refused, naming the file and both names.
+    let other = synthetic_report(&tmp.path().join("other"), "t", &rooms, &halls);
+    let e = fails(&["report", "compare", &base, &other]);
+    assert!(e.contains("other/report.json") && e.contains("suite = \"t\"") && e.contains("\"s\""), "{e}");
+}
+
+/// `suite --baseline` on a real (tiny) suite: a run whose robot leaves a shrunken allowed area
+/// within 1.5 s of every episode regresses significantly against the run that did not, and
+/// fails with a JUnit failure; the same run against itself passes.
+#[test]
+fn suite_baseline_fails_on_a_significant_regression() {
+    let tmp = tempfile::tempdir().unwrap();
+    baseline_scenario(tmp.path(), "room", "office", 3.0);
+    let suite = tmp.path().join("suite.toml");
+    std::fs::write(&suite, "name = \"b\"\n[[episodes]]\nscenario = \"room.toml\"\nseeds = [0, 1, 2]\n")
+        .unwrap();
+    let (suite, base) = (suite.to_str().unwrap(), tmp.path().join("base"));
+    ok(&["suite", suite, "--out", base.to_str().unwrap(), "--jobs", "2", "--quiet"]);
+    let base_report = base.join("report.json");
+    let out = tmp.path().join("fenced");
+    let run = egonav(&[
+        "suite",
+        suite,
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--quiet",
+        "--param",
+        "allowed_area=[0.0, 0.0, 1.5, 1.5]",
+        "--baseline",
+        base_report.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{stderr}");
+    assert!(stderr.contains("regression: total interventions_per_min 0.000 → 20.000"), "{stderr}");
+    let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    assert!(junit.contains("<failure message=\"total interventions_per_min"), "{junit}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Against the baseline") && md.contains("**regressed** (fails)"), "{md}");
+    assert!(out.join("compare.md").is_file() && out.join("compare.json").is_file());
 }
 
 #[test]

@@ -1,11 +1,12 @@
-//! `egonav suite`, `egonav report merge` and `egonav sweep`: scenario suites on the bench, their
-//! reports (`report.json`, `report.md`, `junit.xml`), shards and parameter grids.
+//! `egonav suite`, `egonav report merge`, `egonav report compare` and `egonav sweep`: scenario
+//! suites on the bench, their reports (`report.json`, `report.md`, `junit.xml`), shards, the paired
+//! comparison of two reports and parameter grids.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context as _;
-use egonav_bench::suite::{Check, compare, junit, markdown};
+use egonav_bench::suite::{Comparison, MapLinks, Side, compare, compare_files, junit, markdown};
 use egonav_bench::sweep::{Axis, grid, label};
 use egonav_bench::{ObserverFactory, Shard, Suite, SuiteReport, Unobserved, run_suite_observed};
 use egonav_fsio::write_atomic;
@@ -28,7 +29,9 @@ pub struct SuiteArgs {
     /// environment (count: EGONAV_SHARD_COUNT or SLURM_ARRAY_TASK_COUNT).
     #[arg(long)]
     shard: Option<String>,
-    /// A baseline report.json: exit non-zero when a metric regresses past the suite's tolerance.
+    /// A baseline report.json of the same suite: compare episode by episode (compare.md,
+    /// compare.json) and exit non-zero on a significant regression larger than the suite's
+    /// tolerance.
     #[arg(long)]
     baseline: Option<PathBuf>,
     /// Override a scenario key in every scenario, e.g. `--param stack.samples=32` (repeatable).
@@ -60,6 +63,21 @@ pub struct RunArgs {
 pub enum ReportCommand {
     /// Join the report.json files of a suite's shards into the whole suite's report.
     Merge(MergeArgs),
+    /// Compare two reports of one suite episode by episode: per category and in total, the change
+    /// with its paired 95% interval and a verdict; exits non-zero on a significant regression
+    /// larger than the new report's tolerance.
+    Compare(CompareArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CompareArgs {
+    /// The base report.json.
+    base: PathBuf,
+    /// The new report.json.
+    new: PathBuf,
+    /// Write compare.md and compare.json into this folder.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -70,7 +88,7 @@ pub struct MergeArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// A baseline report.json to check against (as `egonav suite --baseline`).
+    /// A baseline report.json to compare with (as `egonav suite --baseline`).
     #[arg(long)]
     baseline: Option<PathBuf>,
 }
@@ -96,17 +114,30 @@ fn progress(total: usize, quiet: bool, what: &str) -> ProgressBar {
     super::progress::bar(total as u64, quiet, "episodes", what)
 }
 
-/// Writes report.json, report.md and junit.xml of `report` (with its baseline checks).
+/// Writes report.json, report.md and junit.xml of `report`, and with a baseline compare.md and
+/// compare.json.
 fn write_report(
     out: &Path,
     report: &SuiteReport,
-    checks: &[Check],
+    baseline: Option<&(Comparison, MapLinks)>,
     figures: &[(String, String)],
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     write_atomic(&out.join("report.json"), &report.to_json())?;
-    write_atomic(&out.join("report.md"), &markdown(report, checks, figures))?;
-    write_atomic(&out.join("junit.xml"), &junit(report, checks))?;
+    let against = baseline.map(|(c, l)| (c, l));
+    write_atomic(&out.join("report.md"), &markdown(report, against, figures))?;
+    write_atomic(&out.join("junit.xml"), &junit(report, baseline.map(|b| &b.0)))?;
+    if let Some((comparison, links)) = baseline {
+        write_compare(out, comparison, links)?;
+    }
+    Ok(())
+}
+
+/// compare.md and compare.json.
+fn write_compare(out: &Path, comparison: &Comparison, links: &MapLinks) -> anyhow::Result<()> {
+    let md = format!("# Comparison of `{}` reports\n\n{}", comparison.suite, comparison.markdown(links, "#"));
+    write_atomic(&out.join("compare.md"), &md)?;
+    write_atomic(&out.join("compare.json"), &comparison.to_json())?;
     Ok(())
 }
 
@@ -124,47 +155,78 @@ fn write_maps(out: &Path, suite: &Suite, report: &SuiteReport) -> anyhow::Result
         };
         let scene = entry.scenario.scene(episode.id.seed)?;
         let img = egonav_viz::figures::episode_map(&scene, episode);
-        let label = episode.id.label();
-        let file = format!("maps/{}.png", label.replace('/', "-"));
+        let file = episode.id.map_file();
         egonav_viz::figures::save_png_atomic(&img, &out.join(&file))?;
-        figures.push((label, file));
+        figures.push((episode.id.label(), file));
     }
     Ok(figures)
 }
 
 /// Prints the table and the verdict; an error when episodes failed or metrics regressed.
-fn verdict(out: &Path, report: &SuiteReport, checks: &[Check]) -> anyhow::Result<()> {
+fn verdict(out: &Path, report: &SuiteReport, baseline: Option<&Comparison>) -> anyhow::Result<()> {
     println!("{}", report.table.to_markdown());
     if !report.faults.is_empty() {
         println!("{}", egonav_bench::faults::measure::fault_markdown(&report.faults, report.panics()));
+    }
+    if let Some(c) = baseline {
+        println!(
+            "{}",
+            c.markdown(
+                &MapLinks::from_dir(Path::new("."), Path::new(&c.base_report), Path::new(&c.new_report)),
+                "##"
+            )
+        );
     }
     println!("report: {}", out.join("report.md").display());
     for f in &report.failures {
         eprintln!("episode {} failed: {}", f.id.label(), f.error);
     }
-    let regressed: Vec<&Check> = checks.iter().filter(|c| !c.passed).collect();
-    for c in &regressed {
-        eprintln!(
-            "regression: {} {} = {:.3}, beyond the limit {:.3} (baseline {:.3})",
-            c.row, c.metric, c.current, c.limit, c.baseline
-        );
+    let regressed = baseline.map(Comparison::failure_lines).unwrap_or_default();
+    for line in &regressed {
+        eprintln!("{line}");
     }
     anyhow::ensure!(report.failures.is_empty(), "{} episode(s) failed to run", report.failures.len());
     anyhow::ensure!(
         report.safe_stops_in_time(),
         "a safe stop after a fault came late or not at all (see the fault table)"
     );
-    anyhow::ensure!(regressed.is_empty(), "{} metric(s) regressed against the baseline", regressed.len());
+    anyhow::ensure!(
+        regressed.is_empty(),
+        "{} metric(s) regressed significantly against the baseline, beyond the tolerance",
+        regressed.len()
+    );
     Ok(())
 }
 
-fn checks_against(report: &SuiteReport, baseline: Option<&Path>) -> anyhow::Result<Vec<Check>> {
-    match baseline {
-        Some(path) => {
-            let base = SuiteReport::read(path)?;
-            Ok(compare(report, &base, &report.tolerance))
+/// Writes the report of a run (`report.json` into `out`), compared with `baseline` when given;
+/// a baseline the run cannot be compared with is an error after the report is written.
+fn write_with_baseline(
+    out: &Path,
+    report: &SuiteReport,
+    baseline: Option<&Path>,
+    figures: &[(String, String)],
+) -> anyhow::Result<Option<Comparison>> {
+    let Some(path) = baseline else {
+        write_report(out, report, None, figures)?;
+        return Ok(None);
+    };
+    // The links to the maps are relative to `out`, which must exist to resolve them.
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let new_path = out.join("report.json");
+    let compared = SuiteReport::read(path).and_then(|base| {
+        compare(Side { path, report: &base }, Side { path: &new_path, report }, &report.tolerance)
+    });
+    match compared {
+        Ok(comparison) => {
+            let links = MapLinks::from_dir(out, path, &new_path);
+            let both = (comparison, links);
+            write_report(out, report, Some(&both), figures)?;
+            Ok(Some(both.0))
         }
-        None => Ok(Vec::new()),
+        Err(e) => {
+            write_report(out, report, None, figures)?;
+            Err(anyhow::Error::new(e).context(format!("--baseline {}", path.display())))
+        }
     }
 }
 
@@ -232,9 +294,8 @@ pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
     };
     let (report, timing) =
         run_with_progress(&suite, shard, args.run.jobs, args.run.quiet, &suite.name, observers)?;
-    let checks = checks_against(&report, args.baseline.as_deref())?;
     let maps = write_maps(&args.out, &suite, &report)?;
-    write_report(&args.out, &report, &checks, &maps)?;
+    let comparison = write_with_baseline(&args.out, &report, args.baseline.as_deref(), &maps)?;
     write_atomic(&args.out.join("timing.json"), &format!("{timing:#}\n"))?;
     if let Some(s) = shard {
         println!(
@@ -253,7 +314,7 @@ pub fn suite(args: SuiteArgs) -> anyhow::Result<()> {
         timing["realtime_factor"].as_f64().unwrap_or(0.0),
         args.run.jobs
     );
-    verdict(&args.out, &report, &checks)
+    verdict(&args.out, &report, comparison.as_ref())
 }
 
 pub fn report(cmd: ReportCommand) -> anyhow::Result<()> {
@@ -265,9 +326,34 @@ pub fn report(cmd: ReportCommand) -> anyhow::Result<()> {
                 .map(|p| SuiteReport::read(p).map(|r| (p.clone(), r)))
                 .collect::<Result<Vec<_>, _>>()?;
             let report = SuiteReport::merge(parts)?;
-            let checks = checks_against(&report, args.baseline.as_deref())?;
-            write_report(&args.out, &report, &checks, &[])?;
-            verdict(&args.out, &report, &checks)
+            let comparison = write_with_baseline(&args.out, &report, args.baseline.as_deref(), &[])?;
+            verdict(&args.out, &report, comparison.as_ref())
+        }
+        ReportCommand::Compare(args) => {
+            let comparison = compare_files(&args.base, &args.new)?;
+            if let Some(out) = &args.out {
+                std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+            }
+            let here = args.out.as_deref().unwrap_or(Path::new("."));
+            let links = MapLinks::from_dir(here, &args.base, &args.new);
+            println!(
+                "# Comparison of `{}` reports\n\n{}",
+                comparison.suite,
+                comparison.markdown(&links, "#")
+            );
+            if let Some(out) = &args.out {
+                write_compare(out, &comparison, &links)?;
+            }
+            let regressed = comparison.failure_lines();
+            for line in &regressed {
+                eprintln!("{line}");
+            }
+            anyhow::ensure!(
+                regressed.is_empty(),
+                "{} metric(s) regressed significantly, beyond the tolerance",
+                regressed.len()
+            );
+            Ok(())
         }
     }
 }
@@ -301,7 +387,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
             run_with_progress(suite, None, args.run.jobs, args.run.quiet, &what, &Unobserved)?;
         let dir = args.out.join(&folder);
         let maps = write_maps(&dir, suite, &report)?;
-        write_report(&dir, &report, &[], &maps)?;
+        write_report(&dir, &report, None, &maps)?;
         write_atomic(&dir.join("timing.json"), &format!("{timing:#}\n"))?;
         results.push(SweepPoint {
             point: point.clone(),

@@ -142,6 +142,11 @@ impl EpisodeId {
     pub fn label(&self) -> String {
         format!("{}/seed{}/repeat{}", self.scenario, self.seed, self.repeat)
     }
+
+    /// Its map's file relative to the report's folder: `maps/NAME-seedS-repeatR.png`.
+    pub fn map_file(&self) -> String {
+        format!("maps/{}.png", self.label().replace('/', "-"))
+    }
 }
 
 /// What happened in one episode. Contains nothing machine-dependent: the same scenario, seed and

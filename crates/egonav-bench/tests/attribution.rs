@@ -79,12 +79,12 @@ fn standing_before_a_wall_until_stuck_is_other_and_reports_show_stages() {
     let path = dir.path().join("suite.toml");
     let suite = Suite::load_in(&path, &[], &AllowedRoots::for_file(&path)).unwrap();
     let report = run_suite(&suite, None, 1, &BaselineFactory, &|_, _| {}).unwrap().0;
-    let md = markdown(&report, &[], &[]);
+    let md = markdown(&report, None, &[]);
     assert!(md.contains("## Interventions by cause"), "{md}");
     assert!(md.contains("| other | "), "{md}");
     assert!(md.contains("## Plans by ground truth"), "{md}");
-    assert!(junit(&report, &[]).contains("stuck"), "junit names the cause");
-    assert!(junit(&report, &[]).contains("(other)"), "junit names the stage");
+    assert!(junit(&report, None).contains("stuck"), "junit names the cause");
+    assert!(junit(&report, None).contains("(other)"), "junit names the stage");
     // The report reads back with the attributions.
     let json = report.to_json();
     let back: egonav_bench::SuiteReport = serde_json::from_str(&json).unwrap();

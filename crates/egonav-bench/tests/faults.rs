@@ -160,12 +160,12 @@ fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_its
     let x_at_close = path.iter().rev().find(|p| p[0] <= door.start_s).unwrap()[1];
     assert!(x_at_close > 5.0 - 2.5 - 1.0 && x_at_close < 5.0, "the robot was near the door: {x_at_close}");
     // The reports say so.
-    let md = markdown(&report, &[], &[]);
+    let md = markdown(&report, None, &[]);
     assert!(
         md.contains("## Faults") && md.contains("| sensor_stall |") && md.contains("all in time"),
         "{md}"
     );
-    let xml = junit(&report, &[]);
+    let xml = junit(&report, None);
     assert!(xml.contains("classname=\"fault.latency_spike\" name=\"safe_stop\"></testcase>"), "{xml}");
 }
 

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use egonav_bench::paths::AllowedRoots;
-use egonav_bench::suite::{Tolerance, compare, junit, markdown};
+use egonav_bench::suite::{MapLinks, Side, Tolerance, Verdict, compare, junit, markdown};
 use egonav_bench::{BaselineFactory, Shard, Suite, SuiteReport, run_suite};
 
 /// Loads a suite from a temp dir whose scenarios name the repository's scenes (outside the temp
@@ -74,30 +74,64 @@ fn a_regression_against_the_baseline_fails_its_check_and_junit_says_so() {
     let dir = suite_dir();
     let suite = load(&dir.path().join("suite.toml"), &[]).unwrap();
     let report = run(&suite, None, 2);
-    let same = compare(&report, &report, &Tolerance::default());
-    assert!(!same.is_empty() && same.iter().all(|c| c.passed));
-    // A baseline that was much better: zero interventions, fully autonomous.
-    let mut better = report.clone();
-    for row in &mut better.table.rows {
-        row.interventions_per_min = 0.0;
-        row.autonomous_pct = 100.0;
+    let side = |report| Side { path: Path::new("report.json"), report };
+    let tolerance = Tolerance::default();
+    let same = compare(side(&report), side(&report), &tolerance).unwrap();
+    assert_eq!(same.matched, 3);
+    assert!(same.passed() && same.changed.is_empty());
+    assert!(same.metrics().all(|(row, _, d)| d.change == 0.0
+        && (d.verdict == Verdict::NoSignificantChange
+            || (row == "dynamic" && d.verdict == Verdict::TooFewEpisodes))));
+    // One takeover more in every episode: 20 more per minute in 3 s episodes.
+    let mut worse = report.clone();
+    for e in &mut worse.episodes {
+        let t = egonav_score::Takeover {
+            t: 1.0,
+            duration_s: 1.0,
+            cause: "contact".into(),
+            hit: Some("wall".into()),
+            position: None,
+            stage: None,
+        };
+        e.score.takeovers.push(t);
     }
-    let worse = report.table.row("total").unwrap().interventions_per_min > 0.5
-        || report.table.row("total").unwrap().autonomous_pct < 98.0;
-    let checks = compare(&report, &better, &Tolerance::default());
-    assert_eq!(checks.iter().any(|c| !c.passed), worse);
-    // Force a regression to see the JUnit failure.
-    let mut worse_report = report.clone();
-    for row in &mut worse_report.table.rows {
-        row.interventions_per_min += 1.0;
-    }
-    let checks = compare(&worse_report, &report, &Tolerance::default());
-    assert!(checks.iter().filter(|c| c.metric == "interventions_per_min").all(|c| !c.passed));
-    let xml = junit(&worse_report, &checks);
+    let checks = compare(side(&report), side(&worse), &tolerance).unwrap();
+    let total = checks.rows.iter().find(|r| r.name == "total").unwrap();
+    assert_eq!(total.interventions_per_min.verdict, Verdict::Regressed);
+    assert!(total.interventions_per_min.fails && total.autonomous_pct.fails, "{total:?}");
+    assert!(!checks.passed());
+    assert_eq!(checks.changed.len(), 3, "every episode rose by one");
+    let xml = junit(&worse, Some(&checks));
     assert!(xml.contains("<failure message=\"total interventions_per_min"), "{xml}");
     assert!(xml.contains("classname=\"episode.static\" name=\"room/seed0/repeat0\""));
-    let md = markdown(&worse_report, &checks, &[]);
-    assert!(md.contains("**regressed**") && md.contains("| Interventions/min |"));
+    let md = markdown(&worse, Some((&checks, &MapLinks::default())), &[]);
+    assert!(md.contains("**regressed** (fails)") && md.contains("| Interventions/min |"), "{md}");
+    assert!(md.contains("| room/seed0/repeat0 | static |"), "{md}");
+}
+
+/// Repeats of one layout draw their sensor noise, locomotion, pedestrians and latency anew (every
+/// stream's seed names the repeat), so the report can split the spread between layouts and
+/// repeats; repeat 0 is the episode a run without repeats has.
+#[test]
+fn repeats_draw_anew_and_the_report_splits_the_spread() {
+    let dir = suite_dir();
+    let short = [("duration_s".to_string(), "1.5".to_string())];
+    let mut suite = load(&dir.path().join("suite.toml"), &short).unwrap();
+    let single = run(&suite, None, 2);
+    suite.repeats = 2;
+    let report = run(&suite, None, 2);
+    assert_eq!(report.episodes.len(), 6);
+    for (pair, alone) in report.episodes.chunks(2).zip(&single.episodes) {
+        assert_eq!((pair[0].id.repeat, pair[1].id.repeat), (0, 1));
+        assert_ne!(pair[0].path, pair[1].path, "{}: the repeats walked the same path", pair[0].id.label());
+        assert_eq!(pair[0].score, alone.score, "{}", alone.id.label());
+        assert_eq!(pair[0].path, alone.path, "{}", alone.id.label());
+    }
+    assert!(single.spread.is_empty() && !single.to_json().contains("\"spread\""));
+    // Two room layouts (static) and three in all; the corridor with people has one.
+    let names: Vec<&str> = report.spread.iter().map(|r| r.name.as_str()).collect();
+    assert_eq!(names, ["static", "total"]);
+    assert!(markdown(&report, None, &[]).contains("## Spread: between layouts and between repeats"));
 }
 
 #[test]

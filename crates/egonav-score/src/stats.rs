@@ -136,11 +136,13 @@ fn strata(categories: &[Category]) -> Vec<Vec<usize>> {
     if by.iter().any(|s| s.len() < 2) { vec![(0..categories.len()).collect()] } else { by }
 }
 
-/// The percentile interval of `stat` over [`RESAMPLES`] stratified resamples of `items`.
+/// The percentile interval at `level` of `stat` over [`RESAMPLES`] stratified resamples of
+/// `items`.
 fn bootstrap<T>(
     items: &[T],
     strata: &[Vec<usize>],
     stream: u64,
+    level: f64,
     zero: T,
     add: impl Fn(&mut T, &T),
     stat: impl Fn(&T) -> [f64; 2],
@@ -161,7 +163,7 @@ where
         values[0].push(a);
         values[1].push(b);
     }
-    let tail = (1.0 - LEVEL) / 2.0;
+    let tail = (1.0 - level) / 2.0;
     values.map(|mut v| {
         v.sort_by(f64::total_cmp);
         [percentile(&v, tail), percentile(&v, 1.0 - tail)]
@@ -189,16 +191,20 @@ pub fn rate_intervals(episodes: &[&EpisodeScore], stream: u64) -> Option<RateInt
     let totals: Vec<Totals> = episodes.iter().map(|e| Totals::of(e)).collect();
     let categories: Vec<Category> = episodes.iter().map(|e| e.category).collect();
     let [rate, auto] =
-        bootstrap(&totals, &strata(&categories), stream, Totals::default(), Totals::add, |t| {
+        bootstrap(&totals, &strata(&categories), stream, LEVEL, Totals::default(), Totals::add, |t| {
             [t.interventions_per_min(), t.autonomous_pct()]
         });
     Some(RateIntervals { interventions_per_min: rate, autonomous_pct: auto })
 }
 
-/// Paired 95% intervals of the change of Table II's rates, `new − base`, over matched episodes
-/// `(base, new)`, resampled together (strata from the base's categories); `None` with fewer than
-/// two pairs.
-pub fn paired_rate_intervals(pairs: &[(&EpisodeScore, &EpisodeScore)], stream: u64) -> Option<RateIntervals> {
+/// Paired intervals at `level` ([`LEVEL`] for 95%) of the change of Table II's rates,
+/// `new − base`, over matched episodes `(base, new)`, resampled together (strata from the base's
+/// categories; the same resamples at any level); `None` with fewer than two pairs.
+pub fn paired_rate_intervals(
+    pairs: &[(&EpisodeScore, &EpisodeScore)],
+    stream: u64,
+    level: f64,
+) -> Option<RateIntervals> {
     if pairs.len() < 2 {
         return None;
     }
@@ -208,9 +214,10 @@ pub fn paired_rate_intervals(pairs: &[(&EpisodeScore, &EpisodeScore)], stream: u
         s.0.add(&t.0);
         s.1.add(&t.1);
     };
-    let [rate, auto] = bootstrap(&totals, &strata(&categories), stream, Default::default(), add, |(b, n)| {
-        [n.interventions_per_min() - b.interventions_per_min(), n.autonomous_pct() - b.autonomous_pct()]
-    });
+    let [rate, auto] =
+        bootstrap(&totals, &strata(&categories), stream, level, Default::default(), add, |(b, n)| {
+            [n.interventions_per_min() - b.interventions_per_min(), n.autonomous_pct() - b.autonomous_pct()]
+        });
     Some(RateIntervals { interventions_per_min: rate, autonomous_pct: auto })
 }
 
@@ -302,7 +309,7 @@ mod tests {
         assert_eq!(ci.autonomous_pct, [90.0, 90.0]);
         // And a pair of identical runs changes by exactly nothing.
         let pairs = [(&e, &e), (&e, &e), (&e, &e)];
-        let d = paired_rate_intervals(&pairs, 0).unwrap();
+        let d = paired_rate_intervals(&pairs, 0, LEVEL).unwrap();
         assert_eq!(d.interventions_per_min, [0.0, 0.0]);
         assert_eq!(d.autonomous_pct, [0.0, 0.0]);
     }
@@ -324,7 +331,7 @@ mod tests {
         assert!((ci.interventions_per_min[1] - 2.0 / 3.0).abs() < 1e-12, "{ci:?}");
         // One episode: no interval.
         assert_eq!(rate_intervals(&[&a], 0), None);
-        assert_eq!(paired_rate_intervals(&[(&a, &b)], 0), None);
+        assert_eq!(paired_rate_intervals(&[(&a, &b)], 0, LEVEL), None);
     }
 
     /// A paired change that is the same in every episode is that change, exactly; one that is
@@ -334,12 +341,12 @@ mod tests {
         let base = [episode(Category::Static, 60.0, 1), episode(Category::Static, 60.0, 2)];
         let worse = [episode(Category::Static, 60.0, 2), episode(Category::Static, 60.0, 3)];
         let pairs: Vec<_> = base.iter().zip(&worse).collect();
-        let d = paired_rate_intervals(&pairs, 1).unwrap();
+        let d = paired_rate_intervals(&pairs, 1, LEVEL).unwrap();
         assert_eq!(d.interventions_per_min, [1.0, 1.0]);
         assert_eq!(d.autonomous_pct, [-5.0, -5.0]);
         let mixed = [episode(Category::Static, 60.0, 2), episode(Category::Static, 60.0, 1)];
         let pairs: Vec<_> = base.iter().zip(&mixed).collect();
-        let d = paired_rate_intervals(&pairs, 1).unwrap();
+        let d = paired_rate_intervals(&pairs, 1, LEVEL).unwrap();
         // Resamples: {1st, 1st} +1, {2nd, 2nd} −1, mixed 0.
         assert_eq!(d.interventions_per_min, [-1.0, 1.0]);
     }

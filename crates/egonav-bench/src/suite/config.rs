@@ -11,13 +11,17 @@ use crate::paths::AllowedRoots;
 use crate::scenario::{Scenario, merge, parse_value, read_toml, set_key};
 use crate::{BenchError, Result};
 
-/// `[tolerance]`: how much worse than the baseline a metric may get before it is a regression.
+/// `[tolerance]`: the smallest change against a baseline that matters. A run fails its baseline
+/// check only where a metric *significantly* got worse (the paired 95% interval of the change,
+/// [`super::compare`], lies wholly on the worse side of 0) *and* the estimated change is larger
+/// than this; a significant change below it is reported, not failed, and a large change within
+/// the noise is neither. Checked per category and in total.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Tolerance {
-    /// Interventions per minute may rise by this much (`0.5`).
+    /// A rise of interventions per minute larger than this matters (`0.5`).
     pub interventions_per_min: f64,
-    /// Autonomous time may fall by this many percentage points (`2.0`).
+    /// A fall of autonomous time larger than this many percentage points matters (`2.0`).
     pub autonomous_pct: f64,
 }
 

@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use super::{Check, SuiteReport};
+use super::{Comparison, SuiteReport};
 use crate::faults::{FaultRow, SAFE_STOP_DEADLINE_S};
 
 fn xml_escape(s: &str) -> String {
@@ -13,12 +13,13 @@ fn xml_escape(s: &str) -> String {
         .replace('\'', "&apos;")
 }
 
-/// `junit.xml`: a test case per episode (an error when it could not run) and per baseline check
-/// (a failure when it regressed).
-pub fn junit(report: &SuiteReport, checks: &[Check]) -> String {
+/// `junit.xml`: a test case per episode (an error when it could not run) and per metric of the
+/// comparison with a baseline (a failure when it regressed significantly beyond the tolerance).
+pub fn junit(report: &SuiteReport, baseline: Option<&Comparison>) -> String {
     let late = |r: &FaultRow| r.stopped_in_time < r.went_bad;
+    let checks: Vec<_> = baseline.map(|c| c.metrics().collect()).unwrap_or_default();
     let failed_checks =
-        checks.iter().filter(|c| !c.passed).count() + report.faults.iter().filter(|r| late(r)).count();
+        checks.iter().filter(|c| c.2.fails).count() + report.faults.iter().filter(|r| late(r)).count();
     let tests = report.episodes.len() + report.failures.len() + checks.len() + report.faults.len();
     let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
@@ -63,22 +64,18 @@ pub fn junit(report: &SuiteReport, checks: &[Check]) -> String {
             xml_escape(&f.error)
         );
     }
-    for c in checks {
-        let _ = write!(
-            x,
-            "    <testcase classname=\"regression.{}\" name=\"{}\">",
-            xml_escape(&c.row),
-            xml_escape(&c.metric)
-        );
-        if !c.passed {
+    for (row, metric, d) in &checks {
+        let _ = write!(x, "    <testcase classname=\"regression.{}\" name=\"{metric}\">", xml_escape(row));
+        if d.fails {
+            let [lo, hi] = d.interval.unwrap_or([f64::NAN; 2]);
             let _ = write!(
                 x,
-                "\n      <failure message=\"{} {}: {:.3} beyond the limit {:.3} (baseline {:.3})\"/>\n    ",
-                xml_escape(&c.row),
-                xml_escape(&c.metric),
-                c.current,
-                c.limit,
-                c.baseline
+                "\n      <failure message=\"{} {metric}: {:.3} against the baseline's {:.3}, a change of {:+.3} \
+                 (95% CI [{lo:.3}, {hi:.3}]): a significant regression beyond the tolerance\"/>\n    ",
+                xml_escape(row),
+                d.new,
+                d.base,
+                d.change,
             );
         }
         x.push_str("</testcase>\n");

@@ -4,12 +4,18 @@ use std::fmt::Write as _;
 
 use egonav_score::{Category, EpisodeScore, Stage, TableII, stage_table};
 
-use super::{Check, Stat, SuiteReport};
+use super::{Comparison, MapLinks, Stat, SuiteReport};
 use crate::attribution::PlanStats;
 use crate::faults::measure::fault_markdown;
 
-/// `report.md`: Table II, mean ± std over repeats, the episodes and the event log.
-pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, String)]) -> String {
+/// `report.md`: Table II with its intervals, mean ± std over repeats and the spread between layouts
+/// and repeats, the comparison with a baseline (its maps linked by `MapLinks`), the episodes and
+/// the event log.
+pub fn markdown(
+    report: &SuiteReport,
+    baseline: Option<(&Comparison, &MapLinks)>,
+    figures: &[(String, String)],
+) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "# Suite `{}`\n", report.suite);
     let _ = writeln!(
@@ -17,10 +23,18 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
         "{} episodes ({} repeat(s)); predictor(s): {}; suite identity `{}`.\n",
         report.episodes.len(),
         report.repeats,
-        predictors(report),
+        report.predictors(),
         report.suite_identity
     );
     let _ = writeln!(md, "## Table II\n\n{}", report.table.to_markdown());
+    if report.table.rows.iter().any(|r| r.interventions_per_min_ci.is_some()) {
+        let _ = writeln!(
+            md,
+            "95% CI: a percentile bootstrap over episodes, {} resamples with a fixed seed \
+             (`egonav_score::stats`); — for a row of one episode. Few episodes make it too narrow.",
+            egonav_score::stats::RESAMPLES
+        );
+    }
     let scores: Vec<&EpisodeScore> = report.episodes.iter().map(|e| &e.score).collect();
     if scores.iter().any(|s| !s.takeovers.is_empty()) {
         let _ = writeln!(
@@ -79,24 +93,12 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
                 f(r.autonomous_pct, 1)
             );
         }
-    }
-    if !checks.is_empty() {
-        let _ = writeln!(
-            md,
-            "\n## Against the baseline\n\n| Row | Metric | Baseline | Now | Limit | |\n|---|---|---|---|---|---|"
-        );
-        for c in checks {
-            let _ = writeln!(
-                md,
-                "| {} | {} | {:.2} | {:.2} | {:.2} | {} |",
-                c.row,
-                c.metric,
-                c.baseline,
-                c.current,
-                c.limit,
-                if c.passed { "ok" } else { "**regressed**" }
-            );
+        if !report.spread.is_empty() {
+            let _ = writeln!(md, "\n{}", spread_markdown(report));
         }
+    }
+    if let Some((comparison, links)) = baseline {
+        let _ = writeln!(md, "\n## Against the baseline\n\n{}", comparison.markdown(links, "##"));
     }
     let _ = writeln!(
         md,
@@ -157,6 +159,36 @@ pub fn markdown(report: &SuiteReport, checks: &[Check], figures: &[(String, Stri
     md
 }
 
+/// The spread of per-episode rates between layouts and between repeats.
+fn spread_markdown(report: &SuiteReport) -> String {
+    let mut md = String::from(
+        "## Spread: between layouts and between repeats\n\n\
+         Per-episode rates, a one-way analysis of variance with the layout (scenario and seed) as the \
+         group: the standard deviation of the layouts' true rates, that of repeats of one layout \
+         (sensor noise, latency, pedestrians, the sampler), and the share of the variance between \
+         layouts.\n\n\
+         | | Layouts | Episodes | Interventions/min: SD layouts | SD repeats | Share layouts | \
+         Autonomous %: SD layouts | SD repeats | Share layouts |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &report.spread {
+        let (a, b) = (&r.interventions_per_min, &r.autonomous_pct);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {:.2} | {:.2} | {:.0}% | {:.1} | {:.1} | {:.0}% |",
+            r.name,
+            a.groups,
+            a.observations,
+            a.between.sqrt(),
+            a.within.sqrt(),
+            100.0 * a.between_share(),
+            b.between.sqrt(),
+            b.within.sqrt(),
+            100.0 * b.between_share()
+        );
+    }
+    md
+}
+
 /// Per category and in total: the delivered batches and the executed plans by ground truth.
 fn plans_markdown(report: &SuiteReport) -> String {
     let mut columns: Vec<(&str, PlanStats)> = categories(report)
@@ -190,13 +222,6 @@ fn plans_markdown(report: &SuiteReport) -> String {
         line(&label, &|s| pct(s.executed_margin.get(k).copied().unwrap_or(0), s.executed));
     }
     md
-}
-
-fn predictors(report: &SuiteReport) -> String {
-    let mut names: Vec<&str> = report.episodes.iter().map(|e| e.predictor.as_str()).collect();
-    names.sort_unstable();
-    names.dedup();
-    names.join(", ")
 }
 
 /// The rows of a report as (row, metric, value), for sweeps.

@@ -11,7 +11,7 @@
 //! scenario = "office.toml"        # relative to this file
 //! seeds = [0, 1]
 //! overrides = { "stack.samples" = 32 }
-//! [tolerance]                     # a regression is worse than the baseline by more than this
+//! [tolerance]                     # the smallest change against a baseline that matters
 //! interventions_per_min = 0.5
 //! autonomous_pct = 2.0
 //! ```
@@ -33,12 +33,15 @@ mod report;
 mod run;
 mod shard;
 
-pub use self::compare::{Check, compare};
+pub use self::compare::{
+    COMPARISON_FORMAT, COMPARISON_VERSION, Comparison, Difference, EpisodeChange, MOST_CHANGED, MapLinks,
+    RowComparison, Side, Verdict, compare, compare_files,
+};
 pub use self::config::{Params, Suite, SuiteEntry, Tolerance};
 pub use self::junit::junit;
 pub use self::markdown::{categories, markdown, metrics};
 pub use self::report::{
-    EpisodeFailure, PANIC_PREFIX, REPORT_FORMAT, REPORT_VERSION, RowStats, Stat, SuiteReport,
+    EpisodeFailure, PANIC_PREFIX, REPORT_FORMAT, REPORT_VERSION, RowStats, SpreadRow, Stat, SuiteReport,
 };
 pub use self::run::{run_suite, run_suite_observed};
 pub use self::shard::Shard;

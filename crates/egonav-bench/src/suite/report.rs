@@ -1,8 +1,10 @@
 //! `report.json`: the report's data, reading and writing it, and merging shard reports.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use egonav_score::{EpisodeScore, Row, TableII};
+use egonav_score::stats::{Totals, VarianceComponents, variance_components};
+use egonav_score::{Category, EpisodeScore, Row, TableII};
 use serde::{Deserialize, Serialize};
 
 use super::{Shard, Suite, Tolerance};
@@ -53,6 +55,47 @@ pub struct RowStats {
     pub autonomous_pct: Stat,
 }
 
+/// One row's variance decomposition of per-episode rates: a one-way random-effects analysis of
+/// variance with the layout (scenario and seed) as the group and its repeats as the
+/// observations (`egonav_score::stats::variance_components`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpreadRow {
+    /// Row name (a category or `total`).
+    pub name: String,
+    /// Of each episode's interventions per minute.
+    pub interventions_per_min: VarianceComponents,
+    /// Of each episode's autonomous time, %.
+    pub autonomous_pct: VarianceComponents,
+}
+
+impl SpreadRow {
+    /// The rows of `episodes` whose layouts were repeated: categories in Table II's order, then
+    /// the total; a row with fewer than two layouts or no repeat is left out.
+    pub fn of(episodes: &[EpisodeResult]) -> Vec<Self> {
+        let row = |name: &str, of: &dyn Fn(&EpisodeResult) -> bool| {
+            let mut layouts: BTreeMap<(&str, u64), Vec<Totals>> = BTreeMap::new();
+            for e in episodes.iter().filter(|e| of(e)) {
+                layouts.entry((e.id.scenario.as_str(), e.id.seed)).or_default().push(Totals::of(&e.score));
+            }
+            let groups = |f: fn(&Totals) -> f64| -> Vec<Vec<f64>> {
+                layouts.values().map(|g| g.iter().map(f).collect()).collect()
+            };
+            Some(Self {
+                name: name.to_string(),
+                interventions_per_min: variance_components(&groups(Totals::interventions_per_min))?,
+                autonomous_pct: variance_components(&groups(Totals::autonomous_pct))?,
+            })
+        };
+        let mut rows: Vec<Self> = Category::ALL
+            .into_iter()
+            .filter_map(|c| row(c.name(), &|e: &EpisodeResult| e.score.category == c))
+            .collect();
+        rows.extend(row("total", &|_: &EpisodeResult| true));
+        rows
+    }
+}
+
 /// An episode that could not run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -88,6 +131,10 @@ pub struct SuiteReport {
     pub table: TableII,
     /// Table II as mean ± std over repeats.
     pub over_repeats: Vec<RowStats>,
+    /// With repeats: how the spread of per-episode rates divides between layouts and repeats,
+    /// per category and in total (absent with one repeat, and in reports written before it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub spread: Vec<SpreadRow>,
     /// Episodes, in suite order.
     pub episodes: Vec<EpisodeResult>,
     /// Episodes that failed to run.
@@ -104,6 +151,14 @@ impl SuiteReport {
     /// Episodes that panicked.
     pub fn panics(&self) -> usize {
         self.failures.iter().filter(|f| f.error.starts_with(PANIC_PREFIX)).count()
+    }
+
+    /// The predictors' names, sorted, joined by commas.
+    pub fn predictors(&self) -> String {
+        let mut names: Vec<&str> = self.episodes.iter().map(|e| e.predictor.as_str()).collect();
+        names.sort_unstable();
+        names.dedup();
+        names.join(", ")
     }
 
     /// Whether every safe stop due (faulted data) came within the deadline.
@@ -129,6 +184,30 @@ impl SuiteReport {
             suite.tolerance,
             episodes,
             failures,
+        )
+    }
+
+    /// A whole suite's report of `episodes` (in any order; their ids' `index` is the suite order)
+    /// that ran by other means than [`super::run_suite`]: a report rebuilt by a tool, or made up
+    /// by a test.
+    pub fn of_episodes(
+        suite: &str,
+        suite_identity: &str,
+        repeats: u32,
+        tolerance: Tolerance,
+        mut episodes: Vec<EpisodeResult>,
+    ) -> Self {
+        episodes.sort_by_key(|e| e.id.index);
+        let total = episodes.len();
+        Self::assemble(
+            suite.into(),
+            suite_identity.into(),
+            repeats,
+            total,
+            None,
+            tolerance,
+            episodes,
+            Vec::new(),
         )
     }
 
@@ -169,6 +248,7 @@ impl SuiteReport {
             })
             .collect();
         let faults = fault_table(&episodes);
+        let spread = if repeats > 1 { SpreadRow::of(&episodes) } else { Vec::new() };
         Self {
             format: REPORT_FORMAT.into(),
             version: REPORT_VERSION,
@@ -180,6 +260,7 @@ impl SuiteReport {
             tolerance,
             table,
             over_repeats,
+            spread,
             episodes,
             failures,
             faults,

@@ -426,12 +426,12 @@ fn report_compare_tells_noise_from_a_regression() {
 }
 
 /// `suite --baseline` on a real (tiny) suite: a run whose robot leaves a shrunken allowed area
-/// within 1.5 s of every episode regresses significantly against the run that did not, and
+/// within 1.5 s of every 2 s episode regresses significantly against the run that did not, and
 /// fails with a JUnit failure; the same run against itself passes.
 #[test]
 fn suite_baseline_fails_on_a_significant_regression() {
     let tmp = tempfile::tempdir().unwrap();
-    baseline_scenario(tmp.path(), "room", "office", 3.0);
+    baseline_scenario(tmp.path(), "room", "office", 2.0);
     let suite = tmp.path().join("suite.toml");
     std::fs::write(&suite, "name = \"b\"\n[[episodes]]\nscenario = \"room.toml\"\nseeds = [0, 1, 2]\n")
         .unwrap();
@@ -454,7 +454,7 @@ fn suite_baseline_fails_on_a_significant_regression() {
     ]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success(), "{stderr}");
-    assert!(stderr.contains("regression: total interventions_per_min 0.000 → 20.000"), "{stderr}");
+    assert!(stderr.contains("regression: total interventions_per_min 0.000 → 30.000"), "{stderr}");
     let junit = std::fs::read_to_string(out.join("junit.xml")).unwrap();
     assert!(junit.contains("<failure message=\"total interventions_per_min"), "{junit}");
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();

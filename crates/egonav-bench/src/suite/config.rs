@@ -13,7 +13,7 @@ use crate::{BenchError, Result};
 
 /// `[tolerance]`: the smallest change against a baseline that matters. A run fails its baseline
 /// check only where a metric *significantly* got worse (the paired 95% interval of the change,
-/// [`super::compare`], lies wholly on the worse side of 0) *and* the estimated change is larger
+/// [`super::compare()`], lies wholly on the worse side of 0) *and* the estimated change is larger
 /// than this; a significant change below it is reported, not failed, and a large change within
 /// the noise is neither. Checked per category and in total.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

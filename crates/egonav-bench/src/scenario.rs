@@ -762,7 +762,14 @@ mod tests {
         let path = write(dir.path(), &base());
         let mut tree = read_toml(&path).unwrap();
         let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
-        assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None, "the paper's by default");
+        assert_eq!(
+            crate::episode::stack_config(&s).rhc.collision,
+            RhcParams::FOOTPRINT_QUERY,
+            "the shipped default"
+        );
+        set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("false"), &path).unwrap();
+        let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
+        assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None, "the paper's ball");
         set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("true"), &path).unwrap();
         set_key(&mut tree, "stack.rhc.footprint_top_m", parse_value("0.3"), &path).unwrap();
         let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();

@@ -2,7 +2,9 @@
 //! corridors: a glass pane across the way (depth sees no glass, so the plan leads into what the
 //! visual memory lacks: perception) and an opaque wall across it (the filter sees it, the robot
 //! stands in front of it until the operator calls it stuck: other). Every takeover carries its
-//! stage and figures, and the reports show them.
+//! stage and figures, and the reports show them. The paper's controller drives (its ball query
+//! does not see the pane's frame; it stands where nothing is free), so each situation has the
+//! cause it was built for.
 
 #![allow(clippy::unwrap_used)]
 
@@ -24,7 +26,7 @@ fn bench(extra: &str, seconds: f64) -> tempfile::TempDir {
         dir.path().join("run.toml"),
         format!(
             "name = \"t\"\nscene = \"scenes/t.toml\"\nduration_s = {seconds}\n\
-             [stack]\npredictor = \"constant-velocity\"\n"
+             [stack]\npredictor = \"constant-velocity\"\n[stack.rhc]\npaper = true\n"
         ),
     )
     .unwrap();

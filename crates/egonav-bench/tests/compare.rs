@@ -71,6 +71,7 @@ fn episode(index: usize, category: Category, seed: u64, repeat: u32, interventio
         ticks: 1200,
         batches: 60,
         stops: BTreeMap::new(),
+        guarded: BTreeMap::new(),
         path: Vec::new(),
         faults: Vec::new(),
         attributions: Vec::new(),

@@ -18,7 +18,11 @@ pub struct RhcParams {
     /// previous intention point, metres) (`0.5` per metre: a cluster 1 m off the previous
     /// intention needs half the candidates more to win). Not given by the paper; tuned with sweeps.
     pub momentum_weight: f32,
-    /// The collision query against the VM point cloud (the paper's 20 nearest, > 10 within 16 cm).
+    /// The collision query against the VM point cloud: the paper's density test (20 nearest,
+    /// > 10 within the radius) in the plane over the points at the heights the body spans, with a
+    /// 0.3 m disc round each future position ([`RhcParams::FOOTPRINT_QUERY`]). The paper's own
+    /// query (a 16 cm ball at the rig's height, [`CollisionQuery::default`]) passes over furniture
+    /// below the rig; `docs/attribution.md` has both measured.
     pub collision: CollisionQuery,
     /// Classes a candidate must not run into (`ClassSet::OBSTACLES`).
     pub collision_classes: ClassSet,
@@ -45,7 +49,7 @@ impl Default for RhcParams {
             cluster_step: 39,
             kmeans_iterations: 25,
             momentum_weight: 0.5,
-            collision: CollisionQuery::default(),
+            collision: Self::FOOTPRINT_QUERY,
             collision_classes: ClassSet::OBSTACLES,
             collision_steps: 100,
             step_dt: 0.05,
@@ -82,7 +86,7 @@ impl Default for LatencyParams {
 /// sweeps no new ground, so the turn itself cannot meet a static obstacle).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RecoveryParams {
-    /// Whether to turn (`false`: stand).
+    /// Whether to turn (`true`; `false`: stand, as the paper's stack does).
     pub turn: bool,
     /// How far along each bearing free space is probed, m (`3.0`).
     pub probe_m: f32,
@@ -92,7 +96,7 @@ pub struct RecoveryParams {
 
 impl Default for RecoveryParams {
     fn default() -> Self {
-        Self { turn: false, probe_m: 3.0, bearings: 24 }
+        Self { turn: true, probe_m: 3.0, bearings: 24 }
     }
 }
 
@@ -107,23 +111,14 @@ pub struct GuardParams {
     pub horizon_s: f32,
     /// The factors tried in turn when the command itself would collide (`0.5, 0.25, 0`).
     pub scales: [f32; 3],
-    /// The index the guard checks: a planar footprint query (the body's heights, a disc of
-    /// `0.3` m round the rig, as the plan filter's footprint query).
+    /// The index the guard checks ([`RhcParams::FOOTPRINT_QUERY`], the plan filter's: one index
+    /// serves both).
     pub query: CollisionQuery,
 }
 
 impl Default for GuardParams {
     fn default() -> Self {
-        Self {
-            enabled: false,
-            horizon_s: 0.6,
-            scales: [0.5, 0.25, 0.0],
-            query: CollisionQuery {
-                radius: 0.3,
-                footprint: Some(Footprint::default()),
-                ..CollisionQuery::default()
-            },
-        }
+        Self { enabled: false, horizon_s: 0.6, scales: [0.5, 0.25, 0.0], query: RhcParams::FOOTPRINT_QUERY }
     }
 }
 
@@ -167,6 +162,12 @@ fn check(
 }
 
 impl RhcParams {
+    /// The shipped collision query: the paper's density test in the plane over the body's heights
+    /// ([`Footprint::DEFAULT`]), 0.3 m round each future position (the bench G1's 0.25 m body and
+    /// 5 cm).
+    pub const FOOTPRINT_QUERY: CollisionQuery =
+        CollisionQuery { neighbours: 20, radius: 0.3, max_within: 10, footprint: Some(Footprint::DEFAULT) };
+
     /// The controller exactly as the paper describes it: the 16 cm ball query at the rig's
     /// height, standing still when nothing is free, the plan followed unguarded (the baseline the
     /// bench's additions are measured against; `stack.rhc.paper = true` in a scenario).

@@ -182,7 +182,7 @@ fn bad_batches_stop_the_robot_and_a_good_one_resumes() {
         &wall_ahead(1.0),
         1.2,
     );
-    assert_eq!(e, Err(StopReason::NoCollisionFreeCandidate { candidates: 4, open_bearing: None }));
+    assert!(matches!(e, Err(StopReason::NoCollisionFreeCandidate { candidates: 4, .. })), "{e:?}");
     assert_eq!(
         rhc.on_prediction(
             &PredictionBatch { observed_at: 1.0, world_from_ego: robot, candidates: &[] },
@@ -278,7 +278,7 @@ fn with_nothing_free_the_recovery_turns_toward_open_space() {
     rhc.reset();
     assert_eq!(rhc.command(2.0, &robot), Err(StopReason::NoPlan), "a reset ends it");
 
-    let mut standing = RecedingHorizonController::new(RhcParams::default()).unwrap();
+    let mut standing = RecedingHorizonController::new(RhcParams::paper()).unwrap();
     let e = standing.on_prediction(&batch, &index, 0.5);
     assert_eq!(e, Err(StopReason::NoCollisionFreeCandidate { candidates: 8, open_bearing: None }));
     assert_eq!(standing.command(0.55, &robot), Err(StopReason::NoPlan), "the paper's stack stands");

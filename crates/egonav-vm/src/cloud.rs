@@ -82,9 +82,14 @@ pub struct Footprint {
     pub top: f32,
 }
 
+impl Footprint {
+    /// The bench G1's band (see the fields).
+    pub const DEFAULT: Self = Self { bottom: -1.05, top: 0.21 };
+}
+
 impl Default for Footprint {
     fn default() -> Self {
-        Self { bottom: -1.05, top: 0.21 }
+        Self::DEFAULT
     }
 }
 

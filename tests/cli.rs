@@ -363,6 +363,7 @@ fn synthetic_report(dir: &Path, suite: &str, rooms: &[usize], halls: &[usize]) -
                 ticks: 1200,
                 batches: 60,
                 stops: Default::default(),
+                guarded: Default::default(),
                 path: Vec::new(),
                 faults: Vec::new(),
                 attributions: Vec::new(),

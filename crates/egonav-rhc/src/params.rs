@@ -19,7 +19,7 @@ pub struct RhcParams {
     /// intention needs half the candidates more to win). Not given by the paper; tuned with sweeps.
     pub momentum_weight: f32,
     /// The collision query against the VM point cloud: the paper's density test (20 nearest,
-    /// > 10 within the radius) in the plane over the points at the heights the body spans, with a
+    /// more than 10 within the radius) in the plane over the points at the heights the body spans, with a
     /// 0.3 m disc round each future position ([`RhcParams::FOOTPRINT_QUERY`]). The paper's own
     /// query (a 16 cm ball at the rig's height, [`CollisionQuery::default`]) passes over furniture
     /// below the rig; `docs/attribution.md` has both measured.

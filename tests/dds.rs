@@ -100,11 +100,18 @@ fn drive_config(dir: &Path) -> PathBuf {
 }
 
 fn drive_config_for(dir: &Path, scenario: &str) -> PathBuf {
+    drive_config_with(dir, scenario, "")
+}
+
+/// The same with `rhc` as the `[stack.rhc]` table's body.
+fn drive_config_with(dir: &Path, scenario: &str, rhc: &str) -> PathBuf {
     let seed = egonav_core::hash::fnv1a(format!("{scenario}/seed0/repeat0/predictor").as_bytes());
     let path = dir.join("drive.toml");
     std::fs::write(
         &path,
-        format!("[stack]\npredictor = \"constant-velocity\"\nseed = {seed}\nlatency_s = 0.5\n"),
+        format!(
+            "[stack]\npredictor = \"constant-velocity\"\nseed = {seed}\nlatency_s = 0.5\n[stack.rhc]\n{rhc}"
+        ),
     )
     .unwrap();
     path
@@ -231,19 +238,30 @@ fn drive_against_serve_matches_the_in_process_run() {
 /// chaotic: a tick's delay can decide whether the robot grazes a pane, and after a takeover the
 /// operator has moved the robot at a different moment, so the paths part. Measured, six served
 /// runs: takeovers at [2.96], [2.96, 11.65], [3.28, 9.49], [6.68] s, 5.4–8.7 m (in process
-/// 5.54 m). So the count is compared (±1, at least one), not the distance or the times.
+/// 5.54 m). So the count is compared (±1, at least one), not the distance or the times. Both
+/// sides drive the paper's controller, whose ball query does not see the panes' frames (the
+/// shipped footprint query does, and keeps the robot off the glass here).
 #[test]
 fn the_operator_takeover_crosses_the_wire() {
     let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let file = scenario_file("glass_corridor");
-    let params = ["--param", "duration_s=15", "--param", "stack.predictor=constant-velocity", "--json"];
+    let params = [
+        "--param",
+        "duration_s=15",
+        "--param",
+        "stack.predictor=constant-velocity",
+        "--param",
+        "stack.rhc.paper=true",
+        "--json",
+    ];
     let mut args = vec!["run", file.to_str().unwrap()];
     args.extend_from_slice(&params);
     let local: serde_json::Value = serde_json::from_str(&common::ok(&args)).unwrap();
     let log = tmp.path().join("serve.jsonl");
     let served = serve_scenario(&file, "15", &log);
-    let driver = drive(&drive_config_for(tmp.path(), "glass_corridor"), &["--duration-s", "120"]);
+    let driver =
+        drive(&drive_config_with(tmp.path(), "glass_corridor", "paper = true\n"), &["--duration-s", "120"]);
     let (status, out, err) = wait(served, Duration::from_secs(240), "egonav sim serve");
     assert!(status.success(), "serve failed:\n{err}");
     signal(&driver, "-TERM");

@@ -74,6 +74,17 @@ struct StackFile {
     /// A plan older than this is not followed, s (default 1.5; predictions are replaced at about
     /// twice their latency, so raise it for a slower computer, with care).
     plan_stale_after_s: Option<f64>,
+    /// `[stack.rhc]`: the controller.
+    #[serde(default)]
+    rhc: RhcFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RhcFile {
+    /// Drive with the paper's controller (`RhcParams::paper`: the 16 cm ball query, standing when
+    /// nothing is free, no guard) instead of the shipped one (default false).
+    paper: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -199,6 +210,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let rig = egonav_robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
     let mut stack_config = StackConfig::default();
+    if file.stack.rhc.paper == Some(true) {
+        stack_config.rhc = egonav_rhc::RhcParams::paper();
+    }
     if let Some(s) = file.stack.plan_stale_after_s {
         stack_config.plan_stale_after_s = s;
     }

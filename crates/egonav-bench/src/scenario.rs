@@ -188,8 +188,8 @@ pub struct RhcOverrides {
     /// (`false`: it stands, as the paper's stack does).
     pub recovery_turn: Option<bool>,
     /// Whether each command is checked against the newest obstacle index at the control rate,
-    /// its translation cut when it would take the body into an obstacle (`false`: the paper's
-    /// stack follows the plan as it is).
+    /// its translation cut when it would take the body into an obstacle (`true`; `false`: the
+    /// plan followed as it is, as in the paper's stack).
     pub guard: Option<bool>,
     /// How far ahead the guard rolls a command out, s (`0.6`).
     pub guard_horizon_s: Option<f32>,

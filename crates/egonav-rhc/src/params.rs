@@ -104,7 +104,8 @@ impl Default for RecoveryParams {
 /// newest obstacle index; the translation is cut when it would take the body into an obstacle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GuardParams {
-    /// Whether commands are guarded (`false`: the paper's stack follows the plan as it is).
+    /// Whether commands are guarded (`true`; `false`: the plan followed as it is, as in the
+    /// paper's stack).
     pub enabled: bool,
     /// How far ahead a command is rolled out, s (`0.6`: the operator's 0.3 s horizon for
     /// imminent contact, plus the locomotion's lag and a step).
@@ -118,7 +119,7 @@ pub struct GuardParams {
 
 impl Default for GuardParams {
     fn default() -> Self {
-        Self { enabled: false, horizon_s: 0.6, scales: [0.5, 0.25, 0.0], query: RhcParams::FOOTPRINT_QUERY }
+        Self { enabled: true, horizon_s: 0.6, scales: [0.5, 0.25, 0.0], query: RhcParams::FOOTPRINT_QUERY }
     }
 }
 

@@ -76,7 +76,7 @@ mod tests {
     use egonav_core::ClassSet;
     use egonav_core::SemanticClass;
     use egonav_core::math::{Translation3, UnitQuaternion, Vector3};
-    use egonav_vm::{CollisionQuery, Footprint, VmPointCloud};
+    use egonav_vm::VmPointCloud;
 
     /// A wall across the path at x = `at` (egocentric frame), dense, at the body's heights.
     fn wall_at(at: f32) -> ObstacleIndex {
@@ -87,12 +87,7 @@ mod tests {
                 cloud.classes.push(SemanticClass::Wall.index());
             }
         }
-        let query = CollisionQuery {
-            radius: 0.3,
-            footprint: Some(Footprint::default()),
-            ..CollisionQuery::default()
-        };
-        ObstacleIndex::new(&cloud, ClassSet::OBSTACLES, query).unwrap()
+        ObstacleIndex::new(&cloud, ClassSet::OBSTACLES, crate::RhcParams::FOOTPRINT_QUERY).unwrap()
     }
 
     fn at(x: f32, yaw: f32) -> Isometry3 {

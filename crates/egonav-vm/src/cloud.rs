@@ -163,10 +163,10 @@ impl ObstacleIndex {
         self.len == 0
     }
 
-    /// Squared distances of the nearest `neighbours` points to `p`, nearest first (egocentric
-    /// frame; in the plane for a footprint query, whatever `p`'s height).
+    /// Squared distances of the nearest `neighbours` points to `p`, in no particular order
+    /// (egocentric frame; in the plane for a footprint query, whatever `p`'s height).
     fn nearest_squared(&self, p: &Point3) -> Vec<f32> {
-        let mut d: Vec<f32> = if let Some(plane) = &self.plane {
+        if let Some(plane) = &self.plane {
             plane
                 .query(&[p.x, p.y])
                 .nearest_n::<SquaredEuclidean<f32>>(self.neighbours)
@@ -183,9 +183,7 @@ impl ObstacleIndex {
                 .collect()
         } else {
             Vec::new()
-        };
-        d.sort_by(f32::total_cmp);
-        d
+        }
     }
 
     /// Number of the nearest `neighbours` points within the radius of `p` (egocentric frame; in
@@ -199,7 +197,13 @@ impl ObstacleIndex {
     /// that `p` [collides](Self::collides) exactly when its clearance is within the radius
     /// (infinite with fewer points than that).
     pub fn clearance(&self, p: &Point3) -> f32 {
-        self.nearest_squared(p).get(self.query.max_within).map_or(f32::INFINITY, |d| d.sqrt())
+        let mut d = self.nearest_squared(p);
+        if d.len() <= self.query.max_within {
+            return f32::INFINITY;
+        }
+        // Only here is the ordering paid: count_within, on the collision filter's hot path,
+        // needs none.
+        d.select_nth_unstable_by(self.query.max_within, f32::total_cmp).1.sqrt()
     }
 
     /// The query this index answers.

@@ -170,8 +170,8 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
     if p.batches > 0 {
         println!(
             "plans       {} batches, {} with no candidate free by ground truth, {} with none kept by the filter; \
-             {} executed, {} overlapping by ground truth",
-            p.batches, p.none_free_gt, p.none_free_vm, p.executed, p.executed_margin[0]
+             {} executed, {} overlapping by ground truth, {} switching cluster",
+            p.batches, p.none_free_gt, p.none_free_vm, p.executed, p.executed_margin[0], p.cluster_switches
         );
     }
     println!();

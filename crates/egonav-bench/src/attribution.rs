@@ -113,6 +113,11 @@ pub struct PlanStats {
     /// The executed candidates by their ground-truth margin beyond the footprint, counted in the
     /// bins of [`MARGIN_EDGES_M`]: overlapping, 0–5 cm, 5–15 cm, 15–30 cm, 30–50 cm, 50 cm or more.
     pub executed_margin: [u64; 6],
+    /// Of the executed batches, those whose winning cluster lay more than
+    /// [`egonav_rhc::CLUSTER_SWITCH_M`] from the previous intention point: switches of the executed
+    /// cluster, what the momentum term keeps down (absent in reports before it was counted).
+    #[serde(default)]
+    pub cluster_switches: u64,
 }
 
 impl PlanStats {
@@ -122,6 +127,7 @@ impl PlanStats {
         self.none_free_gt += other.none_free_gt;
         self.none_free_vm += other.none_free_vm;
         self.executed += other.executed;
+        self.cluster_switches += other.cluster_switches;
         for (a, b) in self.executed_margin.iter_mut().zip(&other.executed_margin) {
             *a += b;
         }
@@ -405,6 +411,7 @@ impl Analyst {
             if let Some((frame, moving)) = self.observed.remove(&batch.observed_at.to_bits()) {
                 let planned = self.planned(batch, frame, moving, stack.visual_memory(), selection);
                 self.count(&planned);
+                self.stats.cluster_switches += u64::from(selection.is_some_and(|s| s.is_cluster_switch()));
                 if planned.chosen.is_some() {
                     self.executed = Some(planned);
                 }

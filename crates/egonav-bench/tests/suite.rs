@@ -210,6 +210,10 @@ fn the_field_trial_subsets_are_the_field_trials_episodes_of_their_category() {
         assert_eq!(expected.len(), count, "{subset}");
         assert_eq!(shipped(subset, |_| true), expected, "{subset}");
     }
+    let junctions =
+        shipped("field-trials.toml", |s| ["corridor_t", "corridor_loop"].contains(&s.name.as_str()));
+    assert_eq!(junctions.len(), 6);
+    assert_eq!(shipped("field-trials-junctions.toml", |_| true), junctions);
 }
 
 /// The new-seed suite is the field trials' mix (the same scenarios and durations, episode for

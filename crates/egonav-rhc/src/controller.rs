@@ -85,9 +85,24 @@ pub struct Selection {
     pub latency_s: f64,
     /// Steps of the medoid discarded as already past.
     pub discarded_steps: usize,
+    /// Whether there was a previous intention point to keep to (the momentum term applied).
+    pub previous_intention: bool,
 }
 
+/// A selection whose winning cluster's centre lies farther than this from the previous
+/// intention point switched to another cluster, m. Walking on along the same mode moves the
+/// intention point (2 s ahead) by one batch period's walk, ≈ 0.5 m at 1 m/s and the paper's ≈ 2 Hz;
+/// the two branches of a junction or the two sides of an obstacle lie 1.5 m or more apart there.
+pub const CLUSTER_SWITCH_M: f32 = 1.0;
+
 impl Selection {
+    /// Whether the executed cluster switched: there was a previous intention point and the
+    /// winner's centre is more than [`CLUSTER_SWITCH_M`] from it. What the momentum term is for
+    /// (the paper's "consistency across consecutive replanning steps").
+    pub fn is_cluster_switch(&self) -> bool {
+        self.previous_intention && self.scores[self.chosen_cluster].momentum_penalty > CLUSTER_SWITCH_M
+    }
+
     /// The cluster of each of a batch's `candidates`, in batch order: `None` for those dropped as
     /// colliding.
     pub fn candidate_clusters(&self, candidates: usize) -> Vec<Option<usize>> {
@@ -272,6 +287,7 @@ impl RecedingHorizonController {
             intention_in_world: [centre_in_world.x, centre_in_world.y],
             latency_s,
             discarded_steps,
+            previous_intention: previous_intention.is_some(),
         })
     }
 

@@ -37,8 +37,8 @@ mod plan;
 
 pub use self::cluster::{Clustering, kmeans};
 pub use self::controller::{
-    Assessment, ClusterScore, PredictionBatch, RecedingHorizonController, Selection, StopReason, assess,
-    open_bearing,
+    Assessment, CLUSTER_SWITCH_M, ClusterScore, PredictionBatch, RecedingHorizonController, Selection,
+    StopReason, assess, open_bearing,
 };
 pub use self::follower::follow;
 pub use self::guard::{Guarded, guard};

@@ -93,10 +93,12 @@ fn t_junction(cycle: usize) -> Vec<Trajectory> {
     c
 }
 
-fn modes_chosen(momentum_weight: f32) -> Vec<bool> {
+/// The side chosen at each cycle, and the cycles the controller counted as a cluster switch.
+fn modes_chosen(momentum_weight: f32) -> (Vec<bool>, Vec<bool>) {
     let params = RhcParams { momentum_weight, ..Default::default() };
     let mut rhc = RecedingHorizonController::new(params).unwrap();
     let mut chose_left = Vec::new();
+    let mut switched = Vec::new();
     for cycle in 0..6 {
         // The robot creeps forward 0.2 m per cycle while deciding.
         let t = cycle as f64 * 0.5;
@@ -108,16 +110,20 @@ fn modes_chosen(momentum_weight: f32) -> Vec<bool> {
         };
         let sel = rhc.on_prediction(&batch, &empty_index(), t + 0.4).unwrap();
         chose_left.push(sel.scores[sel.chosen_cluster].centre[1] > 0.0);
+        switched.push(sel.is_cluster_switch());
     }
-    chose_left
+    (chose_left, switched)
 }
 
 #[test]
 fn the_momentum_term_keeps_the_chosen_mode_at_a_t_junction() {
-    let without = modes_chosen(0.0);
+    let (without, switched) = modes_chosen(0.0);
     assert_eq!(without, [false, true, false, true, false, true], "popularity alone flips every cycle");
-    let with = modes_chosen(RhcParams::default().momentum_weight);
+    // The first selection has no intention to switch from; every flip after it is a switch.
+    assert_eq!(switched, [false, true, true, true, true, true]);
+    let (with, switched) = modes_chosen(RhcParams::default().momentum_weight);
     assert!(with.iter().all(|l| *l == with[0]), "momentum commits to one side: {with:?}");
+    assert!(switched.iter().all(|s| !s), "keeping to one side is no switch: {switched:?}");
 }
 
 #[test]

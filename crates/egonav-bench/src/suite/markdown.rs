@@ -216,6 +216,7 @@ fn plans_markdown(report: &SuiteReport) -> String {
     line("No candidate free by ground truth (%)", &|s| pct(s.none_free_gt, s.batches));
     line("No candidate kept by the filter (%)", &|s| pct(s.none_free_vm, s.batches));
     line("Plans executed", &|s| s.executed.to_string());
+    line("Of which switched cluster (%)", &|s| pct(s.cluster_switches, s.executed));
     let bins = ["overlapping", "0–5 cm", "5–15 cm", "15–30 cm", "30–50 cm", "≥ 50 cm"];
     for (k, bin) in bins.iter().enumerate() {
         let label = format!("Executed, margin by ground truth {bin} (%)");

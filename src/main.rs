@@ -17,6 +17,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use clap::Parser as _;
 
 fn main() -> std::process::ExitCode {
+    no_transparent_huge_pages();
     default_candle_threads();
     init_logging();
     let cli = commands::Cli::parse();
@@ -38,6 +39,23 @@ fn default_candle_threads() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         // SAFETY: called first thing in `main`, before any other thread is spawned.
         unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+    }
+}
+
+/// Where the kernel backs every anonymous mapping with transparent huge pages
+/// (`/sys/kernel/mm/transparent_hugepage/enabled` = `always`, the default of many
+/// distributions), each page the allocator hands back and takes again costs the zeroing of a whole
+/// 2 MiB page: 82% of `egonav train vae`'s time on a small recording went to the kernel's
+/// `clear_page_erms`. Turned off for this process unless `EGONAV_TRANSPARENT_HUGE_PAGES=1`.
+/// Measured on the 2-core AVX-512 Xeon, dev build, loaded by two other runs, alternating:
+/// `train vae --steps 2` 8.8 s → 3.4 s (system time 6.6 s → 0.7 s), `bench loop --seconds 10`
+/// 1,850 → 1,510 ms per prediction. Lockstep results are unchanged (the same report, byte for
+/// byte). A no-op where the kernel has no such switch.
+fn no_transparent_huge_pages() {
+    #[cfg(target_os = "linux")]
+    if std::env::var_os("EGONAV_TRANSPARENT_HUGE_PAGES").is_none_or(|v| v != "1") {
+        // Refused only by kernels before 3.15; then the pages stay as the system has them.
+        let _ = rustix::thread::disable_transparent_huge_pages(true);
     }
 }
 

@@ -67,8 +67,10 @@ fn kill_when(args: &[&str], ready: &dyn Fn() -> bool, then: Duration) -> bool {
 
 /// Walks of the recording: 0.6 min of 12 s walks.
 const WALKS: usize = 3;
-/// Training steps of the killed runs.
-const STEPS: u64 = 24;
+/// Training steps of the killed runs, and their checkpoint period: 6 checkpoints, so a kill can
+/// land after the first and before the last twice over.
+const STEPS: u64 = 12;
+const EVERY: u64 = 2;
 
 fn record_args(out: &Path) -> Vec<String> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
@@ -144,11 +146,20 @@ fn record_killed_at_random_moments_loses_nothing_and_resumes_to_the_same_bytes()
 }
 
 fn train_args(out: &Path, rec: &Path, resume: bool) -> Vec<String> {
-    let mut a: Vec<String> =
-        ["train", "vae", "--steps", "24", "--batch", "2", "--checkpoint-every", "4", "--quiet"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+    let mut a: Vec<String> = [
+        "train",
+        "vae",
+        "--steps",
+        &STEPS.to_string(),
+        "--batch",
+        "2",
+        "--checkpoint-every",
+        &EVERY.to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    a.push("--quiet".into());
     a.extend(["--out".into(), out.display().to_string(), "--recordings".into(), rec.display().to_string()]);
     if resume {
         a.push("--resume".into());
@@ -182,11 +193,11 @@ fn train_killed_at_random_moments_keeps_whole_checkpoints_and_resumes_to_the_sam
         // a seeded 0–400 ms after the checkpoint of a seeded later step appears, so it falls
         // inside the following steps or while a checkpoint is being written.
         let done = checkpoint::list(&crash, "vae").last().map_or(0, |(step, _)| *step);
-        if done + 8 > STEPS {
+        if done + 2 * EVERY > STEPS {
             break;
         }
-        let ahead = 1 + (moments.next(0.0, 2.0) as u64).min((STEPS - done) / 4 - 2);
-        let target = done + 4 * ahead;
+        let ahead = 1 + (moments.next(0.0, 2.0) as u64).min((STEPS - done) / EVERY - 2);
+        let target = done + EVERY * ahead;
         let wait = Duration::from_secs_f64(moments.next(0.0, 0.4));
         let marker = crash.join(format!("vae-{target:08}.json"));
         let args: Vec<&str> = a.iter().map(String::as_str).collect();
@@ -215,8 +226,8 @@ fn train_killed_at_random_moments_keeps_whole_checkpoints_and_resumes_to_the_sam
     assert!(kills >= 2, "at least two kills landed mid-run ({kills}; run takes {full:.1} s)");
     let a = train_args(&crash, &rec, true);
     ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
-    for f in ["vae-00000024.safetensors", "vae-00000024.json"] {
-        assert!(std::fs::read(crash.join(f)).unwrap() == std::fs::read(reference.join(f)).unwrap(), "{f}");
+    for f in [format!("vae-{STEPS:08}.safetensors"), format!("vae-{STEPS:08}.json")] {
+        assert!(std::fs::read(crash.join(&f)).unwrap() == std::fs::read(reference.join(&f)).unwrap(), "{f}");
     }
     assert_eq!(losses(&crash), losses(&reference), "the loss log, step by step");
 }

@@ -173,6 +173,8 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
              {} executed, {} overlapping by ground truth, {} switching cluster",
             p.batches, p.none_free_gt, p.none_free_vm, p.executed, p.executed_margin[0], p.cluster_switches
         );
+        let [half, one] = p.tracking_m().map(|m| m.map_or("-".into(), |m| format!("{m:.3} m")));
+        println!("tracking    off the plan 0.5 s after it arrived {half}, 1 s after {one} (means)");
     }
     println!();
     print!("{}", TableII::from_episodes(std::slice::from_ref(&result.score)).to_markdown());

@@ -118,7 +118,23 @@ pub struct PlanStats {
     /// cluster, what the momentum term keeps down (absent in reports before it was counted).
     #[serde(default)]
     pub cluster_switches: u64,
+    /// Tracking: at [`TRACKING_AFTER_S`] (0.5 s and 1 s) after each executed plan arrived, the
+    /// distance of the rig from where that plan had it then, summed in mm (no check across a
+    /// takeover, which moves the robot; nor past the plan's end).
+    #[serde(default)]
+    pub tracking_mm: [u64; 2],
+    /// The number of those checks.
+    #[serde(default)]
+    pub tracking_checks: [u64; 2],
+    /// The latency estimate the executed plans were compensated with, against the latency each
+    /// batch really had (its arrival minus its observation), absolute error summed over the
+    /// executed batches, ms.
+    #[serde(default)]
+    pub latency_error_ms: u64,
 }
+
+/// When tracking is checked after a plan arrives, s.
+pub const TRACKING_AFTER_S: [f64; 2] = [0.5, 1.0];
 
 impl PlanStats {
     /// Sums episodes' figures.
@@ -128,9 +144,22 @@ impl PlanStats {
         self.none_free_vm += other.none_free_vm;
         self.executed += other.executed;
         self.cluster_switches += other.cluster_switches;
+        for k in 0..2 {
+            self.tracking_mm[k] += other.tracking_mm[k];
+            self.tracking_checks[k] += other.tracking_checks[k];
+        }
+        self.latency_error_ms += other.latency_error_ms;
         for (a, b) in self.executed_margin.iter_mut().zip(&other.executed_margin) {
             *a += b;
         }
+    }
+
+    /// Mean tracking error at each of [`TRACKING_AFTER_S`], m (`None` without checks).
+    pub fn tracking_m(&self) -> [Option<f64>; 2] {
+        std::array::from_fn(|k| {
+            (self.tracking_checks[k] > 0)
+                .then(|| self.tracking_mm[k] as f64 / self.tracking_checks[k] as f64 / 1e3)
+        })
     }
 
     /// The bin of a margin.
@@ -375,6 +404,8 @@ pub struct Analyst {
     /// At each prediction's start: the true egocentric frame and what moved, by observation time.
     observed: BTreeMap<u64, (egonav_core::math::Isometry3, Obstacles)>,
     executed: Option<PlannedBatch>,
+    /// Tracking checks to make: when, which of [`TRACKING_AFTER_S`], where the plan had the rig.
+    tracking: Vec<(f64, usize, [Real; 2])>,
     stats: PlanStats,
     attributions: Vec<Attribution>,
 }
@@ -395,6 +426,7 @@ impl Analyst {
             },
             observed: BTreeMap::new(),
             executed: None,
+            tracking: Vec::new(),
             stats: PlanStats::default(),
             attributions: Vec::new(),
         }
@@ -418,6 +450,34 @@ impl Analyst {
             }
             // Observations older than the delivered one will never be delivered.
             self.observed.retain(|t, _| f64::from_bits(*t) > batch.observed_at);
+            if let Some(s) = selection {
+                let error_s = (s.latency_s - (now - batch.observed_at)).abs();
+                self.stats.latency_error_ms += (error_s * 1e3).round() as u64;
+            }
+        }
+        self.check_tracking(now, tick, stack, world);
+    }
+
+    fn check_tracking(&mut self, now: f64, tick: &Tick, stack: &Stack, world: &World) {
+        let rig = world.rig_pose().translation;
+        let stats = &mut self.stats;
+        self.tracking.retain(|(t, k, at)| {
+            if *t > now + 1e-9 {
+                return true;
+            }
+            let error = (rig.x - at[0]).hypot(rig.y - at[1]);
+            stats.tracking_mm[*k] += (f64::from(error) * 1e3).round() as u64;
+            stats.tracking_checks[*k] += 1;
+            false
+        });
+        if tick.selection.is_some()
+            && let Some(plan) = stack.controller().plan()
+        {
+            for (k, after) in TRACKING_AFTER_S.iter().enumerate() {
+                if let Some(p) = plan.at(now + after) {
+                    self.tracking.push((now + after, k, [p.x, p.y]));
+                }
+            }
         }
     }
 
@@ -490,6 +550,7 @@ impl Analyst {
 
     /// Attributes a takeover beginning now, with what the operator found.
     pub fn on_takeover(&mut self, world: &World, t: f64, cause: &str, hit: Option<Body>) -> Stage {
+        self.tracking.clear();
         let hit = hit.and_then(|body| {
             let solid = match body {
                 Body::Static(i) => world.scene().solids.get(i).copied(),
@@ -690,5 +751,35 @@ mod tests {
         let hit = Some((Body::Static(0), block(3.0, 0.0)));
         let a = attribute(&takeover("contact", hit, [2.3, 0.0], 0.5), None, &fixed);
         assert_eq!(a.stage, Stage::Other);
+    }
+
+    /// Episodes' tuning figures add up, and the means are the sums over the checks; a report
+    /// from before they were counted reads as none.
+    #[test]
+    fn plan_stats_sum_episodes_and_old_reports_read_as_none() {
+        let a = PlanStats {
+            executed: 4,
+            cluster_switches: 1,
+            tracking_mm: [400, 900],
+            tracking_checks: [4, 3],
+            ..Default::default()
+        };
+        let b = PlanStats {
+            executed: 2,
+            cluster_switches: 2,
+            tracking_mm: [200, 0],
+            tracking_checks: [2, 0],
+            latency_error_ms: 30,
+            ..Default::default()
+        };
+        let mut sum = a.clone();
+        sum.add(&b);
+        assert_eq!((sum.executed, sum.cluster_switches, sum.latency_error_ms), (6, 3, 30));
+        assert_eq!(sum.tracking_m(), [Some(0.1), Some(0.3)]);
+        assert_eq!(PlanStats::default().tracking_m(), [None, None]);
+        let old =
+            r#"{"batches":3,"none_free_gt":1,"none_free_vm":0,"executed":2,"executed_margin":[0,0,1,1,0,0]}"#;
+        let old: PlanStats = serde_json::from_str(old).unwrap();
+        assert_eq!((old.executed, old.cluster_switches, old.tracking_checks), (2, 0, [0, 0]));
     }
 }

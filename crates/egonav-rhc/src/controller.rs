@@ -85,8 +85,8 @@ pub struct Selection {
     pub latency_s: f64,
     /// Steps of the medoid discarded as already past.
     pub discarded_steps: usize,
-    /// Whether there was a previous intention point to keep to (the momentum term applied).
-    pub previous_intention: bool,
+    /// Whether the previous batch was selected from too (no stop between the two).
+    pub consecutive: bool,
 }
 
 /// A selection whose winning cluster's centre lies farther than this from the previous
@@ -96,11 +96,13 @@ pub struct Selection {
 pub const CLUSTER_SWITCH_M: f32 = 1.0;
 
 impl Selection {
-    /// Whether the executed cluster switched: there was a previous intention point and the
-    /// winner's centre is more than [`CLUSTER_SWITCH_M`] from it. What the momentum term is for
-    /// (the paper's "consistency across consecutive replanning steps").
+    /// Whether the executed cluster switched between consecutive replanning steps: the batch
+    /// before this one was selected from too, and the winner's centre is more than
+    /// [`CLUSTER_SWITCH_M`] from that selection's intention point. What the momentum term is for
+    /// (the paper's "consistency across consecutive replanning steps"); a new choice after a stop
+    /// (nothing free, a recovery turn, a takeover) is no switch.
     pub fn is_cluster_switch(&self) -> bool {
-        self.previous_intention && self.scores[self.chosen_cluster].momentum_penalty > CLUSTER_SWITCH_M
+        self.consecutive && self.scores[self.chosen_cluster].momentum_penalty > CLUSTER_SWITCH_M
     }
 
     /// The cluster of each of a batch's `candidates`, in batch order: `None` for those dropped as
@@ -127,6 +129,8 @@ pub struct RecedingHorizonController {
     blend_start: f64,
     /// While recovering: the world heading the robot turns to in place.
     recovery_heading: Option<f32>,
+    /// Whether the last batch was selected from (no stop since).
+    selected_last: bool,
 }
 
 /// A recovery turn ends within this of its heading, rad (about 8.6°).
@@ -144,6 +148,7 @@ impl RecedingHorizonController {
             previous: None,
             blend_start: f64::NEG_INFINITY,
             recovery_heading: None,
+            selected_last: false,
         })
     }
 
@@ -169,6 +174,7 @@ impl RecedingHorizonController {
         self.previous = None;
         self.intention_in_world = None;
         self.recovery_heading = None;
+        self.selected_last = false;
     }
 
     /// Takes a batch that became available at `now`: filter, cluster, score, select, and replace
@@ -194,7 +200,9 @@ impl RecedingHorizonController {
         assessment: Result<Assessment, StopReason>,
         now: f64,
     ) -> Result<Selection, StopReason> {
-        let result = assessment.and_then(|a| self.select(batch, a, now));
+        let consecutive = std::mem::take(&mut self.selected_last);
+        let result = assessment.and_then(|a| self.select(batch, a, now, consecutive));
+        self.selected_last = result.is_ok();
         self.recovery_heading = None;
         if let Err(reason) = &result {
             self.plan = None;
@@ -213,6 +221,7 @@ impl RecedingHorizonController {
         batch: &PredictionBatch<'_>,
         assessment: Assessment,
         now: f64,
+        consecutive: bool,
     ) -> Result<Selection, StopReason> {
         let p = self.params;
         debug_assert_eq!(assessment.candidates, batch.candidates.len(), "an assessment of another batch");
@@ -287,7 +296,7 @@ impl RecedingHorizonController {
             intention_in_world: [centre_in_world.x, centre_in_world.y],
             latency_s,
             discarded_steps,
-            previous_intention: previous_intention.is_some(),
+            consecutive,
         })
     }
 

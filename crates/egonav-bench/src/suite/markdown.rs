@@ -5,7 +5,8 @@ use std::fmt::Write as _;
 use egonav_score::{Category, EpisodeScore, Stage, TableII, stage_table};
 
 use super::{Comparison, MapLinks, Stat, SuiteReport};
-use crate::attribution::PlanStats;
+use crate::attribution::{PlanStats, TRACKING_AFTER_S};
+use crate::episode::EpisodeResult;
 use crate::faults::measure::fault_markdown;
 
 /// `report.md`: Table II with its intervals, mean ± std over repeats and the spread between layouts
@@ -189,39 +190,55 @@ fn spread_markdown(report: &SuiteReport) -> String {
     md
 }
 
-/// Per category and in total: the delivered batches and the executed plans by ground truth.
+/// Per category and in total: the delivered batches and the executed plans by ground truth, and
+/// the tuning metrics (cluster switches, tracking, the latency estimate's error).
 fn plans_markdown(report: &SuiteReport) -> String {
-    let mut columns: Vec<(&str, PlanStats)> = categories(report)
-        .into_iter()
-        .map(|c| {
-            let mut sum = PlanStats::default();
-            report.episodes.iter().filter(|e| e.score.category == c).for_each(|e| sum.add(&e.plans));
-            (c.title(), sum)
-        })
-        .collect();
-    let mut total = PlanStats::default();
-    report.episodes.iter().for_each(|e| total.add(&e.plans));
-    columns.push(("Total", total));
+    let sum = |keep: &dyn Fn(&EpisodeResult) -> bool| {
+        let mut stats = PlanStats::default();
+        let mut minutes = 0.0;
+        for e in report.episodes.iter().filter(|e| keep(e)) {
+            stats.add(&e.plans);
+            minutes += e.score.duration_s / 60.0;
+        }
+        (stats, minutes)
+    };
+    let mut columns: Vec<(&str, (PlanStats, f64))> =
+        categories(report).into_iter().map(|c| (c.title(), sum(&|e| e.score.category == c))).collect();
+    columns.push(("Total", sum(&|_| true)));
     let pct = |n: u64, of: u64| {
         if of == 0 { String::new() } else { format!("{:.1}", 100.0 * n as f64 / of as f64) }
     };
     let mut md = String::new();
     let names: Vec<&str> = columns.iter().map(|c| c.0).collect();
     let _ = writeln!(md, "| | {} |\n|---|{}", names.join(" | "), "---|".repeat(columns.len()));
-    let mut line = |label: &str, cell: &dyn Fn(&PlanStats) -> String| {
-        let cells: Vec<String> = columns.iter().map(|c| cell(&c.1)).collect();
+    let mut line = |label: &str, cell: &dyn Fn(&PlanStats, f64) -> String| {
+        let cells: Vec<String> = columns.iter().map(|(_, (s, min))| cell(s, *min)).collect();
         let _ = writeln!(md, "| {label} | {} |", cells.join(" | "));
     };
-    line("Batches delivered", &|s| s.batches.to_string());
-    line("No candidate free by ground truth (%)", &|s| pct(s.none_free_gt, s.batches));
-    line("No candidate kept by the filter (%)", &|s| pct(s.none_free_vm, s.batches));
-    line("Plans executed", &|s| s.executed.to_string());
-    line("Of which switched cluster (%)", &|s| pct(s.cluster_switches, s.executed));
+    line("Batches delivered", &|s, _| s.batches.to_string());
+    line("No candidate free by ground truth (%)", &|s, _| pct(s.none_free_gt, s.batches));
+    line("No candidate kept by the filter (%)", &|s, _| pct(s.none_free_vm, s.batches));
+    line("Plans executed", &|s, _| s.executed.to_string());
     let bins = ["overlapping", "0–5 cm", "5–15 cm", "15–30 cm", "30–50 cm", "≥ 50 cm"];
     for (k, bin) in bins.iter().enumerate() {
         let label = format!("Executed, margin by ground truth {bin} (%)");
-        line(&label, &|s| pct(s.executed_margin.get(k).copied().unwrap_or(0), s.executed));
+        line(&label, &|s, _| pct(s.executed_margin.get(k).copied().unwrap_or(0), s.executed));
     }
+    line("Cluster switches between consecutive plans (%)", &|s, _| pct(s.cluster_switches, s.executed));
+    line("Cluster switches per minute", &|s, min| {
+        if min > 0.0 { format!("{:.2}", s.cluster_switches as f64 / min) } else { String::new() }
+    });
+    for (k, after) in TRACKING_AFTER_S.iter().enumerate() {
+        let label = format!("Tracking: off the plan {after} s after it arrived, mean (m)");
+        line(&label, &|s, _| s.tracking_m()[k].map_or(String::new(), |m| format!("{m:.3}")));
+    }
+    line("Latency estimate's error, mean (ms)", &|s, _| {
+        if s.executed == 0 {
+            String::new()
+        } else {
+            format!("{:.0}", s.latency_error_ms as f64 / s.executed as f64)
+        }
+    });
     md
 }
 

@@ -463,6 +463,60 @@ fn suite_baseline_fails_on_a_significant_regression() {
     assert!(out.join("compare.md").is_file() && out.join("compare.json").is_file());
 }
 
+/// A sweep runs every point on the same episodes and settles a value: the best point, and each
+/// other one paired against it. A robot fenced into 1.5 m leaves its area within 2 s at 1 m/s
+/// (30/min) and not at 0.05 or 0.1 m/s, on every seed: 1.0 is worse, 0.1 not significantly so.
+#[test]
+fn a_sweep_names_the_best_value_and_those_not_significantly_worse() {
+    let tmp = tempfile::tempdir().unwrap();
+    let room = baseline_scenario(tmp.path(), "room", "office", 2.0);
+    let text = std::fs::read_to_string(&room)
+        .unwrap()
+        .replace("duration_s = 2\n", "duration_s = 2\nallowed_area = [0.0, 0.0, 1.5, 1.5]\n");
+    assert!(text.contains("allowed_area"), "{text}");
+    std::fs::write(&room, text).unwrap();
+    let suite = tmp.path().join("suite.toml");
+    std::fs::write(&suite, "name = \"fenced\"\n[[episodes]]\nscenario = \"room.toml\"\nseeds = [0, 1, 2]\n")
+        .unwrap();
+    let out = tmp.path().join("sweep");
+    let (suite, out_s) = (suite.to_str().unwrap(), out.to_str().unwrap());
+    let md = ok(&[
+        "sweep",
+        suite,
+        "--param",
+        "stack.rhc.max_forward=0.05,0.1,1.0",
+        "--out",
+        out_s,
+        "--jobs",
+        "2",
+        "--quiet",
+    ]);
+    assert!(md.contains("Best: **max_forward=0.05**"), "{md}");
+    assert!(md.contains("holding 0 or below): max_forward=0.1."), "{md}");
+    let sweep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(sweep["format"], "egonav-sweep");
+    assert_eq!(sweep["best"], 0);
+    let points = sweep["points"].as_array().unwrap();
+    assert_eq!(points.len(), 3);
+    assert!(points[0]["against_best"].is_null());
+    assert_eq!(points[1]["against_best"]["verdict"], "no_significant_change");
+    let worse = &points[2]["against_best"];
+    assert_eq!(worse["verdict"], "regressed", "{worse}");
+    assert!((worse["change"].as_f64().unwrap() - 30.0).abs() < 1e-9, "{worse}");
+    // The tuning figures: a robot held to 0.05 m/s falls far behind plans walking at ≈ 1 m/s.
+    let off = |i: usize| points[i]["tuning"]["tracking_m"][0].as_f64().unwrap();
+    assert!(off(0) > off(2), "{} vs {}", off(0), off(2));
+    for metric in ["interventions_per_min", "autonomous_pct", "distance_m"] {
+        let png = image::open(out.join(format!("sweep-{metric}.png"))).unwrap();
+        assert!(png.width() >= 640, "{metric}");
+        assert!(md.contains(&format!("](sweep-{metric}.png)")), "{md}");
+    }
+    for folder in ["max_forward=0.05", "max_forward=0.1", "max_forward=1.0"] {
+        assert!(out.join(folder).join("report.json").is_file(), "{folder}");
+    }
+}
+
 #[test]
 fn a_fault_suite_prints_its_fault_table_and_run_lists_the_events() {
     let tmp = tempfile::tempdir().unwrap();

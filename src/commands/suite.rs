@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 use egonav_bench::suite::{Comparison, MapLinks, Side, compare, compare_files, junit, markdown};
-use egonav_bench::sweep::{Axis, grid, label};
+use egonav_bench::sweep::{Axis, SweepReport, grid, label};
 use egonav_bench::{ObserverFactory, Shard, Suite, SuiteReport, Unobserved, run_suite_observed};
 use egonav_fsio::write_atomic;
 use indicatif::ProgressBar;
@@ -358,14 +358,6 @@ pub fn report(cmd: ReportCommand) -> anyhow::Result<()> {
     }
 }
 
-#[derive(Debug, serde::Serialize)]
-struct SweepPoint {
-    point: Vec<(String, String)>,
-    folder: String,
-    table: egonav_score::TableII,
-    failures: usize,
-}
-
 pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     let axes = args
         .params
@@ -379,7 +371,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         .iter()
         .map(|p| load_suite(&args.suite, p, args.run.repeat, &args.paths))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut results = Vec::with_capacity(points.len());
+    let mut runs = Vec::with_capacity(points.len());
     for (i, (point, suite)) in points.iter().zip(&suites).enumerate() {
         let folder = label(point);
         let what = format!("point {}/{} {folder}", i + 1, points.len());
@@ -389,45 +381,23 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         let maps = write_maps(&dir, suite, &report)?;
         write_report(&dir, &report, None, &maps)?;
         write_atomic(&dir.join("timing.json"), &format!("{timing:#}\n"))?;
-        results.push(SweepPoint {
-            point: point.clone(),
-            folder,
-            table: report.table,
-            failures: report.failures.len(),
-        });
+        runs.push((point.clone(), dir.join("report.json"), report));
     }
-    write_atomic(&args.out.join("sweep.json"), &format!("{}\n", serde_json::to_string_pretty(&results)?))?;
-    let mut md = format!("# Sweep of `{}`\n\n", args.suite.display());
-    let keys: Vec<&str> = axes.iter().map(|a| a.key.as_str()).collect();
-    md += &format!("| {} | Interventions/min | Autonomous % | Distance (m) | Failed |\n", keys.join(" | "));
-    md += &format!("|{}---|---|---|---|\n", "---|".repeat(keys.len()));
-    for r in &results {
-        let total = r.table.row("total");
-        let vals: Vec<&str> = r.point.iter().map(|(_, v)| v.as_str()).collect();
-        md += &format!(
-            "| {} | {:.2} | {:.1} | {:.0} | {} |\n",
-            vals.join(" | "),
-            total.map_or(f64::NAN, |t| t.interventions_per_min),
-            total.map_or(f64::NAN, |t| t.autonomous_pct),
-            total.map_or(f64::NAN, |t| t.distance_m),
-            r.failures
-        );
-    }
+    let runs: Vec<_> = runs.iter().map(|(p, path, r)| (p.clone(), path.as_path(), r)).collect();
+    let sweep = SweepReport::new(&args.suite.display().to_string(), &axes, &runs)?;
+    write_atomic(&args.out.join("sweep.json"), &format!("{}\n", serde_json::to_string_pretty(&sweep)?))?;
     let mut figures = Vec::new();
     for (metric, title) in [
-        ("interventions_per_min", "Interventions/min"),
-        ("autonomous_pct", "Autonomous time %"),
+        ("interventions_per_min", "Interventions/min (95% intervals)"),
+        ("autonomous_pct", "Autonomous time % (95% intervals)"),
         ("distance_m", "Distance (m)"),
     ] {
         let file = format!("sweep-{metric}.png");
-        let series = sweep_series(&axes, &results, metric);
-        let img = egonav_viz::figures::line_plot(title, &axes[0].key, &series);
+        let img = egonav_viz::figures::line_plot(title, &axes[0].key, &sweep_series(&sweep, metric));
         egonav_viz::figures::save_png_atomic(&img, &args.out.join(&file))?;
         figures.push(file);
     }
-    for f in &figures {
-        md += &format!("\n![{f}]({f})\n");
-    }
+    let md = sweep.markdown(&figures);
     write_atomic(&args.out.join("sweep.md"), &md)?;
     print!("{md}");
     println!("sweep: {}", args.out.join("sweep.md").display());
@@ -435,27 +405,29 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
 }
 
 /// One line per combination of the other axes, x = the first axis's value (its position when
-/// not a number), y = the metric of the total row.
-fn sweep_series(axes: &[Axis], results: &[SweepPoint], metric: &str) -> Vec<egonav_viz::figures::Series> {
+/// not a number), y = the metric of the total row with its interval as an error bar.
+fn sweep_series(sweep: &SweepReport, metric: &str) -> Vec<egonav_viz::figures::Series> {
     let mut series: Vec<egonav_viz::figures::Series> = Vec::new();
-    for r in results {
-        let name = r.point[1..]
+    for (p, (y, interval)) in sweep.points.iter().zip(sweep.metric(metric)) {
+        let name = p.point[1..]
             .iter()
             .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
             .collect::<Vec<_>>()
             .join(" ");
-        let first = &r.point[0].1;
+        let first = &p.point[0].1;
         let x = first
             .parse::<f64>()
-            .unwrap_or_else(|_| axes[0].values.iter().position(|v| v == first).unwrap_or(0) as f64);
-        let y = r.table.row("total").map_or(f64::NAN, |t| match metric {
-            "interventions_per_min" => t.interventions_per_min,
-            "autonomous_pct" => t.autonomous_pct,
-            _ => t.distance_m,
-        });
+            .unwrap_or_else(|_| sweep.axes[0].values.iter().position(|v| v == first).unwrap_or(0) as f64);
         match series.iter_mut().find(|s| s.name == name) {
-            Some(s) => s.points.push((x, y)),
-            None => series.push(egonav_viz::figures::Series { name, points: vec![(x, y)] }),
+            Some(s) => {
+                s.points.push((x, y));
+                s.intervals.push(interval);
+            }
+            None => series.push(egonav_viz::figures::Series {
+                name,
+                points: vec![(x, y)],
+                intervals: vec![interval],
+            }),
         }
     }
     series

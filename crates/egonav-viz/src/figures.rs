@@ -265,6 +265,9 @@ pub struct Series {
     pub name: String,
     /// `(x, y)` points, drawn in x order.
     pub points: Vec<(f64, f64)>,
+    /// Each point's interval `[low, high]` of y, drawn as an error bar: empty, or one entry per
+    /// point (`None` where it has none).
+    pub intervals: Vec<Option<[f64; 2]>>,
 }
 
 const PLOT_INK: Rgb<u8> = Rgb([30, 30, 30]);
@@ -310,9 +313,14 @@ pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
     let bottom = 44 + 12 * series.len() as i64;
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
     draw_text(&mut img, left as u32, 12, title, 2, PLOT_INK);
+    // The bars' ends count toward the y range.
+    let bar_ends = series.iter().flat_map(|s| {
+        s.points.iter().zip(&s.intervals).filter_map(|(p, i)| i.map(|[a, b]| [(p.0, a), (p.0, b)])).flatten()
+    });
     let finite: Vec<(f64, f64)> = series
         .iter()
         .flat_map(|s| s.points.iter().copied())
+        .chain(bar_ends)
         .filter(|(x, y)| x.is_finite() && y.is_finite())
         .collect();
     let (mut x0, mut x1) =
@@ -357,6 +365,14 @@ pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
     draw_text(&mut img, left as u32, (i64::from(h) - bottom + 22) as u32, x_label, 1, PLOT_INK);
     for (i, s) in series.iter().enumerate() {
         let color = Rgb(SERIES_COLORS[i % SERIES_COLORS.len()]);
+        for ((x, _), [lo, hi]) in s.points.iter().zip(&s.intervals).filter_map(|(p, i)| i.map(|i| (p, i))) {
+            if [*x, lo, hi].iter().all(|v| v.is_finite()) {
+                let (x, lo, hi) = (px(*x), py(lo), py(hi));
+                draw_line(&mut img, (x, lo), (x, hi), color);
+                draw_line(&mut img, (x - 4, lo), (x + 4, lo), color);
+                draw_line(&mut img, (x - 4, hi), (x + 4, hi), color);
+            }
+        }
         let mut pts: Vec<(f64, f64)> =
             s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
         pts.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -605,8 +621,12 @@ mod tests {
     #[test]
     fn a_line_plot_draws_each_series_in_its_colour() {
         let series = vec![
-            Series { name: "a".into(), points: vec![(0.0, 1.0), (1.0, 2.0), (2.0, f64::NAN)] },
-            Series { name: "b".into(), points: vec![(0.0, 2.0), (1.0, 1.0)] },
+            Series {
+                name: "a".into(),
+                points: vec![(0.0, 1.0), (1.0, 2.0), (2.0, f64::NAN)],
+                intervals: Vec::new(),
+            },
+            Series { name: "b".into(), points: vec![(0.0, 2.0), (1.0, 1.0)], intervals: Vec::new() },
         ];
         let img = line_plot("t", "x", &series);
         assert_eq!((img.width(), img.height()), (640, 380 + 24));
@@ -614,6 +634,17 @@ mod tests {
             assert!(img.pixels().filter(|p| p.0 == *c).count() > 100, "{c:?} drawn");
         }
         assert!(!img.pixels().any(|p| p.0 == SERIES_COLORS[2]));
+        // Error bars: the column through x = 1 (the right edge: the finite x run 0–1) holds b's
+        // colour over the interval's span, well beyond the point's 7-pixel marker.
+        let count_at_x1 = |img: &RgbImage, c: [u8; 3]| {
+            let x = 640 - 20;
+            (0..img.height()).filter(|y| img.get_pixel(x, *y).0 == c).count()
+        };
+        let bare = count_at_x1(&img, SERIES_COLORS[1]);
+        let mut with_bars = series.clone();
+        with_bars[1].intervals = vec![None, Some([0.0, 3.0])];
+        let barred = line_plot("t", "x", &with_bars);
+        assert!(count_at_x1(&barred, SERIES_COLORS[1]) > bare + 50, "{bare} px without the bar");
     }
 
     #[test]

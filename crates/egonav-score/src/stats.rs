@@ -221,6 +221,34 @@ pub fn paired_rate_intervals(
     Some(RateIntervals { interventions_per_min: rate, autonomous_pct: auto })
 }
 
+/// The standard normal's 97.5th percentile: a two-sided test at 5%.
+pub const Z_TWO_SIDED_5: f64 = 1.959_963_984_540_054;
+/// The standard normal's 80th percentile: 80% power.
+pub const Z_POWER_80: f64 = 0.841_621_233_572_914_3;
+
+/// How many episodes a suite needs to detect a change of `delta` in a rate at 80% power with a
+/// two-sided test at 5%, from a 95% `interval` of it estimated over `episodes`; `None` without
+/// spread to go by (an interval of zero width) or with `delta` not above 0.
+///
+/// The interval gives the rate's standard error, `se = width / (2 · 1.96)`, and so the
+/// per-episode spread `σ = se · √n`; a test finds `delta` with 80% power when its standard error
+/// is `delta / (1.96 + 0.84)`, so `n' = n · (se · 2.80 / delta)²` (the normal approximation; with
+/// under about ten episodes the bootstrap interval is too narrow, and so is this count).
+/// `paired`: the interval is already of a paired difference (two runs of the same episodes,
+/// `egonav report compare`); otherwise it is of one run, and the difference of two independent
+/// runs of `n'` episodes each has twice its variance. Pairing on the same episodes, as
+/// `--baseline` does, needs fewer: the independent count is an upper bound when the two runs'
+/// episodes correlate positively, as the same layouts do.
+pub fn episodes_for_power(interval: [f64; 2], episodes: usize, delta: f64, paired: bool) -> Option<usize> {
+    let se = (interval[1] - interval[0]) / (2.0 * Z_TWO_SIDED_5);
+    if !(se > 0.0 && delta > 0.0 && se.is_finite()) {
+        return None;
+    }
+    let variance_factor = if paired { 1.0 } else { 2.0 };
+    let n = episodes as f64 * variance_factor * (se * (Z_TWO_SIDED_5 + Z_POWER_80) / delta).powi(2);
+    Some((n.ceil() as usize).max(2))
+}
+
 /// The two variance components of a one-way random-effects model `y = μ + a_group + e`: the
 /// variance of the group effects (between layouts) and of the residuals (between repeats of one
 /// layout).
@@ -404,5 +432,22 @@ mod tests {
         assert_eq!(v.between_share(), 1.0);
         assert_eq!(variance_components(&[vec![1.0, 2.0]]), None, "one layout");
         assert_eq!(variance_components(&[vec![1.0], vec![2.0]]), None, "no repeats");
+    }
+
+    /// By hand: an interval 2 · 1.96 · 0.1 wide over 10 episodes is a standard error of 0.1; a
+    /// change of 0.1 · (1.96 + 0.84) is then found at 80% power by the same 10 episodes paired,
+    /// 20 each unpaired, and four times as many for half the change.
+    #[test]
+    fn episodes_for_power_follow_the_normal_approximation() {
+        let width = 2.0 * Z_TWO_SIDED_5 * 0.1;
+        let delta = 0.1 * (Z_TWO_SIDED_5 + Z_POWER_80);
+        let interval = [1.0, 1.0 + width];
+        // Rounding up lands on the count or one above it (the arithmetic is not exact).
+        let near = |got: Option<usize>, want: usize| got.is_some_and(|g| g == want || g == want + 1);
+        assert!(near(episodes_for_power(interval, 10, delta, true), 10));
+        assert!(near(episodes_for_power(interval, 10, delta, false), 20));
+        assert!(near(episodes_for_power(interval, 10, delta / 2.0, true), 40));
+        assert_eq!(episodes_for_power([1.0, 1.0], 10, delta, true), None, "no spread to go by");
+        assert_eq!(episodes_for_power(interval, 10, 0.0, true), None);
     }
 }

@@ -554,6 +554,36 @@ impl Comparison {
             let (x, y, z) = cell(&r.autonomous_pct, 1, t.autonomous_pct, false);
             let _ = writeln!(md, "| {} | {} | {a} | {b} | {c} | {x} | {y} | {z} |", r.name, r.episodes);
         }
+        if t.interventions_per_min > 0.0 {
+            let cells: Vec<String> = self
+                .rows
+                .iter()
+                .filter_map(|r| {
+                    let ci = r.interventions_per_min.interval?;
+                    let n = egonav_score::stats::episodes_for_power(
+                        ci,
+                        r.episodes,
+                        t.interventions_per_min,
+                        true,
+                    );
+                    Some(format!(
+                        "{} {} (has {})",
+                        r.name,
+                        n.map_or("— (no spread)".into(), |n| n.to_string()),
+                        r.episodes
+                    ))
+                })
+                .collect();
+            if !cells.is_empty() {
+                let _ = writeln!(
+                    md,
+                    "\nEpisodes to find a change of the tolerance's {} interventions/min at 80% power, paired as \
+                     here (from the paired intervals): {}.",
+                    t.interventions_per_min,
+                    cells.join("; ")
+                );
+            }
+        }
         let _ = writeln!(md, "\n{level}# Episodes that changed most\n");
         if self.changed.is_empty() {
             let _ = writeln!(md, "No episode's intervention count changed.");

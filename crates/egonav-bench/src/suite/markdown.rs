@@ -35,6 +35,7 @@ pub fn markdown(
              (`egonav_score::stats`); — for a row of one episode. Few episodes make it too narrow.",
             egonav_score::stats::RESAMPLES
         );
+        let _ = writeln!(md, "\n## How many episodes\n\n{}", power_markdown(report));
     }
     let scores: Vec<&EpisodeScore> = report.episodes.iter().map(|e| &e.score).collect();
     if scores.iter().any(|s| !s.takeovers.is_empty()) {
@@ -186,6 +187,39 @@ fn spread_markdown(report: &SuiteReport) -> String {
             b.within.sqrt(),
             100.0 * b.between_share()
         );
+    }
+    md
+}
+
+/// The episodes each row needs to detect a change in interventions/min at 80% power: the
+/// suite's tolerance (the smallest change that matters) and 0.5 and 1 per minute.
+fn power_markdown(report: &SuiteReport) -> String {
+    let mut deltas = vec![0.5, 1.0];
+    let tolerance = report.tolerance.interventions_per_min;
+    if tolerance > 0.0 && !deltas.iter().any(|d| (d - tolerance).abs() < 1e-9) {
+        deltas.push(tolerance);
+        deltas.sort_by(f64::total_cmp);
+    }
+    let mut md = String::from(
+        "From each row's 95% interval (the normal approximation, `egonav_score::stats::episodes_for_power`): \
+         the episodes each of two runs needs for a two-sided 5% test to find a change in interventions/min \
+         with 80% power, the runs' episodes drawn independently. Two runs of the same episodes compared \
+         pairwise (`--baseline`, `egonav report compare`, whose comparison gives the paired count) need \
+         fewer.\n\n",
+    );
+    let heads: Vec<String> = deltas.iter().map(|d| format!("±{d}/min")).collect();
+    let _ =
+        writeln!(md, "| Row | Episodes | {} |\n|---|---|{}", heads.join(" | "), "---|".repeat(deltas.len()));
+    for row in &report.table.rows {
+        let Some(ci) = row.interventions_per_min_ci else { continue };
+        let cells: Vec<String> = deltas
+            .iter()
+            .map(|d| {
+                egonav_score::stats::episodes_for_power(ci, row.episodes, *d, false)
+                    .map_or("— (no spread)".into(), |n| n.to_string())
+            })
+            .collect();
+        let _ = writeln!(md, "| {} | {} | {} |", row.name, row.episodes, cells.join(" | "));
     }
     md
 }

@@ -346,29 +346,18 @@ fn synthetic_report(dir: &Path, suite: &str, rooms: &[usize], halls: &[usize]) -
                 position: None,
                 stage: None,
             };
+            let id =
+                EpisodeId { index: episodes.len(), scenario: scenario.into(), seed: seed as u64, repeat: 0 };
+            let score = EpisodeScore {
+                category,
+                duration_s: 60.0,
+                distance_m: 25.0,
+                takeovers: (0..n).map(takeover).collect(),
+            };
             episodes.push(EpisodeResult {
-                id: EpisodeId {
-                    index: episodes.len(),
-                    scenario: scenario.into(),
-                    seed: seed as u64,
-                    repeat: 0,
-                },
-                predictor: "constant-velocity".into(),
-                score: EpisodeScore {
-                    category,
-                    duration_s: 60.0,
-                    distance_m: 25.0,
-                    takeovers: (0..n).map(takeover).collect(),
-                },
                 ticks: 1200,
                 batches: 60,
-                stops: Default::default(),
-                guarded: Default::default(),
-                path: Vec::new(),
-                faults: Vec::new(),
-                attributions: Vec::new(),
-                plans: Default::default(),
-                ribbons: Vec::new(),
+                ..EpisodeResult::scored(id, "constant-velocity", score)
             });
         }
     }

@@ -189,6 +189,28 @@ pub struct EpisodeResult {
     pub ribbons: Vec<Ribbon>,
 }
 
+impl EpisodeResult {
+    /// An episode of this id, predictor and score with nothing else recorded (no ticks, stops,
+    /// path, faults, attributions or plans): for results scored elsewhere, and for tests, which
+    /// fill in what they need with `..EpisodeResult::scored(…)`.
+    pub fn scored(id: EpisodeId, predictor: impl Into<String>, score: EpisodeScore) -> Self {
+        Self {
+            id,
+            predictor: predictor.into(),
+            score,
+            ticks: 0,
+            batches: 0,
+            stops: BTreeMap::new(),
+            guarded: BTreeMap::new(),
+            path: Vec::new(),
+            faults: Vec::new(),
+            attributions: Vec::new(),
+            plans: PlanStats::default(),
+            ribbons: Vec::new(),
+        }
+    }
+}
+
 /// How often the episode keeps a [`Ribbon`], simulated s.
 pub const RIBBON_EVERY_S: f64 = 5.0;
 /// Every how many future steps a ribbon keeps a point (100 steps at 20 Hz: every 0.5 s).

@@ -4,10 +4,8 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use egonav_bench::attribution::PlanStats;
 use egonav_bench::suite::{Side, Tolerance, Verdict, compare};
 use egonav_bench::{EpisodeId, EpisodeResult, SuiteReport};
 use egonav_score::stats::SplitMix64;
@@ -59,25 +57,14 @@ fn episode(index: usize, category: Category, seed: u64, repeat: u32, interventio
         position: None,
         stage: None,
     };
-    EpisodeResult {
-        id: EpisodeId { index, scenario: category.name().into(), seed, repeat },
-        predictor: "synthetic".into(),
-        score: EpisodeScore {
-            category,
-            duration_s: EPISODE_S,
-            distance_m: 30.0,
-            takeovers: (0..interventions).map(takeover).collect(),
-        },
-        ticks: 1200,
-        batches: 60,
-        stops: BTreeMap::new(),
-        guarded: BTreeMap::new(),
-        path: Vec::new(),
-        faults: Vec::new(),
-        attributions: Vec::new(),
-        plans: PlanStats::default(),
-        ribbons: Vec::new(),
-    }
+    let score = EpisodeScore {
+        category,
+        duration_s: EPISODE_S,
+        distance_m: 30.0,
+        takeovers: (0..interventions).map(takeover).collect(),
+    };
+    let id = EpisodeId { index, scenario: category.name().into(), seed, repeat };
+    EpisodeResult { ticks: 1200, batches: 60, ..EpisodeResult::scored(id, "synthetic", score) }
 }
 
 fn sides<'a>(base: &'a SuiteReport, new: &'a SuiteReport) -> (Side<'a>, Side<'a>) {

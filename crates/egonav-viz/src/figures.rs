@@ -688,31 +688,25 @@ mod tests {
             cluster: vec![None, Some(1)],
             chosen: Some(1),
         };
+        let score = egonav_score::EpisodeScore {
+            category: egonav_score::Category::Corridor,
+            duration_s: 2.0,
+            distance_m: 2.0,
+            takeovers: vec![egonav_score::Takeover {
+                t: 1.0,
+                duration_s: 3.0,
+                cause: "contact".into(),
+                hit: None,
+                position: Some([f64::from(sx) + 3.0, f64::from(sy)]),
+                stage: Some(egonav_score::Stage::Selection),
+            }],
+        };
         let result = egonav_bench::EpisodeResult {
-            id,
-            predictor: "p".into(),
-            score: egonav_score::EpisodeScore {
-                category: egonav_score::Category::Corridor,
-                duration_s: 2.0,
-                distance_m: 2.0,
-                takeovers: vec![egonav_score::Takeover {
-                    t: 1.0,
-                    duration_s: 3.0,
-                    cause: "contact".into(),
-                    hit: None,
-                    position: Some([f64::from(sx) + 3.0, f64::from(sy)]),
-                    stage: Some(egonav_score::Stage::Selection),
-                }],
-            },
             ticks: 40,
             batches: 1,
-            stops: Default::default(),
-            guarded: Default::default(),
             path: vec![[0.0, f64::from(sx), f64::from(sy)], [2.0, f64::from(sx) + 2.0, f64::from(sy)]],
-            faults: Vec::new(),
-            attributions: Vec::new(),
-            plans: Default::default(),
             ribbons: vec![ribbon],
+            ..egonav_bench::EpisodeResult::scored(id, "p", score)
         };
         let img = episode_map(&scene, &result);
         let at = |x: f32, y: f32| img.get_pixel(px(x, y).0, px(x, y).1).0;

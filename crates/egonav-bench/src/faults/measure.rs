@@ -515,25 +515,13 @@ mod tests {
         };
         let ev = events(&r, &[takeover], 12.0);
         let id = EpisodeId { index: 0, scenario: "m".into(), seed: 0, repeat: 0 };
-        let episode = EpisodeResult {
-            id,
-            predictor: "x".into(),
-            score: egonav_score::EpisodeScore {
-                category: egonav_score::Category::Static,
-                duration_s: 12.0,
-                distance_m: 0.0,
-                takeovers: Vec::new(),
-            },
-            ticks: 0,
-            batches: 0,
-            stops: Default::default(),
-            guarded: Default::default(),
-            path: Vec::new(),
-            faults: ev,
-            attributions: Vec::new(),
-            plans: Default::default(),
-            ribbons: Vec::new(),
+        let score = egonav_score::EpisodeScore {
+            category: egonav_score::Category::Static,
+            duration_s: 12.0,
+            distance_m: 0.0,
+            takeovers: Vec::new(),
         };
+        let episode = EpisodeResult { faults: ev, ..EpisodeResult::scored(id, "x", score) };
         let rows = fault_table(std::slice::from_ref(&episode));
         assert_eq!(rows.len(), 1);
         let row = &rows[0];

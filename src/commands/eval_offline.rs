@@ -13,10 +13,10 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 
+use egonav_data::windows::{Window, for_each_window, window_plan};
 use egonav_policy::metrics::{RowAccumulator, TableRow};
 use egonav_policy::{LearnedPredictor, PredictorOverrides, load_predictor};
 use egonav_stack::{ConstantVelocity, PredictionInput, Predictor as _};
-use egonav_vm::{CollisionQuery, ObstacleIndex, VmPointCloud};
 
 /// Offline evaluation options.
 #[derive(Debug, clap::Args)]
@@ -55,75 +55,6 @@ pub struct Args {
     record: Option<PathBuf>,
 }
 
-/// Which windows an evaluation visits: `(stride, count)`. The stride is `every` when given (at
-/// least 1); otherwise, with a window limit, the smallest stride that keeps within it over all of
-/// `data`'s windows (so the windows spread over every recording instead of filling up from the
-/// first); otherwise 1. The count is how many windows `for_each_window(data, stride, limit, …)`
-/// visits (for the progress bar). The recordings are opened once for both.
-pub fn window_plan(
-    data: &[PathBuf],
-    every: Option<usize>,
-    max_windows: Option<usize>,
-) -> anyhow::Result<(usize, usize)> {
-    anyhow::ensure!(every != Some(0), "--every must be at least 1");
-    anyhow::ensure!(every.is_some() || max_windows != Some(0), "--max-windows must be at least 1");
-    let mut total = 0usize;
-    for dir in data {
-        let rec = egonav_recording::RecordingReader::open(dir)?;
-        total += egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?.len();
-    }
-    let stride = match (every, max_windows) {
-        (Some(e), _) => e,
-        (None, None) => 1,
-        (None, Some(max)) => total.div_ceil(max).max(1),
-    };
-    Ok((stride, total.div_ceil(stride).min(max_windows.unwrap_or(usize::MAX))))
-}
-
-/// Calls `f(w, sample, obstacles)` for every `every`-th window of `data`, at most `limit` of
-/// them, and returns how many it called it for. `w` numbers all windows in order (it seeds the
-/// samplers); `obstacles` (handed over) indexes the window's own VM over the static classes with the paper's
-/// query. The first error stops the walk and comes back naming the window and its recording.
-pub fn for_each_window(
-    data: &[PathBuf],
-    every: usize,
-    limit: usize,
-    mut f: impl FnMut(u64, &egonav_data::Sample, ObstacleIndex) -> anyhow::Result<()>,
-) -> anyhow::Result<usize> {
-    let (mut window, mut done) = (0u64, 0usize);
-    for dir in data {
-        if done >= limit {
-            break;
-        }
-        let rec = egonav_recording::RecordingReader::open(dir)?;
-        let index = egonav_data::SampleIndex::new(&rec, egonav_data::SampleConfig::default())?;
-        let mut failed: Option<anyhow::Error> = None;
-        index.for_each(|s| {
-            let w = window;
-            window += 1;
-            if failed.is_some() || done >= limit || !w.is_multiple_of(every as u64) {
-                return Ok(());
-            }
-            let result = ObstacleIndex::new(
-                &VmPointCloud::from_vm(&s.vm),
-                egonav_core::ClassSet::STATIC,
-                CollisionQuery::default(),
-            )
-            .map_err(anyhow::Error::from)
-            .and_then(|obstacles| f(w, &s, obstacles));
-            match result {
-                Ok(()) => done += 1,
-                Err(e) => failed = Some(e.context(format!("window {w} of {}", dir.display()))),
-            }
-            Ok(())
-        })?;
-        if let Some(e) = failed {
-            return Err(e);
-        }
-    }
-    Ok(done)
-}
-
 /// One row's predictor.
 enum RowPredictor {
     Truth,
@@ -135,7 +66,7 @@ enum RowPredictor {
 #[expect(clippy::print_stdout, reason = "CLI output")]
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.samples > 0, "--samples must be at least 1");
-    let (every, visited) = window_plan(&args.data, args.every, args.max_windows)?;
+    let plan = window_plan(&args.data, args.every, args.max_windows)?;
     let k = args.samples;
     let ov = PredictorOverrides { samples: Some(k), ..Default::default() };
     let full = load_predictor(&args.model, &ov, args.seed)?;
@@ -167,40 +98,44 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 
     let mut seconds = vec![0f64; rows.len()];
     let limit = args.max_windows.unwrap_or(usize::MAX);
-    let bar = super::progress::bar(visited as u64, args.quiet, "windows", "eval offline");
+    let bar = super::progress::bar(plan.count as u64, args.quiet, "windows", "eval offline");
     let mut recorder = args.record.as_deref().map(egonav_viz::eval::EvalRecorder::create).transpose()?;
-    let evaluated = for_each_window(&args.data, every, limit, |w, s, obstacles| {
-        bar.inc(1);
-        let input = PredictionInput {
-            observed_at: s.t,
-            world_from_ego: *s.vm.world_from_ego(),
-            past: &s.past,
-            vm: &s.vm,
-            latest_frame: None,
-        };
-        let mut drawn: Vec<(&str, Vec<egonav_core::Trajectory>)> = Vec::new();
-        for ((name, pred, acc), secs) in rows.iter_mut().zip(seconds.iter_mut()) {
-            let start = std::time::Instant::now();
-            let futures = match pred {
-                RowPredictor::Truth => Ok(vec![s.future.clone()]),
-                RowPredictor::Learned(p) => p.predict_buffers(&s.past, &s.vm, Some(&s.rgb), w),
-                RowPredictor::ConstantVelocity(p) => p.predict(&input),
+    let evaluated = for_each_window(&args.data, plan.stride, limit, |window| -> anyhow::Result<()> {
+        let Window { index: w, recording, sample: s, obstacles } = window;
+        let mut visit = || -> anyhow::Result<()> {
+            bar.inc(1);
+            let input = PredictionInput {
+                observed_at: s.t,
+                world_from_ego: *s.vm.world_from_ego(),
+                past: &s.past,
+                vm: &s.vm,
+                latest_frame: None,
             };
-            *secs += start.elapsed().as_secs_f64();
-            let futures = futures.map_err(anyhow::Error::from).with_context(|| format!("row {name}"))?;
-            acc.add(&obstacles, &futures, &s.future)
-                .map_err(anyhow::Error::msg)
-                .with_context(|| format!("row {name}"))?;
-            if recorder.is_some() && !matches!(pred, RowPredictor::Truth) {
-                drawn.push((name.as_str(), futures));
+            let mut drawn: Vec<(&str, Vec<egonav_core::Trajectory>)> = Vec::new();
+            for ((name, pred, acc), secs) in rows.iter_mut().zip(seconds.iter_mut()) {
+                let start = std::time::Instant::now();
+                let futures = match pred {
+                    RowPredictor::Truth => Ok(vec![s.future.clone()]),
+                    RowPredictor::Learned(p) => p.predict_buffers(&s.past, &s.vm, Some(&s.rgb), w),
+                    RowPredictor::ConstantVelocity(p) => p.predict(&input),
+                };
+                *secs += start.elapsed().as_secs_f64();
+                let futures = futures.map_err(anyhow::Error::from).with_context(|| format!("row {name}"))?;
+                acc.add(&obstacles, &futures, &s.future)
+                    .map_err(anyhow::Error::msg)
+                    .with_context(|| format!("row {name}"))?;
+                if recorder.is_some() && !matches!(pred, RowPredictor::Truth) {
+                    drawn.push((name.as_str(), futures));
+                }
             }
-        }
-        if let Some(r) = &mut recorder {
-            let rows: Vec<(&str, &[egonav_core::Trajectory])> =
-                drawn.iter().map(|(n, f)| (*n, f.as_slice())).collect();
-            r.window(w, s.t, &s.vm, &s.past, &s.future, &rows)?;
-        }
-        Ok(())
+            if let Some(r) = &mut recorder {
+                let rows: Vec<(&str, &[egonav_core::Trajectory])> =
+                    drawn.iter().map(|(n, f)| (*n, f.as_slice())).collect();
+                r.window(w, s.t, &s.vm, &s.past, &s.future, &rows)?;
+            }
+            Ok(())
+        };
+        visit().with_context(|| format!("window {w} of {}", recording.display()))
     })?;
     bar.finish_and_clear();
     anyhow::ensure!(evaluated > 0, "the recordings hold no complete 10 s window to evaluate");

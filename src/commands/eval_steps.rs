@@ -13,6 +13,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
+use egonav_data::windows::{for_each_window, window_plan};
 use egonav_fsio::write_atomic;
 use egonav_policy::metrics::{RowAccumulator, TableRow};
 use egonav_policy::{PredictorOverrides, load_predictor};
@@ -89,7 +90,7 @@ fn metrics(k: usize) -> [Metric; 4] {
 #[expect(clippy::print_stderr, reason = "progress lines")]
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.samples > 0, "--samples must be at least 1");
-    let (every, visited) = super::eval_offline::window_plan(&args.data, args.every, Some(args.max_windows))?;
+    let plan = window_plan(&args.data, args.every, Some(args.max_windows))?;
     anyhow::ensure!(
         args.max_ddim + args.max_ddpm > 0,
         "--max-ddim and --max-ddpm are both 0: nothing to sweep"
@@ -113,9 +114,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
 
     let mut windows = Vec::new();
-    let bar = super::progress::bar(visited as u64, args.quiet, "windows", "encoding");
-    super::eval_offline::for_each_window(&args.data, every, args.max_windows, |cycle, s, obstacles| {
-        let conditions = predictor.encode(&s.past, &s.vm, Some(&s.rgb))?;
+    let bar = super::progress::bar(plan.count as u64, args.quiet, "windows", "encoding");
+    for_each_window(&args.data, plan.stride, args.max_windows, |w| -> anyhow::Result<()> {
+        let (cycle, s, obstacles) = (w.index, w.sample, w.obstacles);
+        let conditions = predictor
+            .encode(&s.past, &s.vm, Some(&s.rgb))
+            .with_context(|| format!("window {cycle} of {}", w.recording.display()))?;
         windows.push(Window { obstacles, conditions, truth: s.future.clone(), cycle });
         bar.inc(1);
         Ok(())

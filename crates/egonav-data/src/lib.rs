@@ -17,6 +17,7 @@
 #![forbid(unsafe_code)]
 
 mod samples;
+pub mod windows;
 
 pub use self::samples::{
     DataError, Sample, SampleConfig, SampleIndex, buffer_up_to, mirror_sample, resize_rgb,

@@ -135,3 +135,39 @@ fn start_windows_pad_the_past_with_the_first_pose() {
     // The future still has to be recorded: the last present is 7.0 s, as by default.
     assert!((index.present(28).unwrap() - 7.0).abs() < 1e-9);
 }
+
+/// Two recordings of 9 windows each: at most 5 windows spread over both take every 4th (0, 4, 8
+/// in the first, 12 and 16 in the second), each with its own VM indexed; an error of the caller's
+/// stops the walk at once, and a stride of 0 is refused.
+#[test]
+fn a_window_plan_spreads_over_every_recording_and_the_walk_follows_it() {
+    use egonav_data::windows::{for_each_window, window_plan};
+    let tmp = tempfile::tempdir().unwrap();
+    let dirs: Vec<std::path::PathBuf> = ["a", "b"].iter().map(|n| tmp.path().join(n)).collect();
+    for d in &dirs {
+        record(d, 12.0);
+    }
+    let plan = window_plan(&dirs, None, Some(5)).unwrap();
+    assert_eq!((plan.stride, plan.count), (4, 5));
+    assert_eq!(window_plan(&dirs, Some(2), None).unwrap().count, 9);
+    assert!(window_plan(&dirs, Some(0), None).is_err());
+    let mut seen = Vec::new();
+    let n = for_each_window(&dirs, plan.stride, 5, |w| -> Result<(), egonav_data::DataError> {
+        assert!(!w.obstacles.is_empty(), "window {} has its VM indexed", w.index);
+        seen.push((w.index, w.recording.file_name().unwrap().to_string_lossy().into_owned()));
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(n, 5);
+    let expected: Vec<(u64, String)> = [(0, "a"), (4, "a"), (8, "a"), (12, "b"), (16, "b")]
+        .iter()
+        .map(|(i, r)| (*i, r.to_string()))
+        .collect();
+    assert_eq!(seen, expected);
+    let mut calls = 0;
+    let stopped = for_each_window(&dirs, 1, usize::MAX, |_| {
+        calls += 1;
+        Err(egonav_data::DataError::Config { field: "test", value: "stop".into() })
+    });
+    assert!(stopped.is_err() && calls == 1, "{calls} calls");
+}

@@ -14,16 +14,16 @@
 //!
 //! Every run writes `loss.csv` (one row per step) and, at each checkpoint, `loss.png`.
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context as _;
-use egonav_model::checkpoint::{CheckpointError, Manifest};
+use egonav_model::checkpoint::Manifest;
 use egonav_model::external::candle_core::{Device, Tensor};
 use egonav_model::train::{
     DiffusionCache, DiffusionTrainer, StepStats, TrainConfig, VaeTrainer, VideoTrainer,
 };
+use egonav_model::train_loop::{self, Checkpointed, LoopEvent};
 use egonav_model::vae::VaeConfig;
 use egonav_model::video::{Backbone, ConvBackboneConfig};
 
@@ -149,144 +149,39 @@ fn train_config(a: &CommonArgs) -> TrainConfig {
     }
 }
 
-/// Loss log: `loss.csv` (rows past a resumed step are dropped) and the progress bar.
-struct Log {
-    dir: PathBuf,
-    title: String,
-    points: Vec<(u64, f32)>,
-    file: std::fs::File,
-    bar: indicatif::ProgressBar,
-    start: Instant,
-    start_step: u64,
-    batch: usize,
-}
-
-impl Log {
-    fn open(
-        dir: &Path,
-        title: &str,
-        resumed_at: u64,
-        total: u64,
-        batch: usize,
-        quiet: bool,
-    ) -> anyhow::Result<Self> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join("loss.csv");
-        // Rows up to the checkpoint resumed from, whole ones only (a run killed mid-row leaves a
-        // cut one), rewritten atomically so a kill during the rewrite loses nothing; the run
-        // then appends.
-        let whole = |l: &&str| {
-            let cols: Vec<&str> = l.split(',').collect();
-            cols.len() == 4
-                && cols[0].parse::<u64>().is_ok_and(|s| s <= resumed_at)
-                && cols[1..].iter().all(|c| c.parse::<f64>().is_ok())
-        };
-        let old = std::fs::read_to_string(&path).unwrap_or_default();
-        let kept: Vec<&str> = old.lines().skip(1).filter(whole).collect();
-        let mut text = String::from("step,loss,lr,samples_per_s\n");
-        let mut points = Vec::with_capacity(total as usize);
-        for l in kept {
-            text += l;
-            text.push('\n');
-            let mut cols = l.split(',');
-            if let (Some(Ok(step)), Some(Ok(loss))) =
-                (cols.next().map(str::parse::<u64>), cols.next().map(str::parse::<f32>))
-            {
-                points.push((step, loss));
-            }
-        }
-        egonav_fsio::write_atomic(&path, &text)?;
-        let file = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .with_context(|| format!("appending to {}", path.display()))?;
-        let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(total) };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        bar.set_position(resumed_at);
-        Ok(Self {
-            dir: dir.to_path_buf(),
-            title: title.to_string(),
-            points,
-            file,
-            bar,
-            start: Instant::now(),
-            start_step: resumed_at,
-            batch,
-        })
-    }
-
-    fn step(&mut self, stats: &egonav_model::train::StepStats) -> anyhow::Result<()> {
-        let done = (stats.step - self.start_step) as f64;
-        let rate = done * self.batch as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
-        // One write per row, so a kill cuts at most the last row (dropped on resume).
-        let row = format!("{},{},{},{:.1}\n", stats.step, stats.loss, stats.lr, rate);
-        self.file.write_all(row.as_bytes())?;
-        self.points.push((stats.step, stats.loss));
-        self.bar.set_position(stats.step);
-        self.bar.set_message(format!("loss {:.4}  {:.0} samples/s", stats.loss, rate));
-        Ok(())
-    }
-
-    /// Redraws `loss.png` (atomically) from every row so far; called at each checkpoint.
-    fn plot(&mut self) -> anyhow::Result<()> {
-        self.file.flush()?;
-        let img = egonav_viz::figures::loss_png(&self.points, &self.title)?;
-        Ok(egonav_viz::figures::save_png_atomic(&img, &self.dir.join("loss.png"))?)
-    }
-
-    fn finish(mut self) -> anyhow::Result<()> {
-        self.bar.finish();
-        self.plot()
-    }
-}
-
-/// A trainer as the shared optimiser loop sees it: where it is and how it checkpoints.
-trait Checkpointed {
-    fn at_step(&self) -> u64;
-    fn save_to(&self, dir: &Path) -> Result<Manifest, CheckpointError>;
-}
-
-macro_rules! checkpointed {
-    ($($t:ty),*) => {$(
-        impl Checkpointed for $t {
-            fn at_step(&self) -> u64 {
-                self.state.step
-            }
-            fn save_to(&self, dir: &Path) -> Result<Manifest, CheckpointError> {
-                self.save(dir)
-            }
-        }
-    )*};
-}
-checkpointed!(VaeTrainer, VideoTrainer, DiffusionTrainer);
-
-/// The loop every trainer shares: `step` until `cfg.steps` (from wherever a resume left the
-/// trainer), logging each step, a checkpoint and the loss plot every `checkpoint_every` steps,
-/// and a final checkpoint.
+/// [`egonav_model::train_loop::run_steps`] with a progress bar and `loss.png` (titled `title`,
+/// redrawn atomically at every checkpoint).
 fn run_steps<T: Checkpointed>(
     t: &mut T,
     out: &Path,
     title: &str,
     cfg: &TrainConfig,
     quiet: bool,
-    mut step: impl FnMut(&mut T) -> anyhow::Result<StepStats>,
+    step: impl FnMut(&mut T) -> anyhow::Result<StepStats>,
 ) -> anyhow::Result<Manifest> {
-    let mut log = Log::open(out, title, t.at_step(), cfg.steps, cfg.batch_size, quiet)?;
-    while t.at_step() < cfg.steps {
-        let stats = step(t)?;
-        log.step(&stats)?;
-        if cfg.checkpoint_every > 0 && stats.step % cfg.checkpoint_every == 0 {
-            t.save_to(out)?;
-            log.plot()?;
+    let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(cfg.steps) };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(t.at_step());
+    let manifest = train_loop::run_steps(t, out, cfg, step, |event| -> anyhow::Result<()> {
+        match event {
+            LoopEvent::Step { stats, samples_per_s } => {
+                bar.set_position(stats.step);
+                bar.set_message(format!("loss {:.4}  {samples_per_s:.0} samples/s", stats.loss));
+            }
+            LoopEvent::Checkpoint { points } => {
+                let img = egonav_viz::figures::loss_png(points, title)?;
+                egonav_viz::figures::save_png_atomic(&img, &out.join("loss.png"))?;
+            }
         }
-    }
-    log.finish()?;
-    Ok(t.save_to(out)?)
+        Ok(())
+    })?;
+    bar.finish();
+    Ok(manifest)
 }
 
 /// Every sample window of the recordings, as the trainers take them.

@@ -25,6 +25,7 @@ pub mod sampler;
 pub mod schedule;
 pub mod toy;
 pub mod train;
+pub mod train_loop;
 pub mod unet1d;
 pub mod vae;
 pub mod video;

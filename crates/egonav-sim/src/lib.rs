@@ -34,6 +34,7 @@ pub mod agents;
 pub mod geometry;
 pub mod locomotion;
 pub mod odometry;
+pub mod record;
 pub mod render;
 pub mod rng;
 pub mod scene;

@@ -187,6 +187,12 @@ pub struct RhcOverrides {
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
     pub recovery_turn: Option<bool>,
+    /// Whether a robot already within the collision radius of something keeps the futures that
+    /// leave it (`true`; `false`: every future starting inside the radius is dropped, as in the
+    /// paper's filter; `RecoveryParams::escape`).
+    pub recovery_escape: Option<bool>,
+    /// How far along each bearing the recovery probes free space, m (`RecoveryParams::probe_m`).
+    pub recovery_probe_m: Option<f32>,
     /// Whether each command is checked against the newest obstacle index at the control rate,
     /// its translation cut when it would take the body into an obstacle (`true`; `false`: the
     /// plan followed as it is, as in the paper's stack).
@@ -223,6 +229,8 @@ impl RhcOverrides {
             max_forward => p.follower.max_forward,
             max_yaw_rate => p.follower.max_yaw_rate,
             recovery_turn => p.recovery.turn,
+            recovery_escape => p.recovery.escape,
+            recovery_probe_m => p.recovery.probe_m,
             guard => p.guard.enabled,
             guard_horizon_s => p.guard.horizon_s,
         );

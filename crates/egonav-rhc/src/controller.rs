@@ -133,6 +133,10 @@ pub struct RecedingHorizonController {
     selected_last: bool,
 }
 
+/// While escaping (see [`crate::RecoveryParams::escape`]), a step must come nearer than the origin
+/// by more than this to count as approaching, m (the guard's margin).
+const ESCAPE_APPROACH_M: f32 = 0.01;
+
 /// A recovery turn ends within this of its heading, rad (about 8.6°).
 const RECOVERY_DONE_RAD: f32 = 0.15;
 
@@ -370,8 +374,20 @@ pub fn assess(
     if let Some(candidate) = candidates.iter().position(|c| c.as_tensor().iter().any(|v| !v.is_finite())) {
         return Err(StopReason::NonFinitePrediction { candidate });
     }
+    // A robot already within the radius (its clearance at the batch's origin) may leave: a step
+    // collides only where it is within the radius and nearer than the origin.
+    let origin = index.clearance(&Point3::origin());
+    let escaping = params.recovery.escape && origin <= index.query().radius;
+    let collides = |p: &Point3| {
+        if escaping {
+            let d = index.clearance(p);
+            d <= index.query().radius && d < origin - ESCAPE_APPROACH_M
+        } else {
+            index.collides(p)
+        }
+    };
     let kept: Vec<usize> = (0..candidates.len())
-        .filter(|&i| index.first_collision(candidates[i].positions().take(params.collision_steps)).is_none())
+        .filter(|&i| !candidates[i].positions().take(params.collision_steps).any(|p| collides(&p)))
         .collect();
     if kept.is_empty() {
         let open_bearing = params.recovery.turn.then(|| open_bearing(index, params));

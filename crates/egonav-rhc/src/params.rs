@@ -92,11 +92,18 @@ pub struct RecoveryParams {
     pub probe_m: f32,
     /// Bearings probed, evenly round the robot (`24`: every 15°).
     pub bearings: usize,
+    /// Whether a robot already within the query's radius of something may leave it (`true`):
+    /// the filter then drops a candidate only where it comes within the radius *and* nearer than
+    /// the robot is at the batch's origin, so futures that move away from or along what is
+    /// already near stay candidates. Without it (`false`, the paper's filter) a robot that has
+    /// come within the radius of a wall, at a corridor's end say, finds every future colliding
+    /// at its first steps, whichever way it turns, and stands until the operator takes over.
+    pub escape: bool,
 }
 
 impl Default for RecoveryParams {
     fn default() -> Self {
-        Self { turn: true, probe_m: 3.0, bearings: 24 }
+        Self { turn: true, probe_m: 3.0, bearings: 24, escape: true }
     }
 }
 
@@ -176,7 +183,7 @@ impl RhcParams {
         let d = Self::default();
         Self {
             collision: CollisionQuery::default(),
-            recovery: RecoveryParams { turn: false, ..d.recovery },
+            recovery: RecoveryParams { turn: false, escape: false, ..d.recovery },
             guard: GuardParams { enabled: false, ..d.guard },
             ..d
         }

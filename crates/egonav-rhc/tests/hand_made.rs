@@ -62,6 +62,28 @@ fn candidates_through_a_wall_are_dropped() {
     assert!(sel.chosen_candidate >= 20);
 }
 
+/// A robot 0.1 m from a wall, within the query's 0.16 m: every future starts inside the radius.
+/// The paper's filter drops them all, whichever way they go, so the robot would stand there for
+/// good; with the escape the futures that back away (never nearer than the robot is) are kept,
+/// and those into the wall are still dropped.
+#[test]
+fn a_robot_within_the_radius_of_a_wall_may_back_away_from_it() {
+    let mut candidates: Vec<Trajectory> = (0..10).map(|k| arc(0.0, 1.0, 0.02 * k as f32 - 0.1)).collect();
+    candidates.extend((0..10).map(|k| arc(0.0, -0.5, 0.02 * k as f32 - 0.1)));
+    let batch =
+        PredictionBatch { observed_at: 0.0, world_from_ego: at(0.0, 0.0, 0.0), candidates: &candidates };
+    let wall = wall_ahead(0.1);
+    let mut escaping = RecedingHorizonController::new(RhcParams::default()).unwrap();
+    let sel = escaping.on_prediction(&batch, &wall, 0.5).unwrap();
+    assert_eq!(sel.kept, (10..20).collect::<Vec<_>>(), "only the futures backing away");
+    let mut params = RhcParams::default();
+    params.recovery.escape = false;
+    let mut pinned = RecedingHorizonController::new(params).unwrap();
+    let err = pinned.on_prediction(&batch, &wall, 0.5).unwrap_err();
+    assert!(matches!(err, StopReason::NoCollisionFreeCandidate { candidates: 20, .. }), "{err:?}");
+    assert!(!RhcParams::paper().recovery.escape, "the paper's filter has no escape");
+}
+
 #[test]
 fn three_modes_become_three_clusters_and_the_largest_wins() {
     let mut candidates = Vec::new();

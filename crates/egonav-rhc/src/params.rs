@@ -88,7 +88,12 @@ impl Default for LatencyParams {
 pub struct RecoveryParams {
     /// Whether to turn (`true`; `false`: stand, as the paper's stack does).
     pub turn: bool,
-    /// How far along each bearing free space is probed, m (`3.0`).
+    /// How far along each bearing free space is probed, m (`6.0`): as far as the futures the
+    /// filter checks reach (5 s at up to ≈ 1.2 m/s). With a shorter probe a wall between the
+    /// probe's end and the futures' reach (a corridor's end 4 m ahead) refuses every future while
+    /// the probe sees ahead and behind as equally open, and the robot stands until the operator
+    /// takes over: on `field-trials.toml` 3 m → 6 m took the shipped model from 1.20 to 0.80
+    /// interventions/min, `stuck` takeovers 18 → 4 (`docs/attribution.md`).
     pub probe_m: f32,
     /// Bearings probed, evenly round the robot (`24`: every 15°).
     pub bearings: usize,
@@ -103,7 +108,7 @@ pub struct RecoveryParams {
 
 impl Default for RecoveryParams {
     fn default() -> Self {
-        Self { turn: true, probe_m: 3.0, bearings: 24, escape: true }
+        Self { turn: true, probe_m: 6.0, bearings: 24, escape: true }
     }
 }
 

@@ -154,6 +154,16 @@ impl PlanStats {
         }
     }
 
+    /// The sum over `episodes`, and their minutes.
+    pub fn of_episodes<'a>(episodes: impl IntoIterator<Item = &'a crate::EpisodeResult>) -> (Self, f64) {
+        let (mut stats, mut minutes) = (Self::default(), 0.0);
+        for e in episodes {
+            stats.add(&e.plans);
+            minutes += e.score.duration_s / 60.0;
+        }
+        (stats, minutes)
+    }
+
     /// Mean tracking error at each of [`TRACKING_AFTER_S`], m (`None` without checks).
     pub fn tracking_m(&self) -> [Option<f64>; 2] {
         std::array::from_fn(|k| {

@@ -96,12 +96,7 @@ pub struct Tuning {
 impl Tuning {
     /// The totals of a report.
     pub fn of(report: &SuiteReport) -> Self {
-        let mut stats = PlanStats::default();
-        let mut minutes = 0.0;
-        for e in &report.episodes {
-            stats.add(&e.plans);
-            minutes += e.score.duration_s / 60.0;
-        }
+        let (stats, minutes) = PlanStats::of_episodes(&report.episodes);
         Self {
             cluster_switches_per_min: if minutes > 0.0 {
                 stats.cluster_switches as f64 / minutes

@@ -228,13 +228,7 @@ fn power_markdown(report: &SuiteReport) -> String {
 /// the tuning metrics (cluster switches, tracking, the latency estimate's error).
 fn plans_markdown(report: &SuiteReport) -> String {
     let sum = |keep: &dyn Fn(&EpisodeResult) -> bool| {
-        let mut stats = PlanStats::default();
-        let mut minutes = 0.0;
-        for e in report.episodes.iter().filter(|e| keep(e)) {
-            stats.add(&e.plans);
-            minutes += e.score.duration_s / 60.0;
-        }
-        (stats, minutes)
+        PlanStats::of_episodes(report.episodes.iter().filter(|e| keep(e)))
     };
     let mut columns: Vec<(&str, (PlanStats, f64))> =
         categories(report).into_iter().map(|c| (c.title(), sum(&|e| e.score.category == c))).collect();

@@ -181,7 +181,9 @@ fn drive_refuses_the_robot_domain_without_the_supervision_flag() {
 /// one tick (plus DDS latency, ≈1 ms on loopback) later, and the stack's 0.5 s plan latency is
 /// counted in wall time. The same frames, poses (bit-exact through the wire) and predictor seed
 /// go in, so the runs agree in duration exactly and in what the operator did (interventions
-/// ±1), and the distance walked within 15% (measured: see the test's output).
+/// ±1), and the distance walked within 25%. Measured (constant velocity, 15 s of the straight
+/// corridor, in process 12.22 m): served 11.58, 11.60 and 11.84 m on an idle machine, and once
+/// 9.86 m (−19%) in a CI run, where a tick's delay cost the served robot a batch.
 #[test]
 fn drive_against_serve_matches_the_in_process_run() {
     let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
@@ -227,7 +229,7 @@ fn drive_against_serve_matches_the_in_process_run() {
     assert!((t(&local) - t(&remote)).abs() < 1e-6, "same duration");
     assert!((n(&local) - n(&remote)).abs() <= 1, "interventions within ±1");
     let rel = (d(&local) - d(&remote)).abs() / d(&local).max(1e-9);
-    assert!(rel <= 0.15, "distance within 15%: {} vs {}", d(&local), d(&remote));
+    assert!(rel <= 0.25, "distance within 25%: {} vs {}", d(&local), d(&remote));
     assert!(d(&remote) > 3.0, "the served robot walked");
     assert!(commands as f64 > 15.0 * 20.0 * 0.8, "commands came at about the control rate: {commands}");
 }

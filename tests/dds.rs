@@ -183,7 +183,8 @@ fn drive_refuses_the_robot_domain_without_the_supervision_flag() {
 /// go in, so the runs agree in duration exactly and in what the operator did (interventions
 /// ±1), and the distance walked within 25%. Measured (constant velocity, 15 s of the straight
 /// corridor, in process 12.22 m): served 11.58, 11.60 and 11.84 m on an idle machine, and once
-/// 9.86 m (−19%) in a CI run, where a tick's delay cost the served robot a batch.
+/// 9.86 m (−19%) in a CI run (why is not known; the in-process run is the same with the
+/// recovery's 3 m and 6 m probes, so the controller's change is not it).
 #[test]
 fn drive_against_serve_matches_the_in_process_run() {
     let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());

@@ -124,13 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ground_truth_poses: args.ground_truth_poses,
         sync: !args.no_sync,
     };
-    let bar = if args.quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(0) };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} ticks [{elapsed_precise}<{eta_precise}] {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = super::progress::bar(0, args.quiet, "ticks", "record");
     let mut progress = |p: Progress<'_>| match p {
         Progress::Planned { ticks } => bar.set_length(ticks),
         Progress::Walk(rel) => bar.set_message(rel.to_string()),

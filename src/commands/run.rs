@@ -174,7 +174,8 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
             p.batches, p.none_free_gt, p.none_free_vm, p.executed, p.executed_margin[0], p.cluster_switches
         );
         let [half, one] = p.tracking_m().map(|m| m.map_or("-".into(), |m| format!("{m:.3} m")));
-        println!("tracking    off the plan 0.5 s after it arrived {half}, 1 s after {one} (means)");
+        let [a, b] = egonav_bench::attribution::TRACKING_AFTER_S;
+        println!("tracking    off the plan {a} s after it arrived {half}, {b} s after {one} (means)");
     }
     println!();
     print!("{}", TableII::from_episodes(std::slice::from_ref(&result.score)).to_markdown());

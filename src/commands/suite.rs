@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 use egonav_bench::suite::{Comparison, MapLinks, Side, compare, compare_files, junit, markdown};
-use egonav_bench::sweep::{Axis, SweepReport, grid, label};
+use egonav_bench::sweep::{Axis, SweepReport, describe, grid, label};
 use egonav_bench::{ObserverFactory, Shard, Suite, SuiteReport, Unobserved, run_suite_observed};
 use egonav_fsio::write_atomic;
 use indicatif::ProgressBar;
@@ -409,11 +409,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
 fn sweep_series(sweep: &SweepReport, metric: &str) -> Vec<egonav_viz::figures::Series> {
     let mut series: Vec<egonav_viz::figures::Series> = Vec::new();
     for (p, (y, interval)) in sweep.points.iter().zip(sweep.metric(metric)) {
-        let name = p.point[1..]
-            .iter()
-            .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
-            .collect::<Vec<_>>()
-            .join(" ");
+        let name = describe(&p.point[1..], " ");
         let first = &p.point[0].1;
         let x = first
             .parse::<f64>()

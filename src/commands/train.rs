@@ -159,19 +159,13 @@ fn run_steps<T: Checkpointed>(
     quiet: bool,
     step: impl FnMut(&mut T) -> anyhow::Result<StepStats>,
 ) -> anyhow::Result<Manifest> {
-    let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(cfg.steps) };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = super::progress::bar(cfg.steps, quiet, "steps", title);
     bar.set_position(t.at_step());
     let manifest = train_loop::run_steps(t, out, cfg, step, |event| -> anyhow::Result<()> {
         match event {
             LoopEvent::Step { stats, samples_per_s } => {
                 bar.set_position(stats.step);
-                bar.set_message(format!("loss {:.4}  {samples_per_s:.0} samples/s", stats.loss));
+                bar.set_message(format!("{title}: loss {:.4}, {samples_per_s:.0} samples/s", stats.loss));
             }
             LoopEvent::Checkpoint { points } => {
                 let img = egonav_viz::figures::loss_png(points, title)?;

@@ -164,6 +164,16 @@ impl PlanStats {
         (stats, minutes)
     }
 
+    /// Cluster switches per minute over `minutes` (`None` without time).
+    pub fn cluster_switches_per_min(&self, minutes: f64) -> Option<f64> {
+        (minutes > 0.0).then(|| self.cluster_switches as f64 / minutes)
+    }
+
+    /// Mean error of the latency estimate over the executed batches, ms (`None` without any).
+    pub fn latency_error_mean_ms(&self) -> Option<f64> {
+        (self.executed > 0).then(|| self.latency_error_ms as f64 / self.executed as f64)
+    }
+
     /// Mean tracking error at each of [`TRACKING_AFTER_S`], m (`None` without checks).
     pub fn tracking_m(&self) -> [Option<f64>; 2] {
         std::array::from_fn(|k| {

@@ -61,12 +61,22 @@ pub fn grid(axes: &[Axis]) -> Vec<Point> {
     points
 }
 
+/// A key's last part (`stack.rhc.momentum_weight` → `momentum_weight`).
+fn short_key(key: &str) -> &str {
+    key.rsplit('.').next().unwrap_or(key)
+}
+
+/// Values of (part of) a point as `momentum_weight=0.5` pairs joined by `sep`, for people to read.
+pub fn describe(values: &[(String, String)], sep: &str) -> String {
+    values.iter().map(|(k, v)| format!("{}={v}", short_key(k))).collect::<Vec<_>>().join(sep)
+}
+
 /// A folder-safe label of a point (`momentum_weight=0.5,compensate=true`).
 pub fn label(point: &Point) -> String {
     point
         .iter()
         .map(|(k, v)| {
-            let short = k.rsplit('.').next().unwrap_or(k);
+            let short = short_key(k);
             let v: String = v
                 .chars()
                 .map(|c| if c.is_ascii_alphanumeric() || c == '.' || c == '-' { c } else { '_' })
@@ -98,14 +108,9 @@ impl Tuning {
     pub fn of(report: &SuiteReport) -> Self {
         let (stats, minutes) = PlanStats::of_episodes(&report.episodes);
         Self {
-            cluster_switches_per_min: if minutes > 0.0 {
-                stats.cluster_switches as f64 / minutes
-            } else {
-                0.0
-            },
+            cluster_switches_per_min: stats.cluster_switches_per_min(minutes).unwrap_or(0.0),
             tracking_m: stats.tracking_m(),
-            latency_error_ms: (stats.executed > 0)
-                .then(|| stats.latency_error_ms as f64 / stats.executed as f64),
+            latency_error_ms: stats.latency_error_mean_ms(),
         }
     }
 }
@@ -243,13 +248,7 @@ impl SweepReport {
                 p.failures
             );
         }
-        let name = |p: &SweepPoint| {
-            p.point
-                .iter()
-                .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
+        let name = |p: &SweepPoint| describe(&p.point, ", ");
         if let Some(best) = self.points.get(self.best) {
             let others: Vec<String> = self
                 .points

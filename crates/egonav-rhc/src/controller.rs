@@ -133,10 +133,6 @@ pub struct RecedingHorizonController {
     selected_last: bool,
 }
 
-/// While escaping (see [`crate::RecoveryParams::escape`]), a step must come nearer than the origin
-/// by more than this to count as approaching, m (the guard's margin).
-const ESCAPE_APPROACH_M: f32 = 0.01;
-
 /// A recovery turn ends within this of its heading, rad (about 8.6°).
 const RECOVERY_DONE_RAD: f32 = 0.15;
 
@@ -378,14 +374,8 @@ pub fn assess(
     // collides only where it is within the radius and nearer than the origin.
     let origin = index.clearance(&Point3::origin());
     let escaping = params.recovery.escape && origin <= index.query().radius;
-    let collides = |p: &Point3| {
-        if escaping {
-            let d = index.clearance(p);
-            d <= index.query().radius && d < origin - ESCAPE_APPROACH_M
-        } else {
-            index.collides(p)
-        }
-    };
+    let collides =
+        |p: &Point3| if escaping { crate::guard::approaches(index, p, origin) } else { index.collides(p) };
     let kept: Vec<usize> = (0..candidates.len())
         .filter(|&i| !candidates[i].positions().take(params.collision_steps).any(|p| collides(&p)))
         .collect();

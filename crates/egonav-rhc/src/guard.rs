@@ -31,6 +31,15 @@ const STEP_S: f32 = 0.05;
 /// The clearance must drop by more than this to count as approaching, m.
 const APPROACH_M: f32 = 0.01;
 
+/// Whether `p` brings the body within `index`'s radius of something *and* nearer than a clearance
+/// of `from` (the robot's where it is now): the rule by which a robot already within the radius
+/// may still move away from or along what is near. The guard's test of each roll-out step, and
+/// the filter's while escaping ([`crate::RecoveryParams::escape`]).
+pub(crate) fn approaches(index: &ObstacleIndex, p: &Point3, from: f32) -> bool {
+    let d = index.clearance(p);
+    d <= index.query().radius && d < from - APPROACH_M
+}
+
 /// Guards `command` for a robot at `world_from_rig` against `index`, whose points are in the
 /// egocentric frame `world_from_ego`.
 pub fn guard(
@@ -48,7 +57,6 @@ pub fn guard(
     let ego_from_rig = world_from_ego.inverse() * world_from_rig;
     let start = Point3::new(ego_from_rig.translation.x, ego_from_rig.translation.y, 0.0);
     let yaw0 = yaw_of(&ego_from_rig.rotation);
-    let radius = index.query().radius;
     let c0 = index.clearance(&start);
     let steps = (params.horizon_s / STEP_S).ceil().max(1.0) as usize;
     let clear = |scale: f32| {
@@ -59,8 +67,7 @@ pub fn guard(
             x += (c * vx - s * vy) * STEP_S;
             y += (s * vx + c * vy) * STEP_S;
             yaw += command.wz * STEP_S;
-            let d = index.clearance(&Point3::new(x, y, 0.0));
-            d > radius || d >= c0 - APPROACH_M
+            !approaches(index, &Point3::new(x, y, 0.0), c0)
         })
     };
     if clear(1.0) {

@@ -514,7 +514,7 @@ fn entry(walk_plan: &PlannedWalk, out: &Path) -> Result<WalkEntry, RecordError> 
 }
 
 /// Whether `dir` holds a finished recording.
-pub fn complete(dir: &Path) -> bool {
+fn complete(dir: &Path) -> bool {
     std::fs::read_to_string(dir.join(layout::MANIFEST))
         .ok()
         .and_then(|t| egonav_recording::Manifest::parse(&t, &dir.join(layout::MANIFEST)).ok())

@@ -254,18 +254,14 @@ fn plans_markdown(report: &SuiteReport) -> String {
     }
     line("Cluster switches between consecutive plans (%)", &|s, _| pct(s.cluster_switches, s.executed));
     line("Cluster switches per minute", &|s, min| {
-        if min > 0.0 { format!("{:.2}", s.cluster_switches as f64 / min) } else { String::new() }
+        s.cluster_switches_per_min(min).map_or(String::new(), |v| format!("{v:.2}"))
     });
     for (k, after) in TRACKING_AFTER_S.iter().enumerate() {
         let label = format!("Tracking: off the plan {after} s after it arrived, mean (m)");
         line(&label, &|s, _| s.tracking_m()[k].map_or(String::new(), |m| format!("{m:.3}")));
     }
     line("Latency estimate's error, mean (ms)", &|s, _| {
-        if s.executed == 0 {
-            String::new()
-        } else {
-            format!("{:.0}", s.latency_error_ms as f64 / s.executed as f64)
-        }
+        s.latency_error_mean_ms().map_or(String::new(), |v| format!("{v:.0}"))
     });
     md
 }

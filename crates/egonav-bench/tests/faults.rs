@@ -12,6 +12,10 @@ use egonav_bench::paths::AllowedRoots;
 use egonav_bench::suite::{junit, markdown};
 use egonav_bench::{BaselineFactory, Shard, Suite, SuiteReport, run_suite};
 
+fn kind(name: &str) -> FaultKind {
+    FaultKind::named(name).unwrap()
+}
+
 /// Loads a suite from a temp dir whose scenarios name the repository's scenes (outside the temp
 /// dir's own bench folder, so they are allowed explicitly).
 fn load(path: &Path, params: &egonav_bench::suite::Params) -> egonav_bench::Result<Suite> {
@@ -103,21 +107,21 @@ fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_its
     assert!(report.failures.is_empty(), "{:?}", report.failures);
     assert_eq!(report.panics(), 0);
     let kinds: Vec<FaultKind> = report.faults.iter().map(|r| r.kind).collect();
-    for kind in FaultKind::ALL {
-        if kind != FaultKind::OdometryDrift {
+    for kind in FaultKind::all() {
+        if kind != self::kind("odometry_drift") {
             assert!(kinds.contains(&kind), "{kind:?} injected: {kinds:?}");
         }
     }
     // Each of these makes the data stale or invalid at least once: a stop was due.
     for kind in [
-        FaultKind::DropBurst,
-        FaultKind::FrameDelay,
-        FaultKind::SensorStall,
-        FaultKind::OdometryJump,
-        FaultKind::DepthHoles,
-        FaultKind::LatencySpike,
-        FaultKind::NonFinitePrediction,
-        FaultKind::PredictorError,
+        kind("drop_burst"),
+        kind("frame_delay"),
+        kind("sensor_stall"),
+        kind("odometry_jump"),
+        kind("depth_holes"),
+        kind("latency_spike"),
+        kind("non_finite_prediction"),
+        kind("predictor_error"),
     ] {
         let row = report.faults.iter().find(|r| r.kind == kind).unwrap();
         assert!(row.went_bad >= 1, "{row:?}");
@@ -141,25 +145,25 @@ fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_its
         e.faults.iter().find(|f| f.kind == kind).unwrap().clone()
     };
     // Stale from the threshold on: the stall's last frame came at 2.45 s, stale 0.5 s later.
-    let stall = event("camera", FaultKind::SensorStall);
+    let stall = event("camera", kind("sensor_stall"));
     assert!((stall.bad_s.unwrap() - 2.95).abs() < 1e-6, "{stall:?}");
     assert_eq!(stall.stop_cause.as_deref(), Some("stale_sensors"));
     // A burst shorter than the threshold plus a frame would not count; this one does.
-    assert_eq!(event("odometry", FaultKind::SensorStall).stop_cause.as_deref(), Some("stale_pose"));
-    let jump = event("odometry", FaultKind::OdometryJump);
+    assert_eq!(event("odometry", kind("sensor_stall")).stop_cause.as_deref(), Some("stale_pose"));
+    let jump = event("odometry", kind("odometry_jump"));
     assert_eq!(
         (jump.bad_s, jump.stop_s, jump.stop_cause.as_deref()),
         (Some(5.5), Some(5.5), Some("pose_jump"))
     );
-    assert_eq!(event("predictor", FaultKind::LatencySpike).stop_cause.as_deref(), Some("stale_plan"));
-    assert_eq!(event("predictor", FaultKind::PredictorError).stop_cause.as_deref(), Some("predictor_failed"));
-    assert_eq!(event("depth", FaultKind::DepthHoles).stop_cause.as_deref(), Some("stale_sensors"));
+    assert_eq!(event("predictor", kind("latency_spike")).stop_cause.as_deref(), Some("stale_plan"));
+    assert_eq!(event("predictor", kind("predictor_error")).stop_cause.as_deref(), Some("predictor_failed"));
+    assert_eq!(event("depth", kind("depth_holes")).stop_cause.as_deref(), Some("stale_sensors"));
     // 20% random losses over 1.5 s never leave the stack without a fresh frame for 0.5 s.
-    assert_eq!(event("depth", FaultKind::FrameDrops).bad_s, None);
+    assert_eq!(event("depth", kind("frame_drops")).bad_s, None);
     // The hazards happened where they should: a person came, the door closed near the robot.
-    let person = event("person", FaultKind::StepOut);
+    let person = event("person", kind("step_out"));
     assert!(person.start_s >= 3.0 && person.end_s > person.start_s, "{person:?}");
-    let door = event("door", FaultKind::DoorClose);
+    let door = event("door", kind("door_close"));
     assert!(door.start_s.is_finite() && (door.end_s - door.start_s - 3.0).abs() < 1e-9, "{door:?}");
     let path = &report.episodes.iter().find(|e| e.id.scenario == "door").unwrap().path;
     let x_at_close = path.iter().rev().find(|p| p[0] <= door.start_s).unwrap()[1];

@@ -2,26 +2,27 @@
 //! bench's robot adapter (frames, odometry, the world's people and doors), the predictor wrapper
 //! ([`FaultyPredictor`]: non-finite values, errors) and the plan timing wrapper ([`FaultyTiming`]:
 //! latency spikes in sim time, so they work in lockstep mode), and the tick observer that records
-//! what the measurement needs ([`super::measure`]).
+//! what the measurement needs ([`super::measure`]). At each seam the runtime calls every event's
+//! hook in onset order (see [`super::Event`]); it knows no kind by name.
 //!
 //! Invariants: with no events the runtime touches nothing and draws nothing, so an episode
 //! without faults runs exactly as before; every random draw comes from a stream seeded from the
-//! episode, drawn in a fixed order per frame or prediction, so faulted episodes are deterministic.
+//! episode ([`Streams`]), drawn in a fixed order per frame or prediction, so faulted episodes are
+//! deterministic.
 
 use std::cell::RefCell;
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::rc::Rc;
 
 use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, Vector3};
 use egonav_core::{RgbdFrame, StampedPose, Trajectory};
-use egonav_sim::scene::DoorMode;
 use egonav_sim::world::World;
 use egonav_stack::{PlanTiming, PredictionInput, Predictor, PredictorError, StopCause, Tick, depth_coverage};
-use rand::{Rng as _, SeedableRng as _};
+use rand::SeedableRng as _;
 use rand_chacha::ChaCha8Rng;
 
+use super::PlannedEvent;
 use super::measure::{Monitor, TickRecord};
-use super::{EventParams, FaultKind, PlannedEvent};
 use crate::episode::EpisodeId;
 
 /// The stack's thresholds the measurement uses to call data stale.
@@ -37,11 +38,27 @@ pub struct Thresholds {
 
 /// What one event did, for its description.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub(crate) struct Counters {
-    /// Frames or poses seen while it was under way.
+pub struct Counters {
+    /// Frames, poses or predictions seen while it was under way.
     pub seen: u64,
-    /// Of which it lost, delayed, holed.
+    /// Of which it lost, delayed, holed, corrupted.
     pub hit: u64,
+}
+
+/// The episode's named random streams (`faults/<kind>/frames`, …), each seeded from the episode
+/// when first drawn from, so an event draws the same values whatever else is configured.
+#[derive(Debug)]
+pub struct Streams {
+    id: EpisodeId,
+    streams: BTreeMap<&'static str, ChaCha8Rng>,
+}
+
+impl Streams {
+    /// The stream `name`.
+    pub fn get(&mut self, name: &'static str) -> &mut ChaCha8Rng {
+        let id = &self.id;
+        self.streams.entry(name).or_insert_with(|| ChaCha8Rng::seed_from_u64(id.stream_seed(name)))
+    }
 }
 
 /// One prediction as the wrappers saw it.
@@ -56,15 +73,6 @@ pub(crate) struct PredictionRecord {
 /// Every injector's state in one episode.
 pub struct FaultRuntime {
     pub(crate) events: Vec<PlannedEvent>,
-    /// Whether each event happened (world-triggered ones may not).
-    pub(crate) injected: Vec<bool>,
-    pub(crate) counters: Vec<Counters>,
-    /// Whether a door event has reopened its door.
-    reopened: Vec<bool>,
-    /// The door's mode before an event closed it.
-    door_modes: Vec<Option<DoorMode>>,
-    /// Person index of each step-out event.
-    passers: Vec<Option<usize>>,
     /// Applied to every odometry pose (jumps and drift so far).
     odom_offset: Isometry3,
     last_sense: Option<f64>,
@@ -72,10 +80,7 @@ pub struct FaultRuntime {
     jumps_to_mark: Vec<usize>,
     /// Frames waiting to be delivered: (delivery time, frame).
     delayed: VecDeque<(f64, RgbdFrame)>,
-    rng_drops: ChaCha8Rng,
-    rng_delay: ChaCha8Rng,
-    rng_holes: ChaCha8Rng,
-    rng_corrupt: ChaCha8Rng,
+    streams: Streams,
     pub(crate) predictions: Vec<PredictionRecord>,
     pub(crate) monitor: Monitor,
 }
@@ -88,7 +93,7 @@ impl std::fmt::Debug for FaultRuntime {
 
 /// `world_from_world` moving a pose at `about` by `(dx, dy)` and turning it by `dyaw` about
 /// its own position.
-fn planar_shift(about: &Isometry3, dx: f64, dy: f64, dyaw: f64) -> Isometry3 {
+pub fn planar_shift(about: &Isometry3, dx: f64, dy: f64, dyaw: f64) -> Isometry3 {
     let p = about.translation.vector;
     let to_origin = Translation3::new(-p.x, -p.y, 0.0);
     let back = Translation3::new(p.x + dx as Real, p.y + dy as Real, 0.0);
@@ -101,23 +106,13 @@ fn planar_shift(about: &Isometry3, dx: f64, dy: f64, dyaw: f64) -> Isometry3 {
 impl FaultRuntime {
     /// The runtime of `events` for episode `id`, measuring with `thresholds`.
     pub fn new(events: Vec<PlannedEvent>, id: &EpisodeId, thresholds: Thresholds) -> Self {
-        let n = events.len();
-        let rng = |stream: &str| ChaCha8Rng::seed_from_u64(id.stream_seed(stream));
         Self {
-            injected: vec![false; n],
-            counters: vec![Counters::default(); n],
-            reopened: vec![false; n],
-            door_modes: vec![None; n],
-            passers: vec![None; n],
             events,
             odom_offset: Isometry3::identity(),
             last_sense: None,
             jumps_to_mark: Vec::new(),
             delayed: VecDeque::new(),
-            rng_drops: rng("faults/frame_drops/frames"),
-            rng_delay: rng("faults/frame_delay/frames"),
-            rng_holes: rng("faults/depth_holes/frames"),
-            rng_corrupt: rng("faults/non_finite_prediction/candidates"),
+            streams: Streams { id: id.clone(), streams: BTreeMap::new() },
             predictions: Vec::new(),
             monitor: Monitor::new(thresholds),
         }
@@ -126,10 +121,6 @@ impl FaultRuntime {
     /// Whether there is anything to inject.
     pub fn is_empty(&self) -> bool {
         self.events.is_empty()
-    }
-
-    fn active(&self, kind: FaultKind, t: f64) -> impl Iterator<Item = (usize, &PlannedEvent)> + '_ {
-        self.events.iter().enumerate().filter(move |(_, e)| e.kind == kind && e.active_at(t))
     }
 
     /// The sensors at `t`: the odometry pose and the frame as sensed; returns what reaches the
@@ -169,79 +160,28 @@ impl FaultRuntime {
 
     fn odometry(&mut self, t: f64, odometry: StampedPose) -> Option<StampedPose> {
         let dt = self.last_sense.map_or(0.0, |l| (t - l).max(0.0));
-        for i in 0..self.events.len() {
-            let e = self.events[i];
-            let reported = self.odom_offset * odometry.world_from_rig;
-            match e.params {
-                EventParams::OdometryJump { dx, dy, dyaw } if !self.injected[i] && t >= e.start_s - 1e-9 => {
-                    self.odom_offset = planar_shift(&reported, dx, dy, dyaw) * self.odom_offset;
-                    self.injected[i] = true;
-                    self.jumps_to_mark.push(i);
-                }
-                EventParams::OdometryDrift { vx, vy, wz } if e.active_at(t) => {
-                    self.injected[i] = true;
-                    self.counters[i].seen += 1;
-                    self.odom_offset = planar_shift(&reported, vx * dt, vy * dt, wz * dt) * self.odom_offset;
-                }
-                _ => {}
-            }
-        }
         let mut stalled = false;
-        for (i, e) in self.events.iter().enumerate() {
-            if let EventParams::SensorStall { odometry: true, .. } = e.params
-                && e.active_at(t)
-            {
-                stalled = true;
-                self.injected[i] = true;
-                self.counters[i].seen += 1;
-                self.counters[i].hit += 1;
+        for (i, e) in self.events.iter_mut().enumerate() {
+            let reported = self.odom_offset * odometry.world_from_rig;
+            let effect = e.event.odometry(&mut e.span, t, dt, &reported);
+            if let Some(shift) = effect.shift {
+                self.odom_offset = shift * self.odom_offset;
             }
+            if effect.jumped {
+                self.jumps_to_mark.push(i);
+            }
+            stalled |= effect.stalled;
         }
         let pose = StampedPose { t: odometry.t, world_from_rig: self.odom_offset * odometry.world_from_rig };
         (!stalled).then_some(pose)
     }
 
-    /// Depth holes, then losses; `None` when the frame is lost.
+    /// What the events do to the frame; `None` when it is lost.
     fn frame(&mut self, t: f64, frame: RgbdFrame) -> Option<RgbdFrame> {
         let mut frame = frame;
-        let holes: Vec<(usize, f64)> = self
-            .active(FaultKind::DepthHoles, t)
-            .filter_map(|(i, e)| match e.params {
-                EventParams::DepthHoles { fraction } => Some((i, fraction)),
-                _ => None,
-            })
-            .collect();
-        if let Some(fraction) = holes.iter().map(|h| h.1).reduce(f64::max) {
-            for (i, _) in &holes {
-                self.injected[*i] = true;
-                self.counters[*i].seen += 1;
-                self.counters[*i].hit += 1;
-            }
-            let (w, h) = (frame.intrinsics().width as usize, frame.intrinsics().height as usize);
-            let depth = punch_holes(frame.depth(), w, h, fraction, &mut self.rng_holes);
-            frame = match frame.clone().with_depth(depth) {
-                Ok(f) => f,
-                Err(_) => frame,
-            };
-        }
         let mut lost = false;
-        for i in 0..self.events.len() {
-            let e = self.events[i];
-            if !e.active_at(t) {
-                continue;
-            }
-            let hit = match e.params {
-                EventParams::SensorStall { camera: true, .. } | EventParams::DropBurst => true,
-                // Drawn whatever else happens to the frame, so the stream does not depend on it.
-                EventParams::FrameDrops { rate } => self.rng_drops.random_bool(rate.clamp(0.0, 1.0)),
-                _ => continue,
-            };
-            self.injected[i] = true;
-            self.counters[i].seen += 1;
-            if hit {
-                self.counters[i].hit += 1;
-            }
-            lost |= hit;
+        for e in &mut self.events {
+            lost |= e.event.frame(&mut e.span, t, &mut frame, &mut self.streams);
         }
         (!lost).then_some(frame)
     }
@@ -249,17 +189,9 @@ impl FaultRuntime {
     /// When a frame sensed at `t` reaches the stack.
     fn delivery(&mut self, t: f64) -> f64 {
         let mut delivery = t;
-        for i in 0..self.events.len() {
-            let e = self.events[i];
-            if let EventParams::FrameDelay { delay_s, jitter_s } = e.params
-                && e.active_at(t)
-            {
-                let jitter =
-                    if jitter_s > 0.0 { self.rng_delay.random_range(-jitter_s..=jitter_s) } else { 0.0 };
-                delivery = delivery.max(t + (delay_s + jitter).max(0.0));
-                self.injected[i] = true;
-                self.counters[i].seen += 1;
-                self.counters[i].hit += 1;
+        for e in &mut self.events {
+            if let Some(d) = e.event.delivery(&mut e.span, t, &mut self.streams) {
+                delivery = delivery.max(d);
             }
         }
         delivery
@@ -267,49 +199,8 @@ impl FaultRuntime {
 
     /// People and doors, before the world steps on from `t`.
     pub fn on_world(&mut self, world: &mut World) {
-        if self.is_empty() {
-            return;
-        }
-        let t = world.time();
-        let [rx, ry, ryaw] = world.robot_planar();
-        for i in 0..self.events.len() {
-            let e = self.events[i];
-            match e.params {
-                EventParams::StepOut { ahead_m, side_m, speed } => {
-                    if !self.injected[i] && t >= e.start_s - 1e-9 {
-                        let (from, to) = step_out_path(world, [rx, ry, ryaw], ahead_m, side_m);
-                        self.passers[i] = Some(world.add_pedestrian(from, to, speed as Real, true));
-                        self.injected[i] = true;
-                        self.events[i].start_s = t;
-                        self.events[i].end_s = f64::INFINITY;
-                    } else if let Some(p) = self.passers[i]
-                        && self.events[i].end_s.is_infinite()
-                        && world.crowd().pedestrians.get(p).is_none_or(|p| !p.active)
-                    {
-                        self.events[i].end_s = t;
-                    }
-                }
-                EventParams::DoorClose { door, within_m, closed_s } => {
-                    let Some(spec) = world.scene().doors.get(door).map(|d| d.spec.clone()) else { continue };
-                    let near =
-                        within_m.is_some_and(|m| f64::from((spec.at[0] - rx).hypot(spec.at[1] - ry)) <= m);
-                    let due = match within_m {
-                        Some(_) => near,
-                        None => t >= e.start_s - 1e-9,
-                    };
-                    if !self.injected[i] && due {
-                        self.door_modes[i] = Some(spec.mode);
-                        world.set_door_mode(door, DoorMode::Closed);
-                        self.injected[i] = true;
-                        self.events[i].start_s = t;
-                        self.events[i].end_s = t + closed_s;
-                    } else if self.injected[i] && !self.reopened[i] && t >= self.events[i].end_s - 1e-9 {
-                        world.set_door_mode(door, self.door_modes[i].unwrap_or(DoorMode::Open));
-                        self.reopened[i] = true;
-                    }
-                }
-                _ => {}
-            }
+        for e in &mut self.events {
+            e.event.world(&mut e.span, world);
         }
     }
 
@@ -321,51 +212,21 @@ impl FaultRuntime {
     ) -> Result<Vec<Trajectory>, PredictorError> {
         let mut corrupted_by = None;
         let mut out = out;
-        for i in 0..self.events.len() {
-            let e = self.events[i];
-            if !e.active_at(observed_at) {
-                continue;
-            }
-            match e.params {
-                EventParams::PredictorError => {
-                    self.injected[i] = true;
-                    self.counters[i].seen += 1;
-                    self.counters[i].hit += 1;
-                    corrupted_by = Some(i);
-                    out = Err(PredictorError::Failed(format!(
-                        "injected fault: predictor error ({})",
-                        e.describe()
-                    )));
-                }
-                EventParams::NonFinite { value, fraction } => {
-                    self.injected[i] = true;
-                    self.counters[i].seen += 1;
-                    if let Ok(candidates) = &mut out {
-                        corrupt(candidates, value.value(), fraction, &mut self.rng_corrupt);
-                        self.counters[i].hit += 1;
-                        corrupted_by = Some(i);
-                    }
-                }
-                _ => {}
+        for (i, e) in self.events.iter_mut().enumerate() {
+            if e.event.predict(&mut e.span, observed_at, &mut out, &mut self.streams) {
+                corrupted_by = Some(i);
             }
         }
         self.predictions.push(PredictionRecord { observed_at, arrival: None, corrupted_by });
         out
     }
 
-    /// The arrival of the prediction started at `started_at`, with a spike if one is due.
+    /// The arrival of the prediction started at `started_at`, moved by the first event due.
     fn on_arrival(&mut self, started_at: f64, arrival: f64) -> f64 {
         let mut arrival = arrival;
-        for i in 0..self.events.len() {
-            let e = self.events[i];
-            if let EventParams::LatencySpike { seconds } = e.params
-                && !self.injected[i]
-                && started_at >= e.start_s - 1e-9
-            {
-                arrival += seconds;
-                self.injected[i] = true;
-                self.events[i].start_s = started_at;
-                self.events[i].end_s = arrival;
+        for e in &mut self.events {
+            if let Some(a) = e.event.arrival(&mut e.span, started_at, arrival) {
+                arrival = a;
                 break;
             }
         }
@@ -391,98 +252,6 @@ impl FaultRuntime {
     /// The tick records so far.
     pub(crate) fn ticks(&self) -> &[TickRecord] {
         &self.monitor.ticks
-    }
-}
-
-/// Where a person stepping out starts and goes: `ahead_m` in front of the robot (less when
-/// something is nearer), from `side_m` on one side (positive: left) to as far on the other,
-/// each kept 0.35 m clear of what a ray finds there.
-fn step_out_path(world: &World, robot: [Real; 3], ahead_m: f64, side_m: f64) -> ([Real; 2], [Real; 2]) {
-    use egonav_core::math::Point3;
-    let [x, y, yaw] = robot;
-    let (s, c) = yaw.sin_cos();
-    let free = |from: [Real; 2], dir: [Real; 2], max: Real| {
-        let hit = world.cast_ray(
-            &Point3::new(from[0], from[1], 1.0),
-            &Vector3::new(dir[0], dir[1], 0.0),
-            max + 1.0,
-            false,
-        );
-        hit.map_or(max, |h| (h.distance - 0.35).clamp(0.0, max))
-    };
-    let ahead = free([x, y], [c, s], ahead_m as Real).max(0.6);
-    let centre = [x + c * ahead, y + s * ahead];
-    let left = [-s, c];
-    let sign: Real = if side_m > 0.0 { 1.0 } else { -1.0 };
-    let side = side_m.abs() as Real;
-    let out = [left[0] * sign, left[1] * sign];
-    let near = free(centre, out, side);
-    let far = free(centre, [-out[0], -out[1]], side);
-    let from = [centre[0] + out[0] * near, centre[1] + out[1] * near];
-    let to = [centre[0] - out[0] * far, centre[1] - out[1] * far];
-    (from, to)
-}
-
-/// `depth` with seeded rectangular holes over at least `fraction` of its pixels (all of them at
-/// `1`), up to 400 rectangles.
-pub fn punch_holes(
-    depth: &[f32],
-    width: usize,
-    height: usize,
-    fraction: f64,
-    rng: &mut ChaCha8Rng,
-) -> Vec<f32> {
-    let n = depth.len();
-    if fraction >= 1.0 || width == 0 || height == 0 || width * height != n {
-        return vec![0.0; n];
-    }
-    let target = (fraction * n as f64).ceil() as usize;
-    let mut hole = vec![false; n];
-    let mut covered = 0usize;
-    for _ in 0..400 {
-        if covered >= target {
-            break;
-        }
-        let w = ((rng.random_range(0.05..0.35) * width as f64) as usize).max(1);
-        let h = ((rng.random_range(0.05..0.35) * height as f64) as usize).max(1);
-        let x0 = rng.random_range(0..=width - w.min(width));
-        let y0 = rng.random_range(0..=height - h.min(height));
-        for v in y0..(y0 + h).min(height) {
-            for u in x0..(x0 + w).min(width) {
-                let k = v * width + u;
-                if !hole[k] {
-                    hole[k] = true;
-                    covered += 1;
-                }
-            }
-        }
-    }
-    depth.iter().zip(&hole).map(|(d, h)| if *h { 0.0 } else { *d }).collect()
-}
-
-/// Writes `value` into one seeded element of each of a seeded `fraction` of the candidates (at
-/// least one).
-pub fn corrupt(candidates: &mut [Trajectory], value: f32, fraction: f64, rng: &mut ChaCha8Rng) {
-    let n = candidates.len();
-    if n == 0 {
-        return;
-    }
-    let k = ((fraction * n as f64).ceil() as usize).clamp(1, n);
-    let mut order: Vec<usize> = (0..n).collect();
-    for i in 0..k {
-        let j = rng.random_range(i..n);
-        order.swap(i, j);
-    }
-    for &i in &order[..k] {
-        let mut data = candidates[i].as_tensor().to_vec();
-        if data.is_empty() {
-            continue;
-        }
-        let at = rng.random_range(0..data.len());
-        data[at] = value;
-        if let Ok(t) = Trajectory::from_tensor(data) {
-            candidates[i] = t;
-        }
     }
 }
 
@@ -593,7 +362,7 @@ mod tests {
             assert_eq!(frames.is_empty(), lost, "t = {t}");
             assert!(p.is_some(), "odometry untouched by a camera stall");
         }
-        assert_eq!(rt.counters.iter().map(|c| c.hit).collect::<Vec<_>>(), [10, 20]);
+        assert_eq!(rt.events.iter().map(|e| e.span.counters.hit).collect::<Vec<_>>(), [10, 20]);
     }
 
     #[test]
@@ -676,30 +445,10 @@ mod tests {
     }
 
     #[test]
-    fn holes_cover_at_least_their_fraction_and_a_full_one_blanks_the_frame() {
-        let depth = vec![1.0f32; 424 * 240];
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        for fraction in [0.1, 0.5, 0.9] {
-            let out = punch_holes(&depth, 424, 240, fraction, &mut rng);
-            let holes = out.iter().filter(|d| **d == 0.0).count() as f64 / out.len() as f64;
-            assert!(holes >= fraction && holes < fraction + 0.25, "{fraction}: {holes}");
-        }
-        assert!(punch_holes(&depth, 424, 240, 1.0, &mut rng).iter().all(|d| *d == 0.0));
+    fn a_full_hole_blanks_every_frame_while_it_lasts() {
         let mut rt = runtime("[depth_holes]\nat_s = [0.5]\nduration_s = 0.5\nfraction = 1.0\n", 10.0);
         let _ = sense(&mut rt, 2.0);
-        assert_eq!(rt.counters[0].hit, 10);
-    }
-
-    #[test]
-    fn corruption_hits_the_share_of_candidates_asked_for() {
-        let poses = [Isometry3::identity(); 100];
-        let mut rng = ChaCha8Rng::seed_from_u64(2);
-        for (fraction, expect) in [(1.0, 64), (0.25, 16), (0.001, 1)] {
-            let mut c = vec![Trajectory::from_poses(&poses); 64];
-            corrupt(&mut c, f32::NAN, fraction, &mut rng);
-            let bad = c.iter().filter(|t| t.as_tensor().iter().any(|v| v.is_nan())).count();
-            assert_eq!(bad, expect, "{fraction}");
-        }
+        assert_eq!(rt.events[0].span.counters.hit, 10);
     }
 
     #[test]
@@ -722,8 +471,8 @@ mod tests {
         assert_eq!(rt.on_arrival(4.5, 5.0), 5.0, "started before the onset: no spike");
         assert_eq!(rt.on_arrival(5.05, 5.55), 7.55);
         assert_eq!(rt.on_arrival(6.0, 6.5), 6.5, "one plan only");
-        let spike = rt.events.iter().find(|e| e.kind == FaultKind::LatencySpike).unwrap();
-        assert_eq!((spike.start_s, spike.end_s), (5.05, 7.55));
+        let spike = rt.events.iter().find(|e| e.kind.name() == "latency_spike").unwrap();
+        assert_eq!((spike.span.start_s, spike.span.end_s), (5.05, 7.55));
         let by: Vec<Option<usize>> = rt.predictions.iter().map(|p| p.corrupted_by).collect();
         assert_eq!(by, [None, Some(0), Some(1), None]);
     }

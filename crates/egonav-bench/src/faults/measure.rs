@@ -22,8 +22,8 @@ use std::fmt::Write as _;
 use egonav_score::Takeover;
 use serde::{Deserialize, Serialize};
 
-use super::inject::{Counters, FaultRuntime, Thresholds};
-use super::{EventParams, FaultKind, SAFE_STOP_DEADLINE_S};
+use super::inject::{FaultRuntime, Thresholds};
+use super::{FaultKind, SAFE_STOP_DEADLINE_S};
 use crate::episode::EpisodeResult;
 
 /// An operator takeover up to this long after an event's end counts as following it, s.
@@ -34,7 +34,8 @@ const EPS: f64 = 1e-9;
 
 /// One control tick as the measurement sees it.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct TickRecord {
+pub struct TickRecord {
+    /// Time, s.
     pub t: f64,
     /// The stop cause's report name, when the command was a stop.
     pub stop: Option<&'static str>,
@@ -186,58 +187,6 @@ impl FaultEvent {
     }
 }
 
-/// The bad-data instant of `rec` that event `i` of kind `params` is answerable for.
-fn bad_since(rec: &TickRecord, i: usize, params: &EventParams) -> Option<f64> {
-    match params {
-        EventParams::FrameDrops { .. }
-        | EventParams::DropBurst
-        | EventParams::FrameDelay { .. }
-        | EventParams::DepthHoles { .. } => rec.frame_stale,
-        EventParams::SensorStall { camera, odometry } => {
-            let f = rec.frame_stale.filter(|_| *camera);
-            let p = rec.pose_stale.filter(|_| *odometry);
-            match (f, p) {
-                (Some(a), Some(b)) => Some(a.min(b)),
-                (a, b) => a.or(b),
-            }
-        }
-        EventParams::OdometryJump { .. } => rec.jumps.iter().find(|(_, e)| *e == i).map(|(t, _)| *t),
-        EventParams::LatencySpike { .. } => rec.plan_stale,
-        EventParams::NonFinite { .. } | EventParams::PredictorError => {
-            rec.plan_invalid.filter(|(_, e)| *e == i).map(|(t, _)| t)
-        }
-        EventParams::OdometryDrift { .. } | EventParams::StepOut { .. } | EventParams::DoorClose { .. } => {
-            None
-        }
-    }
-}
-
-/// The window of ticks whose staleness an event answers for (events identified by id answer
-/// wherever their id shows).
-fn window(start: f64, end: f64, params: &EventParams, th: &Thresholds) -> (f64, f64) {
-    match params {
-        EventParams::OdometryJump { .. } | EventParams::NonFinite { .. } | EventParams::PredictorError => {
-            (start, f64::INFINITY)
-        }
-        EventParams::LatencySpike { .. } => (start, end),
-        _ => (start, end + th.stale_after_s),
-    }
-}
-
-fn detail(params: &EventParams, describe: String, c: Counters) -> String {
-    let what = match params {
-        EventParams::FrameDrops { .. } => format!("lost {} of {} frames", c.hit, c.seen),
-        EventParams::DropBurst => format!("lost {} frames", c.hit),
-        EventParams::FrameDelay { .. } => format!("{} frames late", c.hit),
-        EventParams::SensorStall { .. } => format!("{} readings held back", c.hit),
-        EventParams::DepthHoles { .. } => format!("{} frames holed", c.hit),
-        EventParams::NonFinite { .. } => format!("{} predictions corrupted", c.hit),
-        EventParams::PredictorError => format!("{} predictions failed", c.hit),
-        _ => return describe,
-    };
-    format!("{describe}: {what}")
-}
-
 /// The events of a finished episode that ended at `end_s`, measured.
 pub fn events(faults: &FaultRuntime, takeovers: &[Takeover], end_s: f64) -> Vec<FaultEvent> {
     let ticks = faults.ticks();
@@ -246,19 +195,17 @@ pub fn events(faults: &FaultRuntime, takeovers: &[Takeover], end_s: f64) -> Vec<
     for (i, e) in faults.events.iter().enumerate() {
         // Scheduled events count once their onset has come; those the world triggers (a
         // spike on the next prediction, a person, a door) only once they happened.
-        let triggered = matches!(e.kind, FaultKind::LatencySpike | FaultKind::StepOut | FaultKind::DoorClose);
-        if (triggered && !faults.injected[i]) || e.start_s >= end_s || e.start_s.is_nan() {
+        let span = &e.span;
+        if (e.event.triggered_by_world() && !span.injected) || span.start_s >= end_s || span.start_s.is_nan()
+        {
             continue;
         }
-        let start = e.start_s;
-        let end = e.end_s.min(end_s);
-        let (w0, w1) = window(start, end, &e.params, &th);
+        let start = span.start_s;
+        let end = span.end_s.min(end_s);
+        let (w0, w1) = e.event.window(start, end, &th);
         let in_window = |r: &&TickRecord| r.t >= w0 - EPS && r.t <= w1 + EPS;
-        let bad: Vec<(&TickRecord, f64)> = ticks
-            .iter()
-            .filter(in_window)
-            .filter_map(|r| bad_since(r, i, &e.params).map(|s| (r, s)))
-            .collect();
+        let bad: Vec<(&TickRecord, f64)> =
+            ticks.iter().filter(in_window).filter_map(|r| e.event.bad_since(r, i).map(|s| (r, s))).collect();
         let bad_s = bad.first().map(|(_, s)| s.max(start));
         let stop = match bad_s {
             Some(b) => ticks.iter().find(|r| r.t >= b - EPS && r.stop.is_some()),
@@ -281,7 +228,10 @@ pub fn events(faults: &FaultRuntime, takeovers: &[Takeover], end_s: f64) -> Vec<
             kind: e.kind,
             start_s: start,
             end_s: end,
-            detail: detail(&e.params, e.describe(), faults.counters[i]),
+            detail: match e.event.detail(span.counters) {
+                Some(what) => format!("{}: {what}", e.describe()),
+                None => e.describe(),
+            },
             bad_s,
             stop_s,
             stop_cause: stop.and_then(|r| r.stop).map(str::to_string),
@@ -339,11 +289,10 @@ fn max(values: &[f64]) -> Option<f64> {
     values.iter().copied().reduce(f64::max)
 }
 
-/// The fault table of a suite's episodes: one row per kind injected, in [`FaultKind::ALL`] order.
+/// The fault table of a suite's episodes: one row per kind injected, in [`FaultKind::all`] order.
 pub fn fault_table(episodes: &[EpisodeResult]) -> Vec<FaultRow> {
-    FaultKind::ALL
-        .iter()
-        .filter_map(|&kind| {
+    FaultKind::all()
+        .filter_map(|kind| {
             let events: Vec<&FaultEvent> =
                 episodes.iter().flat_map(|e| &e.faults).filter(|f| f.kind == kind).collect();
             if events.is_empty() {
@@ -428,7 +377,8 @@ mod tests {
 
     use super::*;
     use crate::episode::EpisodeId;
-    use crate::faults::PlannedEvent;
+    use crate::faults::kinds::sensor_stall::Stall;
+    use crate::faults::{PlannedEvent, Span};
 
     const TH: Thresholds =
         Thresholds { stale_after_s: 0.5, plan_stale_after_s: 1.5, min_depth_fraction: 0.05 };
@@ -436,7 +386,7 @@ mod tests {
     fn rt(events: Vec<PlannedEvent>) -> FaultRuntime {
         let id = EpisodeId { index: 0, scenario: "m".into(), seed: 0, repeat: 0 };
         let mut rt = FaultRuntime::new(events, &id, TH);
-        rt.injected.iter_mut().for_each(|i| *i = true);
+        rt.events.iter_mut().for_each(|e| e.span.injected = true);
         rt
     }
 
@@ -454,10 +404,9 @@ mod tests {
 
     fn stall(start: f64, end: f64) -> PlannedEvent {
         PlannedEvent {
-            kind: FaultKind::SensorStall,
-            start_s: start,
-            end_s: end,
-            params: EventParams::SensorStall { camera: true, odometry: false },
+            kind: FaultKind::named("sensor_stall").unwrap(),
+            span: Span { start_s: start, end_s: end, ..Span::default() },
+            event: Box::new(Stall { camera: true, odometry: false }),
         }
     }
 

@@ -3,22 +3,15 @@
 //! each event (time to a safe stop, time to recover, whether the operator had to step in).
 //!
 //! ```toml
-//! [faults.frame_drops]       # each frame lost with probability `rate` in from_s..until_s
-//! rate = 0.2
-//! [faults.drop_burst]        # consecutive frames lost for `duration_s`
+//! [faults.drop_burst]        # one table per kind: `[faults.<kind>]`
 //! at_s = [6.0, 14.0]         # onsets; or every_s = 8.0 (seeded Poisson in from_s..until_s)
 //! duration_s = 0.8           # duration_max_s = 1.5: each length drawn from [0.8, 1.5]
-//! [faults.frame_delay]       # frames arrive delay_s ± jitter_s (uniform) late
-//! [faults.sensor_stall]      # camera = true, odometry = false: nothing from them for duration_s
-//! [faults.odometry_jump]     # translation_m (seeded direction), yaw_deg (seeded sign): a relocalisation
-//! [faults.odometry_drift]    # speed_m_s, yaw_rate_deg_s (seeded directions) for duration_s
-//! [faults.depth_holes]       # fraction of every frame's pixels without depth, in seeded rectangles
-//! [faults.latency_spike]     # seconds more for the first prediction started at or after each onset
-//! [faults.non_finite_prediction]  # value = "nan" | "inf" | "-inf" in a fraction of the candidates
-//! [faults.predictor_error]   # every prediction started within duration_s fails
-//! [faults.step_out]          # a person ahead_m in front, side_m to the side (left, right, random), walking across
-//! [faults.door_close]        # door (index), at_s or within_m of the robot; closed for duration_s
 //! ```
+//!
+//! Each kind is one file in [`kinds`] (its settings, their checks, how they become events, what
+//! an event does at each seam and what it makes bad) and one line in that module's registry,
+//! which also fixes the kinds' order in the fault table. The seams ([`inject::FaultRuntime`])
+//! and the measurement ([`measure`]) know no kind by name: they call the [`Event`] hooks.
 //!
 //! Every onset, length, direction and per-frame draw comes from a ChaCha stream seeded with
 //! `EpisodeId::stream_seed("faults/<kind>…")`, so a scenario, seed and repeat give the same events
@@ -42,854 +35,328 @@
 //! bad data: their stops and interventions are measured, but no deadline applies.
 
 pub mod inject;
+pub mod kinds;
 pub mod measure;
+pub mod schedule;
 
 use std::path::Path;
+use std::sync::{Arc, LazyLock};
 
-use rand::{Rng as _, SeedableRng as _};
+use egonav_core::math::Isometry3;
+use egonav_core::{RgbdFrame, Trajectory};
+use egonav_sim::world::World;
+use egonav_stack::PredictorError;
+use rand::SeedableRng as _;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::de::{DeserializeOwned, DeserializeSeed, MapAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use crate::episode::EpisodeId;
-use crate::{BenchError, Result};
-
+use self::inject::{Counters, Streams, Thresholds};
+use self::measure::TickRecord;
 pub use self::measure::{FaultEvent, FaultRow, fault_table};
+pub use self::schedule::Check;
+use crate::Result;
+use crate::episode::EpisodeId;
 
 /// A safe stop must follow bad data within this time, s (simulated).
 pub const SAFE_STOP_DEADLINE_S: f64 = 0.2;
 
-/// What was injected.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultKind {
-    /// Frames lost at random, each with a probability.
-    FrameDrops,
-    /// A burst of consecutive lost frames.
-    DropBurst,
-    /// Frames arriving late, with jitter.
-    FrameDelay,
-    /// No frames (and/or no poses) for a while.
-    SensorStall,
-    /// The odometry jumps (a relocalisation).
-    OdometryJump,
-    /// The odometry drifts fast for a while.
-    OdometryDrift,
-    /// Parts of every frame without depth.
-    DepthHoles,
-    /// One prediction takes much longer.
-    LatencySpike,
-    /// Predictions with NaN or infinite values.
-    NonFinitePrediction,
-    /// Predictions that fail.
-    PredictorError,
-    /// A person steps out in front of the robot.
-    StepOut,
-    /// A door closes in the robot's path.
-    DoorClose,
+/// A kind's `[faults.<NAME>]` table: its keys (serde, `deny_unknown_fields`), their checks and
+/// how they become events.
+pub trait Settings: std::fmt::Debug + Send + Sync + 'static {
+    /// Checks every value; errors name the key (`check.bad`) and the value.
+    fn validate(&self, check: &Check<'_>) -> Result<()>;
+
+    /// The events of an episode of `duration_s` seconds, as `(start, end, event)`, drawing from
+    /// `rng` (the kind's own stream); events starting after the end are left out.
+    fn plan(&self, duration_s: f64, rng: &mut ChaCha8Rng) -> Vec<(f64, f64, Box<dyn Event>)>;
 }
 
-impl FaultKind {
-    /// Every kind, in table order.
-    pub const ALL: [Self; 12] = [
-        Self::FrameDrops,
-        Self::DropBurst,
-        Self::FrameDelay,
-        Self::SensorStall,
-        Self::OdometryJump,
-        Self::OdometryDrift,
-        Self::DepthHoles,
-        Self::LatencySpike,
-        Self::NonFinitePrediction,
-        Self::PredictorError,
-        Self::StepOut,
-        Self::DoorClose,
-    ];
+/// A registered kind: its settings type and the name of its table.
+pub trait KindSettings: Settings + DeserializeOwned {
+    /// The `[faults.<NAME>]` key and the name in reports.
+    const NAME: &'static str;
+}
 
-    /// The name in files and reports (the `[faults.<name>]` key).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::FrameDrops => "frame_drops",
-            Self::DropBurst => "drop_burst",
-            Self::FrameDelay => "frame_delay",
-            Self::SensorStall => "sensor_stall",
-            Self::OdometryJump => "odometry_jump",
-            Self::OdometryDrift => "odometry_drift",
-            Self::DepthHoles => "depth_holes",
-            Self::LatencySpike => "latency_spike",
-            Self::NonFinitePrediction => "non_finite_prediction",
-            Self::PredictorError => "predictor_error",
-            Self::StepOut => "step_out",
-            Self::DoorClose => "door_close",
-        }
+/// One scheduled event's behaviour: what it does at each seam (every hook is called for every
+/// event, in onset order, and decides from the event's [`Span`] whether it is under way) and how
+/// its effect on the stack's data is measured. Defaults do nothing.
+pub trait Event: std::fmt::Debug + Send {
+    /// A short description of the settings (the span gives the times).
+    fn describe(&self, span: &Span) -> String;
+
+    /// Whether the world or the stack triggers the event (the next prediction, a person, a door
+    /// on approach), so that it counts only once it happened.
+    fn triggered_by_world(&self) -> bool {
+        false
     }
 
-    /// Whether an event of this kind lasts (`duration_s`) or happens at an instant.
-    fn lasts(self) -> bool {
-        !matches!(self, Self::OdometryJump | Self::LatencySpike | Self::StepOut)
+    /// The odometry at `t` (`dt` after the last reading), as reported with the faults so far.
+    fn odometry(&mut self, _span: &mut Span, _t: f64, _dt: f64, _reported: &Isometry3) -> Odometry {
+        Odometry::default()
     }
-}
 
-/// `[faults.frame_drops]`: frames lost at random in a window (one event: the window).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FrameDrops {
-    /// Probability that a frame is lost (`0.1`).
-    pub rate: f64,
-    /// Start of the window, s (`0`).
-    pub from_s: f64,
-    /// End of the window, s (the episode's end).
-    pub until_s: Option<f64>,
-}
+    /// The frame sensed at `t`, which the event may change; returns whether it loses it.
+    fn frame(&mut self, _span: &mut Span, _t: f64, _frame: &mut RgbdFrame, _streams: &mut Streams) -> bool {
+        false
+    }
 
-impl Default for FrameDrops {
-    fn default() -> Self {
-        Self { rate: 0.1, from_s: 0.0, until_s: None }
+    /// When a frame sensed at `t` reaches the stack, if the event delays it.
+    fn delivery(&mut self, _span: &mut Span, _t: f64, _streams: &mut Streams) -> Option<f64> {
+        None
+    }
+
+    /// The world before it steps on (people, doors).
+    fn world(&mut self, _span: &mut Span, _world: &mut World) {}
+
+    /// The prediction observed at `observed_at`, which the event may corrupt or fail; returns
+    /// whether it did.
+    fn predict(
+        &mut self,
+        _span: &mut Span,
+        _observed_at: f64,
+        _out: &mut std::result::Result<Vec<Trajectory>, PredictorError>,
+        _streams: &mut Streams,
+    ) -> bool {
+        false
+    }
+
+    /// The arrival of the prediction started at `started_at`, if the event moves it (the first
+    /// event that does wins).
+    fn arrival(&mut self, _span: &mut Span, _started_at: f64, _arrival: f64) -> Option<f64> {
+        None
+    }
+
+    /// Since when the data this event (index `me` in the episode) is answerable for is bad at
+    /// `rec`; `None`: not bad, or a hazard that never makes data bad.
+    fn bad_since(&self, _rec: &TickRecord, _me: usize) -> Option<f64> {
+        None
+    }
+
+    /// The ticks whose bad data the event answers for.
+    fn window(&self, start_s: f64, end_s: f64, th: &Thresholds) -> (f64, f64) {
+        (start_s, end_s + th.stale_after_s)
+    }
+
+    /// What it did, from its counters, for the report (after the description).
+    fn detail(&self, _counters: Counters) -> Option<String> {
+        None
     }
 }
 
-/// When the events of one kind happen: explicit onsets or a seeded Poisson process, and how long
-/// each lasts.
-#[derive(Clone, Copy, Debug)]
-struct Timing<'a> {
-    at_s: &'a [f64],
-    every_s: Option<f64>,
-    from_s: f64,
-    until_s: Option<f64>,
-    duration_s: Option<f64>,
-    duration_max_s: Option<f64>,
+/// What an event did to one odometry reading.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Odometry {
+    /// `world_from_world` applied to this and every later reading.
+    pub shift: Option<Isometry3>,
+    /// The reading is not delivered.
+    pub stalled: bool,
+    /// The reading is the first after a jump (bad from its delivery).
+    pub jumped: bool,
 }
 
-/// Each event's length when `duration_s` is unset, s.
-const DEFAULT_DURATION_S: f64 = 1.0;
-
-macro_rules! scheduled {
-    ($(#[$meta:meta])* $name:ident { $($(#[$fmeta:meta])* $field:ident: $ty:ty = $default:expr,)* }) => {
-        $(#[$meta])*
-        #[derive(Clone, Debug, PartialEq, Deserialize)]
-        #[serde(deny_unknown_fields, default)]
-        pub struct $name {
-            /// Onsets, s: one event each (or `every_s`).
-            pub at_s: Vec<f64>,
-            /// Mean time between onsets, s: a seeded Poisson process in `from_s..until_s`.
-            pub every_s: Option<f64>,
-            /// Start of the `every_s` window, s (`0`).
-            pub from_s: f64,
-            /// End of the `every_s` window, s (the episode's end).
-            pub until_s: Option<f64>,
-            /// How long each event lasts, s (`1`); not for instant faults.
-            pub duration_s: Option<f64>,
-            /// Each event's length drawn uniformly from `duration_s..=duration_max_s`, s.
-            pub duration_max_s: Option<f64>,
-            $($(#[$fmeta])* pub $field: $ty,)*
-        }
-
-        impl Default for $name {
-            fn default() -> Self {
-                Self {
-                    at_s: Vec::new(),
-                    every_s: None,
-                    from_s: 0.0,
-                    until_s: None,
-                    duration_s: None,
-                    duration_max_s: None,
-                    $($field: $default,)*
-                }
-            }
-        }
-
-        impl $name {
-            fn timing(&self) -> Timing<'_> {
-                Timing {
-                    at_s: &self.at_s,
-                    every_s: self.every_s,
-                    from_s: self.from_s,
-                    until_s: self.until_s,
-                    duration_s: self.duration_s,
-                    duration_max_s: self.duration_max_s,
-                }
-            }
-        }
-    };
-}
-
-scheduled!(
-    /// `[faults.drop_burst]`: every frame lost for the event's length.
-    DropBurst {}
-);
-
-scheduled!(
-    /// `[faults.frame_delay]`: frames captured during the event arrive late.
-    FrameDelay {
-        /// Delay, s (`0.3`).
-        delay_s: f64 = 0.3,
-        /// Half-width of a uniform jitter around the delay, s (`0`); late frames that overtake
-        /// each other are delivered in arrival order.
-        jitter_s: f64 = 0.0,
-    }
-);
-
-scheduled!(
-    /// `[faults.sensor_stall]`: no data from the stalled sensors for the event's length.
-    SensorStall {
-        /// The camera stalls (`true`).
-        camera: bool = true,
-        /// The odometry stalls (`false`).
-        odometry: bool = false,
-    }
-);
-
-scheduled!(
-    /// `[faults.odometry_jump]`: the odometry frame shifts at once (a relocalisation), for good.
-    OdometryJump {
-        /// Planar translation, m, in a seeded direction (`0.5`).
-        translation_m: f64 = 0.5,
-        /// Heading change, degrees, with a seeded sign (`0`), about the robot's position.
-        yaw_deg: f64 = 0.0,
-    }
-);
-
-scheduled!(
-    /// `[faults.odometry_drift]`: the odometry drifts fast for the event's length.
-    OdometryDrift {
-        /// Translation drift, m/s, in a seeded direction (`0.1`).
-        speed_m_s: f64 = 0.1,
-        /// Heading drift, degrees/s, with a seeded sign (`5`).
-        yaw_rate_deg_s: f64 = 5.0,
-    }
-);
-
-scheduled!(
-    /// `[faults.depth_holes]`: a share of every frame's pixels without depth, in seeded
-    /// rectangular holes (a new pattern per frame).
-    DepthHoles {
-        /// Share of the pixels, (0, 1] (`0.5`; `1` blanks the depth).
-        fraction: f64 = 0.5,
-    }
-);
-
-scheduled!(
-    /// `[faults.latency_spike]`: the first prediction started at or after each onset arrives
-    /// `seconds` later than its latency model says (in sim time, also in lockstep mode).
-    LatencySpike {
-        /// Extra latency, s (`2`).
-        seconds: f64 = 2.0,
-    }
-);
-
-scheduled!(
-    /// `[faults.non_finite_prediction]`: predictions started during the event carry a
-    /// non-finite value in some of their candidates.
-    NonFinitePrediction {
-        /// The value written (`nan`).
-        value: NonFinite = NonFinite::Nan,
-        /// Share of the candidates corrupted, (0, 1], at least one (`1`).
-        fraction: f64 = 1.0,
-    }
-);
-
-scheduled!(
-    /// `[faults.predictor_error]`: predictions started during the event fail.
-    PredictorFailure {}
-);
-
-scheduled!(
-    /// `[faults.step_out]`: a person appears `ahead_m` in front of the robot and `side_m` to one
-    /// side (less where a wall is nearer), walks across its path at `speed` and leaves the world
-    /// on the far side.
-    StepOut {
-        /// Distance ahead of the robot, m (`1.5`; less when something is nearer).
-        ahead_m: f64 = 1.5,
-        /// Distance to the side, m (`1.2`).
-        side_m: f64 = 1.2,
-        /// Which side they come from (`random`: seeded).
-        side: Side = Side::Random,
-        /// Walking speed, m/s (`1.3`).
-        speed: f64 = 1.3,
-    }
-);
-
-scheduled!(
-    /// `[faults.door_close]`: door `door` (an index into the scene's doors, after `[doors] add`)
-    /// closes at each onset, or once when the robot comes within `within_m` of it, and reopens
-    /// after the event's length.
-    DoorClose {
-        /// Door index (`0`).
-        door: usize = 0,
-        /// Close when the robot is this near, m (instead of `at_s` / `every_s`).
-        within_m: Option<f64> = None,
-    }
-);
-
-/// A non-finite value.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum NonFinite {
-    /// NaN.
-    Nan,
-    /// +∞.
-    Inf,
-    /// −∞.
-    #[serde(rename = "-inf")]
-    NegInf,
-}
-
-impl NonFinite {
-    /// The value.
-    pub fn value(self) -> f32 {
-        match self {
-            Self::Nan => f32::NAN,
-            Self::Inf => f32::INFINITY,
-            Self::NegInf => f32::NEG_INFINITY,
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Self::Nan => "nan",
-            Self::Inf => "inf",
-            Self::NegInf => "-inf",
-        }
-    }
-}
-
-/// The side a person steps out from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Side {
-    /// The robot's left.
-    Left,
-    /// The robot's right.
-    Right,
-    /// Drawn per event.
-    Random,
-}
-
-/// `[faults]`: every kind is optional.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FaultSettings {
-    /// Random frame losses.
-    pub frame_drops: Option<FrameDrops>,
-    /// Bursts of lost frames.
-    pub drop_burst: Option<DropBurst>,
-    /// Late frames.
-    pub frame_delay: Option<FrameDelay>,
-    /// Sensor stalls.
-    pub sensor_stall: Option<SensorStall>,
-    /// Odometry jumps.
-    pub odometry_jump: Option<OdometryJump>,
-    /// Odometry drift bursts.
-    pub odometry_drift: Option<OdometryDrift>,
-    /// Depth hole bursts.
-    pub depth_holes: Option<DepthHoles>,
-    /// Prediction latency spikes.
-    pub latency_spike: Option<LatencySpike>,
-    /// Non-finite predictions.
-    pub non_finite_prediction: Option<NonFinitePrediction>,
-    /// Failing predictions.
-    pub predictor_error: Option<PredictorFailure>,
-    /// People stepping out in front of the robot.
-    pub step_out: Option<StepOut>,
-    /// A door closing in the robot's path.
-    pub door_close: Option<DoorClose>,
-}
-
-/// The parameters of one scheduled event.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum EventParams {
-    /// Random losses with this probability.
-    FrameDrops {
-        /// Probability.
-        rate: f64,
-    },
-    /// Every frame lost.
-    DropBurst,
-    /// Late frames.
-    FrameDelay {
-        /// Delay, s.
-        delay_s: f64,
-        /// Jitter half-width, s.
-        jitter_s: f64,
-    },
-    /// Stalled sensors.
-    SensorStall {
-        /// Camera.
-        camera: bool,
-        /// Odometry.
-        odometry: bool,
-    },
-    /// A jump in the odometry frame.
-    OdometryJump {
-        /// Translation, m (odometry frame).
-        dx: f64,
-        /// Translation, m.
-        dy: f64,
-        /// Heading change, rad.
-        dyaw: f64,
-    },
-    /// Drift rates in the odometry frame.
-    OdometryDrift {
-        /// m/s.
-        vx: f64,
-        /// m/s.
-        vy: f64,
-        /// rad/s.
-        wz: f64,
-    },
-    /// Depth holes.
-    DepthHoles {
-        /// Share of pixels.
-        fraction: f64,
-    },
-    /// Extra latency.
-    LatencySpike {
-        /// Seconds.
-        seconds: f64,
-    },
-    /// Non-finite candidates.
-    NonFinite {
-        /// The value.
-        value: NonFinite,
-        /// Share of candidates.
-        fraction: f64,
-    },
-    /// Failing predictions.
-    PredictorError,
-    /// A person stepping out.
-    StepOut {
-        /// Ahead, m.
-        ahead_m: f64,
-        /// Side, m: positive on the robot's left.
-        side_m: f64,
-        /// Speed, m/s.
-        speed: f64,
-    },
-    /// A door closing.
-    DoorClose {
-        /// Door index.
-        door: usize,
-        /// Proximity trigger, m.
-        within_m: Option<f64>,
-        /// How long it stays closed, s.
-        closed_s: f64,
-    },
-}
-
-/// One event as scheduled before the episode runs. Instant events have `end_s == start_s`;
-/// events triggered by the world (a door closing on approach, a latency spike on the next
-/// prediction) get their actual times when they happen.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PlannedEvent {
-    /// Kind.
-    pub kind: FaultKind,
-    /// Onset, s.
+/// An event's times and what it did so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Span {
+    /// Onset, s (set by the world for triggered events).
     pub start_s: f64,
     /// End, s.
     pub end_s: f64,
-    /// Parameters.
-    pub params: EventParams,
+    /// Whether it happened.
+    pub injected: bool,
+    /// Readings it saw and hit.
+    pub counters: Counters,
 }
 
-impl FaultSettings {
-    /// Whether no fault is configured.
-    pub fn is_empty(&self) -> bool {
-        self == &Self::default()
-    }
-
-    /// Checks every value; errors name `file`, the key (`faults.drop_burst.duration_s`) and the
-    /// value. `doors` is the number of doors in the scene.
-    pub fn validate(&self, file: &Path, doors: usize) -> Result<()> {
-        let bad = |key: &str, value: String, expected: &str| {
-            BenchError::invalid(file, &format!("faults.{key}"), value, expected)
-        };
-        let check = |key: &str, v: f64, ok: bool, expected: &str| {
-            if v.is_finite() && ok { Ok(()) } else { Err(bad(key, v.to_string(), expected)) }
-        };
-        if let Some(d) = &self.frame_drops {
-            check("frame_drops.rate", d.rate, (0.0..=1.0).contains(&d.rate), "a probability in [0, 1]")?;
-            validate_window(file, "frame_drops", d.from_s, d.until_s)?;
-        }
-        let kinds: [(FaultKind, Option<Timing<'_>>); 11] = [
-            (FaultKind::DropBurst, self.drop_burst.as_ref().map(DropBurst::timing)),
-            (FaultKind::FrameDelay, self.frame_delay.as_ref().map(FrameDelay::timing)),
-            (FaultKind::SensorStall, self.sensor_stall.as_ref().map(SensorStall::timing)),
-            (FaultKind::OdometryJump, self.odometry_jump.as_ref().map(OdometryJump::timing)),
-            (FaultKind::OdometryDrift, self.odometry_drift.as_ref().map(OdometryDrift::timing)),
-            (FaultKind::DepthHoles, self.depth_holes.as_ref().map(DepthHoles::timing)),
-            (FaultKind::LatencySpike, self.latency_spike.as_ref().map(LatencySpike::timing)),
-            (
-                FaultKind::NonFinitePrediction,
-                self.non_finite_prediction.as_ref().map(NonFinitePrediction::timing),
-            ),
-            (FaultKind::PredictorError, self.predictor_error.as_ref().map(PredictorFailure::timing)),
-            (FaultKind::StepOut, self.step_out.as_ref().map(StepOut::timing)),
-            (FaultKind::DoorClose, self.door_close.as_ref().map(DoorClose::timing)),
-        ];
-        for (kind, timing) in kinds {
-            if let Some(timing) = timing {
-                let triggered = kind == FaultKind::DoorClose
-                    && self.door_close.as_ref().is_some_and(|d| d.within_m.is_some());
-                validate_timing(file, kind, &timing, triggered)?;
-            }
-        }
-        if let Some(d) = &self.frame_delay {
-            check("frame_delay.delay_s", d.delay_s, (0.0..=10.0).contains(&d.delay_s), "seconds in [0, 10]")?;
-            check(
-                "frame_delay.jitter_s",
-                d.jitter_s,
-                (0.0..=10.0).contains(&d.jitter_s),
-                "seconds in [0, 10]",
-            )?;
-        }
-        if let Some(s) = &self.sensor_stall
-            && !(s.camera || s.odometry)
-        {
-            return Err(bad("sensor_stall.camera", "false".into(), "camera, odometry or both to stall"));
-        }
-        if let Some(j) = &self.odometry_jump {
-            check(
-                "odometry_jump.translation_m",
-                j.translation_m,
-                (0.0..=100.0).contains(&j.translation_m),
-                "metres in [0, 100]",
-            )?;
-            check("odometry_jump.yaw_deg", j.yaw_deg, j.yaw_deg.abs() <= 180.0, "degrees in [-180, 180]")?;
-            if j.translation_m == 0.0 && j.yaw_deg == 0.0 {
-                return Err(bad(
-                    "odometry_jump.translation_m",
-                    "0".into(),
-                    "a jump (translation_m or yaw_deg not 0)",
-                ));
-            }
-        }
-        if let Some(d) = &self.odometry_drift {
-            check(
-                "odometry_drift.speed_m_s",
-                d.speed_m_s,
-                (0.0..=5.0).contains(&d.speed_m_s),
-                "m/s in [0, 5]",
-            )?;
-            check(
-                "odometry_drift.yaw_rate_deg_s",
-                d.yaw_rate_deg_s,
-                d.yaw_rate_deg_s.abs() <= 180.0,
-                "degrees/s in [-180, 180]",
-            )?;
-        }
-        if let Some(h) = &self.depth_holes {
-            check(
-                "depth_holes.fraction",
-                h.fraction,
-                h.fraction > 0.0 && h.fraction <= 1.0,
-                "a share in (0, 1]",
-            )?;
-        }
-        if let Some(l) = &self.latency_spike {
-            check(
-                "latency_spike.seconds",
-                l.seconds,
-                l.seconds > 0.0 && l.seconds <= 60.0,
-                "seconds in (0, 60]",
-            )?;
-        }
-        if let Some(n) = &self.non_finite_prediction {
-            check(
-                "non_finite_prediction.fraction",
-                n.fraction,
-                n.fraction > 0.0 && n.fraction <= 1.0,
-                "a share in (0, 1]",
-            )?;
-        }
-        if let Some(s) = &self.step_out {
-            check("step_out.ahead_m", s.ahead_m, s.ahead_m > 0.0 && s.ahead_m <= 10.0, "metres in (0, 10]")?;
-            check("step_out.side_m", s.side_m, s.side_m > 0.0 && s.side_m <= 10.0, "metres in (0, 10]")?;
-            check("step_out.speed", s.speed, s.speed > 0.0 && s.speed <= 3.0, "m/s in (0, 3]")?;
-        }
-        if let Some(d) = &self.door_close {
-            if d.door >= doors {
-                return Err(bad(
-                    "door_close.door",
-                    d.door.to_string(),
-                    &format!("a door index below the scene's {doors} door(s)"),
-                ));
-            }
-            if let Some(m) = d.within_m {
-                check("door_close.within_m", m, m > 0.0 && m <= 100.0, "metres in (0, 100]")?;
-            }
-        }
-        Ok(())
-    }
-
-    /// Schedules the events of an episode of `duration_s` seconds, seeded from `id`; sorted by
-    /// onset (kind order between equal onsets). Events starting after the end are dropped.
-    pub fn plan(&self, duration_s: f64, id: &EpisodeId) -> Vec<PlannedEvent> {
-        let mut out = Vec::new();
-        let rng =
-            |kind: FaultKind| ChaCha8Rng::seed_from_u64(id.stream_seed(&format!("faults/{}", kind.name())));
-        if let Some(d) = &self.frame_drops {
-            let end = d.until_s.unwrap_or(duration_s).min(duration_s);
-            if d.rate > 0.0 && d.from_s < end {
-                out.push(PlannedEvent {
-                    kind: FaultKind::FrameDrops,
-                    start_s: d.from_s,
-                    end_s: end,
-                    params: EventParams::FrameDrops { rate: d.rate },
-                });
-            }
-        }
-        let mut add =
-            |kind: FaultKind, timing: Timing<'_>, params: &mut dyn FnMut(&mut ChaCha8Rng) -> EventParams| {
-                let mut r = rng(kind);
-                for (start_s, end_s) in schedule(&timing, kind.lasts(), duration_s, &mut r) {
-                    let params = params(&mut r);
-                    out.push(PlannedEvent { kind, start_s, end_s, params });
-                }
-            };
-        if let Some(s) = &self.drop_burst {
-            add(FaultKind::DropBurst, s.timing(), &mut |_| EventParams::DropBurst);
-        }
-        if let Some(s) = &self.frame_delay {
-            add(FaultKind::FrameDelay, s.timing(), &mut |_| EventParams::FrameDelay {
-                delay_s: s.delay_s,
-                jitter_s: s.jitter_s,
-            });
-        }
-        if let Some(s) = &self.sensor_stall {
-            add(FaultKind::SensorStall, s.timing(), &mut |_| EventParams::SensorStall {
-                camera: s.camera,
-                odometry: s.odometry,
-            });
-        }
-        if let Some(s) = &self.odometry_jump {
-            add(FaultKind::OdometryJump, s.timing(), &mut |r| {
-                let a = r.random_range(0.0..std::f64::consts::TAU);
-                let sign = if r.random_bool(0.5) { 1.0 } else { -1.0 };
-                EventParams::OdometryJump {
-                    dx: s.translation_m * a.cos(),
-                    dy: s.translation_m * a.sin(),
-                    dyaw: sign * s.yaw_deg.to_radians(),
-                }
-            });
-        }
-        if let Some(s) = &self.odometry_drift {
-            add(FaultKind::OdometryDrift, s.timing(), &mut |r| {
-                let a = r.random_range(0.0..std::f64::consts::TAU);
-                let sign = if r.random_bool(0.5) { 1.0 } else { -1.0 };
-                EventParams::OdometryDrift {
-                    vx: s.speed_m_s * a.cos(),
-                    vy: s.speed_m_s * a.sin(),
-                    wz: sign * s.yaw_rate_deg_s.to_radians(),
-                }
-            });
-        }
-        if let Some(s) = &self.depth_holes {
-            add(FaultKind::DepthHoles, s.timing(), &mut |_| EventParams::DepthHoles { fraction: s.fraction });
-        }
-        if let Some(s) = &self.latency_spike {
-            add(FaultKind::LatencySpike, s.timing(), &mut |_| EventParams::LatencySpike {
-                seconds: s.seconds,
-            });
-        }
-        if let Some(s) = &self.non_finite_prediction {
-            add(FaultKind::NonFinitePrediction, s.timing(), &mut |_| EventParams::NonFinite {
-                value: s.value,
-                fraction: s.fraction,
-            });
-        }
-        if let Some(s) = &self.predictor_error {
-            add(FaultKind::PredictorError, s.timing(), &mut |_| EventParams::PredictorError);
-        }
-        if let Some(s) = &self.step_out {
-            add(FaultKind::StepOut, s.timing(), &mut |r| {
-                let left = match s.side {
-                    Side::Left => true,
-                    Side::Right => false,
-                    Side::Random => r.random_bool(0.5),
-                };
-                EventParams::StepOut {
-                    ahead_m: s.ahead_m,
-                    side_m: if left { s.side_m } else { -s.side_m },
-                    speed: s.speed,
-                }
-            });
-        }
-        if let Some(s) = &self.door_close {
-            match s.within_m {
-                // One event, its times set when the robot comes near.
-                Some(m) => out.push(PlannedEvent {
-                    kind: FaultKind::DoorClose,
-                    start_s: f64::INFINITY,
-                    end_s: f64::INFINITY,
-                    params: EventParams::DoorClose {
-                        door: s.door,
-                        within_m: Some(m),
-                        closed_s: s.duration_s.unwrap_or(DEFAULT_DURATION_S),
-                    },
-                }),
-                None => {
-                    let closed_s = s.duration_s.unwrap_or(DEFAULT_DURATION_S);
-                    add(FaultKind::DoorClose, s.timing(), &mut |_| EventParams::DoorClose {
-                        door: s.door,
-                        within_m: None,
-                        closed_s,
-                    });
-                }
-            }
-        }
-        out.sort_by(|a, b| a.start_s.total_cmp(&b.start_s).then(a.kind.cmp(&b.kind)));
-        out
-    }
-}
-
-fn validate_window(file: &Path, kind: &str, from_s: f64, until_s: Option<f64>) -> Result<()> {
-    if !(from_s.is_finite() && from_s >= 0.0) {
-        return Err(BenchError::invalid(
-            file,
-            &format!("faults.{kind}.from_s"),
-            from_s.to_string(),
-            "seconds >= 0",
-        ));
-    }
-    if let Some(u) = until_s
-        && !(u.is_finite() && u > from_s)
-    {
-        return Err(BenchError::invalid(
-            file,
-            &format!("faults.{kind}.until_s"),
-            u.to_string(),
-            &format!("seconds after from_s = {from_s}"),
-        ));
-    }
-    Ok(())
-}
-
-fn validate_timing(file: &Path, kind: FaultKind, t: &Timing<'_>, triggered: bool) -> Result<()> {
-    let name = kind.name();
-    let key = |field: &str| format!("faults.{name}.{field}");
-    let bad =
-        |field: &str, value: String, expected: &str| BenchError::invalid(file, &key(field), value, expected);
-    validate_window(file, name, t.from_s, t.until_s)?;
-    if let Some(v) = t.at_s.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
-        return Err(bad("at_s", v.to_string(), "onsets in seconds >= 0"));
-    }
-    if let Some(e) = t.every_s
-        && !(e.is_finite() && e >= 0.1)
-    {
-        return Err(bad("every_s", e.to_string(), "a mean interval of at least 0.1 s"));
-    }
-    let ways = usize::from(!t.at_s.is_empty()) + usize::from(t.every_s.is_some()) + usize::from(triggered);
-    if ways != 1 {
-        let what = if kind == FaultKind::DoorClose {
-            "exactly one of at_s, every_s and within_m"
-        } else {
-            "exactly one of at_s and every_s"
-        };
-        return Err(bad("at_s", format!("{:?}", t.at_s), what));
-    }
-    if kind.lasts() {
-        let d = t.duration_s.unwrap_or(DEFAULT_DURATION_S);
-        if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
-            return Err(bad("duration_s", d.to_string(), "seconds in (0, 3600]"));
-        }
-        if let Some(m) = t.duration_max_s
-            && !(m.is_finite() && m >= d && m <= 3600.0)
-        {
-            return Err(bad(
-                "duration_max_s",
-                m.to_string(),
-                &format!("seconds in [duration_s = {d}, 3600]"),
-            ));
-        }
-    } else if let Some(d) = t.duration_s.or(t.duration_max_s) {
-        return Err(bad("duration_s", d.to_string(), "no duration: this fault happens at an instant"));
-    }
-    Ok(())
-}
-
-/// The `(start, end)` of each event: explicit onsets (sorted) or a Poisson process, each length
-/// drawn after its onset; onsets at or after the episode's end are dropped.
-fn schedule(t: &Timing<'_>, lasts: bool, duration_s: f64, rng: &mut ChaCha8Rng) -> Vec<(f64, f64)> {
-    let mut onsets: Vec<f64> = t.at_s.to_vec();
-    onsets.sort_by(f64::total_cmp);
-    if let Some(mean) = t.every_s {
-        let until = t.until_s.unwrap_or(duration_s).min(duration_s);
-        let mut s = t.from_s;
-        loop {
-            let u: f64 = rng.random_range(f64::EPSILON..=1.0);
-            s += -u.ln() * mean;
-            if s >= until {
-                break;
-            }
-            onsets.push(s);
-        }
-    }
-    onsets
-        .into_iter()
-        .filter(|s| *s < duration_s)
-        .map(|s| {
-            if !lasts {
-                return (s, s);
-            }
-            let d = t.duration_s.unwrap_or(DEFAULT_DURATION_S);
-            let d = match t.duration_max_s {
-                Some(m) if m > d => rng.random_range(d..=m),
-                _ => d,
-            };
-            (s, s + d)
-        })
-        .collect()
-}
-
-impl PlannedEvent {
+impl Span {
     /// Whether the event is under way at `t` (onset inclusive, end exclusive).
     pub fn active_at(&self, t: f64) -> bool {
         t >= self.start_s - 1e-9 && t < self.end_s - 1e-9
     }
 
+    /// Whether the onset has come by `t`.
+    pub fn begun_by(&self, t: f64) -> bool {
+        t >= self.start_s - 1e-9
+    }
+
+    /// Marks the event injected; counts a reading seen and, when `hit`, hit.
+    pub fn count(&mut self, hit: bool) {
+        self.injected = true;
+        self.counters.seen += 1;
+        if hit {
+            self.counters.hit += 1;
+        }
+    }
+
+    /// Its length, s.
+    pub fn length_s(&self) -> f64 {
+        self.end_s - self.start_s
+    }
+}
+
+/// One fault kind, by its place in the registry ([`kinds`]), which is the fault table's order.
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct FaultKind(u16);
+
+/// A kind as the registry holds it.
+trait Kind: Sync {
+    fn name(&self) -> &'static str;
+    fn parse(&self, value: toml::Value) -> std::result::Result<Arc<dyn Settings>, String>;
+}
+
+/// The registry's entry of settings type `S`.
+struct Entry<S>(std::marker::PhantomData<fn() -> S>);
+
+impl<S: KindSettings> Kind for Entry<S> {
+    fn name(&self) -> &'static str {
+        S::NAME
+    }
+
+    fn parse(&self, value: toml::Value) -> std::result::Result<Arc<dyn Settings>, String> {
+        serde_path_to_error::deserialize::<_, S>(value).map(|s| Arc::new(s) as Arc<dyn Settings>).map_err(
+            |e| match e.path().to_string().as_str() {
+                "." => e.into_inner().to_string(),
+                path => format!("{path}: {}", e.into_inner()),
+            },
+        )
+    }
+}
+
+static NAMES: LazyLock<Vec<&'static str>> = LazyLock::new(|| kinds::KINDS.iter().map(|k| k.name()).collect());
+
+impl FaultKind {
+    /// Every kind, in table order.
+    pub fn all() -> impl Iterator<Item = Self> {
+        (0..kinds::KINDS.len()).map(|i| Self(i as u16))
+    }
+
+    /// The kind of this name.
+    pub fn named(name: &str) -> Option<Self> {
+        NAMES.iter().position(|n| *n == name).map(|i| Self(i as u16))
+    }
+
+    /// The name in files and reports (the `[faults.<name>]` key).
+    pub fn name(self) -> &'static str {
+        self.entry().name()
+    }
+
+    fn entry(self) -> &'static dyn Kind {
+        kinds::KINDS[usize::from(self.0)]
+    }
+}
+
+impl std::fmt::Debug for FaultKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl Serialize for FaultKind {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for FaultKind {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Self::named(&name).ok_or_else(|| serde::de::Error::unknown_variant(&name, &NAMES))
+    }
+}
+
+/// `[faults]`: a table per kind, every kind optional.
+#[derive(Clone, Debug, Default)]
+pub struct FaultSettings {
+    /// The kinds configured, in table order.
+    kinds: Vec<(FaultKind, Arc<dyn Settings>)>,
+}
+
+impl<'de> Deserialize<'de> for FaultSettings {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Tables;
+        struct Table(FaultKind);
+        impl<'de> DeserializeSeed<'de> for Table {
+            type Value = Arc<dyn Settings>;
+            fn deserialize<D: Deserializer<'de>>(self, d: D) -> std::result::Result<Self::Value, D::Error> {
+                let value = toml::Value::deserialize(d)?;
+                self.0.entry().parse(value).map_err(serde::de::Error::custom)
+            }
+        }
+        impl<'de> Visitor<'de> for Tables {
+            type Value = FaultSettings;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a table per fault kind")
+            }
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<FaultSettings, A::Error> {
+                let mut kinds = Vec::new();
+                while let Some(name) = map.next_key::<String>()? {
+                    let kind = FaultKind::named(&name)
+                        .ok_or_else(|| serde::de::Error::unknown_field(&name, &NAMES))?;
+                    kinds.push((kind, map.next_value_seed(Table(kind))?));
+                }
+                kinds.sort_by_key(|(k, _)| *k);
+                Ok(FaultSettings { kinds })
+            }
+        }
+        d.deserialize_map(Tables)
+    }
+}
+
+impl FaultSettings {
+    /// Whether no fault is configured.
+    pub fn is_empty(&self) -> bool {
+        self.kinds.is_empty()
+    }
+
+    /// The kinds configured, in table order.
+    pub fn kinds(&self) -> impl Iterator<Item = FaultKind> + '_ {
+        self.kinds.iter().map(|(k, _)| *k)
+    }
+
+    /// Checks every value; errors name `file`, the key (`faults.drop_burst.duration_s`) and the
+    /// value. `doors` is the number of doors in the scene.
+    pub fn validate(&self, file: &Path, doors: usize) -> Result<()> {
+        for (kind, settings) in &self.kinds {
+            settings.validate(&Check { file, kind: kind.name(), doors })?;
+        }
+        Ok(())
+    }
+
+    /// Schedules the events of an episode of `duration_s` seconds, each kind from its own stream
+    /// (`faults/<kind>`) seeded from `id`; sorted by onset (kind order between equal onsets).
+    pub fn plan(&self, duration_s: f64, id: &EpisodeId) -> Vec<PlannedEvent> {
+        let mut out: Vec<PlannedEvent> = Vec::new();
+        for (kind, settings) in &self.kinds {
+            let mut rng = ChaCha8Rng::seed_from_u64(id.stream_seed(&format!("faults/{}", kind.name())));
+            out.extend(settings.plan(duration_s, &mut rng).into_iter().map(|(start_s, end_s, event)| {
+                PlannedEvent { kind: *kind, span: Span { start_s, end_s, ..Span::default() }, event }
+            }));
+        }
+        out.sort_by(|a, b| a.span.start_s.total_cmp(&b.span.start_s).then(a.kind.cmp(&b.kind)));
+        out
+    }
+}
+
+/// One event as scheduled before the episode runs, and as it went. Instant events have
+/// `end_s == start_s`; events triggered by the world (a door closing on approach, a latency spike
+/// on the next prediction) get their actual times when they happen.
+#[derive(Debug)]
+pub struct PlannedEvent {
+    /// Kind.
+    pub kind: FaultKind,
+    /// Its times and counters.
+    pub span: Span,
+    /// What it does.
+    pub event: Box<dyn Event>,
+}
+
+impl PlannedEvent {
     /// A short description of the event's settings.
     pub fn describe(&self) -> String {
-        match self.params {
-            EventParams::FrameDrops { rate } => format!("each frame lost with p = {rate}"),
-            EventParams::DropBurst => format!("every frame lost for {:.2} s", self.end_s - self.start_s),
-            EventParams::FrameDelay { delay_s, jitter_s } => {
-                format!("frames {delay_s:.2} ± {jitter_s:.2} s late for {:.2} s", self.end_s - self.start_s)
-            }
-            EventParams::SensorStall { camera, odometry } => {
-                let what = match (camera, odometry) {
-                    (true, true) => "camera and odometry",
-                    (true, false) => "camera",
-                    _ => "odometry",
-                };
-                format!("{what} silent for {:.2} s", self.end_s - self.start_s)
-            }
-            EventParams::OdometryJump { dx, dy, dyaw } => {
-                format!("jump ({dx:+.2}, {dy:+.2}) m, {:+.1}°", dyaw.to_degrees())
-            }
-            EventParams::OdometryDrift { vx, vy, wz } => format!(
-                "drift ({vx:+.2}, {vy:+.2}) m/s, {:+.1}°/s for {:.2} s",
-                wz.to_degrees(),
-                self.end_s - self.start_s
-            ),
-            EventParams::DepthHoles { fraction } => {
-                format!("{:.0}% of depth in holes for {:.2} s", fraction * 100.0, self.end_s - self.start_s)
-            }
-            EventParams::LatencySpike { seconds } => format!("+{seconds:.2} s latency"),
-            EventParams::NonFinite { value, fraction } => format!(
-                "{} in {:.0}% of candidates for {:.2} s",
-                value.name(),
-                fraction * 100.0,
-                self.end_s - self.start_s
-            ),
-            EventParams::PredictorError => format!("predictions fail for {:.2} s", self.end_s - self.start_s),
-            EventParams::StepOut { ahead_m, side_m, speed } => format!(
-                "person {ahead_m:.1} m ahead from the {} at {speed:.1} m/s",
-                if side_m > 0.0 { "left" } else { "right" }
-            ),
-            EventParams::DoorClose { door, within_m, closed_s } => match within_m {
-                Some(m) => format!("door {door} closes for {closed_s:.2} s with the robot {m:.1} m away"),
-                None => format!("door {door} closes for {closed_s:.2} s"),
-            },
-        }
+        self.event.describe(&self.span)
     }
 }
 
@@ -903,9 +370,34 @@ mod tests {
         EpisodeId { index: 0, scenario: "f".into(), seed: 0, repeat }
     }
 
-    fn settings(text: &str) -> FaultSettings {
+    pub(crate) fn settings(text: &str) -> FaultSettings {
         let value: toml::Value = toml::from_str(text).unwrap();
         serde_path_to_error::deserialize(value).unwrap()
+    }
+
+    fn kind(name: &str) -> FaultKind {
+        FaultKind::named(name).unwrap()
+    }
+
+    fn times(plan: &[PlannedEvent]) -> Vec<(FaultKind, f64, f64)> {
+        plan.iter().map(|e| (e.kind, e.span.start_s, e.span.end_s)).collect()
+    }
+
+    #[test]
+    fn the_registry_names_every_kind_once_in_table_order() {
+        let names: Vec<&str> = FaultKind::all().map(FaultKind::name).collect();
+        assert_eq!(names.first(), Some(&"frame_drops"));
+        let mut unique = names.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "{names:?}");
+        for k in FaultKind::all() {
+            assert_eq!(FaultKind::named(k.name()), Some(k));
+            let json = serde_json::to_string(&k).unwrap();
+            assert_eq!(json, format!("\"{}\"", k.name()));
+            assert_eq!(serde_json::from_str::<FaultKind>(&json).unwrap(), k);
+        }
+        assert!(serde_json::from_str::<FaultKind>("\"frame_drop\"").is_err());
     }
 
     #[test]
@@ -914,18 +406,15 @@ mod tests {
             settings("[drop_burst]\nat_s = [9.0, 3.0]\nduration_s = 0.5\n[odometry_jump]\nat_s = [4.0]\n");
         s.validate(Path::new("f.toml"), 0).unwrap();
         let plan = s.plan(20.0, &id(0));
-        let got: Vec<(FaultKind, f64, f64)> = plan.iter().map(|e| (e.kind, e.start_s, e.end_s)).collect();
         assert_eq!(
-            got,
+            times(&plan),
             [
-                (FaultKind::DropBurst, 3.0, 3.5),
-                (FaultKind::OdometryJump, 4.0, 4.0),
-                (FaultKind::DropBurst, 9.0, 9.5)
+                (kind("drop_burst"), 3.0, 3.5),
+                (kind("odometry_jump"), 4.0, 4.0),
+                (kind("drop_burst"), 9.0, 9.5)
             ]
         );
-        // The jump's direction is drawn, its size is the setting.
-        let EventParams::OdometryJump { dx, dy, dyaw } = plan[1].params else { panic!() };
-        assert!((dx.hypot(dy) - 0.5).abs() < 1e-12 && dyaw == 0.0);
+        assert!(plan[1].describe().starts_with("jump ("), "{}", plan[1].describe());
     }
 
     #[test]
@@ -934,17 +423,16 @@ mod tests {
             "[sensor_stall]\nevery_s = 2.0\nfrom_s = 5.0\nuntil_s = 60.0\nduration_s = 0.5\nduration_max_s = 1.5\n",
         );
         s.validate(Path::new("f.toml"), 0).unwrap();
-        let a = s.plan(100.0, &id(0));
-        assert_eq!(a, s.plan(100.0, &id(0)), "the same seed, the same events");
-        assert_ne!(a, s.plan(100.0, &id(1)), "another repeat, other events");
+        let a = times(&s.plan(100.0, &id(0)));
+        assert_eq!(a, times(&s.plan(100.0, &id(0))), "the same seed, the same events");
+        assert_ne!(a, times(&s.plan(100.0, &id(1))), "another repeat, other events");
         assert!(a.len() > 15 && a.len() < 45, "about 27 onsets in 55 s: {}", a.len());
-        for e in &a {
-            assert!(e.start_s >= 5.0 && e.start_s < 60.0, "{e:?}");
-            let d = e.end_s - e.start_s;
-            assert!((0.5..=1.5).contains(&d), "{e:?}");
+        for (_, start, end) in &a {
+            assert!(*start >= 5.0 && *start < 60.0, "{start}");
+            assert!((0.5..=1.5).contains(&(end - start)), "{start} {end}");
         }
         // An episode shorter than the window keeps only what starts before its end.
-        assert!(s.plan(10.0, &id(0)).iter().all(|e| e.start_s < 10.0));
+        assert!(s.plan(10.0, &id(0)).iter().all(|e| e.span.start_s < 10.0));
     }
 
     #[test]
@@ -970,9 +458,17 @@ mod tests {
             let err = settings(text).validate(Path::new("f.toml"), 1).unwrap_err().to_string();
             assert!(err.contains(needle) && err.contains("f.toml"), "{needle}: {err}");
         }
-        let value: toml::Value = toml::from_str("[drop_bursts]\nat_s = [1.0]\n").unwrap();
-        let err = serde_path_to_error::deserialize::<_, FaultSettings>(value).unwrap_err();
-        assert!(err.to_string().contains("drop_bursts"), "{err}");
+        // Unknown kinds and keys, and wrong types, are refused when the table is read, with the
+        // path to what is wrong.
+        for (text, needle) in [
+            ("[drop_bursts]\nat_s = [1.0]\n", "drop_bursts"),
+            ("[drop_burst]\nat = [1.0]\n", "unknown field `at`"),
+            ("[frame_drops]\nrate = \"high\"\n", "rate: invalid type"),
+        ] {
+            let value: toml::Value = toml::from_str(text).unwrap();
+            let err = serde_path_to_error::deserialize::<_, FaultSettings>(value).unwrap_err();
+            assert!(err.to_string().contains(needle), "{needle}: {err}");
+        }
     }
 
     #[test]
@@ -981,7 +477,8 @@ mod tests {
         s.validate(Path::new("f.toml"), 2).unwrap();
         let plan = s.plan(30.0, &id(0));
         assert_eq!(plan.len(), 1);
-        assert!(plan[0].start_s.is_infinite());
-        assert_eq!(plan[0].params, EventParams::DoorClose { door: 1, within_m: Some(2.5), closed_s: 4.0 });
+        assert!(plan[0].span.start_s.is_infinite());
+        assert!(plan[0].event.triggered_by_world());
+        assert_eq!(plan[0].describe(), "door 1 closes for 4.00 s with the robot 2.5 m away");
     }
 }

@@ -38,7 +38,8 @@ fn suite_dir(n: usize) -> tempfile::TempDir {
             corridor.clone(),
             8.0,
             "[faults.sensor_stall]\nat_s = [2.5]\nduration_s = 1.2\n\
-             [faults.drop_burst]\nat_s = [5.5]\nduration_s = 0.8\n",
+             [faults.frame_repeat]\nat_s = [4.3]\nduration_s = 0.8\n\
+             [faults.drop_burst]\nat_s = [5.9]\nduration_s = 0.8\n",
         ),
         (
             "odometry",
@@ -115,6 +116,7 @@ fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_its
     // Each of these makes the data stale or invalid at least once: a stop was due.
     for kind in [
         kind("drop_burst"),
+        kind("frame_repeat"),
         kind("frame_delay"),
         kind("sensor_stall"),
         kind("odometry_jump"),
@@ -148,6 +150,13 @@ fn every_fault_kind_is_injected_and_each_safe_stop_comes_in_time_and_ends_by_its
     let stall = event("camera", kind("sensor_stall"));
     assert!((stall.bad_s.unwrap() - 2.95).abs() < 1e-6, "{stall:?}");
     assert_eq!(stall.stop_cause.as_deref(), Some("stale_sensors"));
+    // The same frame again, its stamp unchanged: the stack sees nothing newer, so it stops.
+    let repeat = event("camera", kind("frame_repeat"));
+    assert_eq!(repeat.stop_cause.as_deref(), Some("stale_sensors"), "{repeat:?}");
+    assert!(
+        repeat.bad_s.unwrap() > 4.3 + 0.5 - 1e-9 && repeat.detail.contains("frames repeated"),
+        "{repeat:?}"
+    );
     // A burst shorter than the threshold plus a frame would not count; this one does.
     assert_eq!(event("odometry", kind("sensor_stall")).stop_cause.as_deref(), Some("stale_pose"));
     let jump = event("odometry", kind("odometry_jump"));

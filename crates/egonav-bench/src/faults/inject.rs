@@ -366,6 +366,31 @@ mod tests {
     }
 
     #[test]
+    fn a_repeated_frame_keeps_its_stamp_or_takes_the_delivery_time_and_keeps_its_pixels() {
+        for restamp in [false, true] {
+            let text = format!("[frame_repeat]\nat_s = [1.0]\nduration_s = 0.5\nrestamp = {restamp}\n");
+            let mut rt = runtime(&text, 10.0);
+            for k in 0..40 {
+                let t = f64::from(k) * 0.05;
+                let k = PinholeIntrinsics::from_hfov(40, 20, 1.5).unwrap();
+                let sensed =
+                    RgbdFrame::new(t, k, vec![[0; 3]; 800], vec![1.0 + t as f32; 800], vec![0; 800]).unwrap();
+                let (_, frames) = rt.on_sense(t, pose(t, 0.0), sensed);
+                let [f] = frames.as_slice() else { panic!("one frame at {t}") };
+                let repeating = (1.0 + 1e-6..1.5 - 1e-6).contains(&t);
+                let held = 1.0 + 1.0f32;
+                if repeating {
+                    assert_eq!(f.stamp(), if restamp { t } else { 1.0 }, "{restamp} at {t}");
+                    assert_eq!(f.depth()[0], held, "{restamp} at {t}");
+                } else {
+                    assert_eq!((f.stamp(), f.depth()[0]), (t, 1.0 + t as f32), "{restamp} at {t}");
+                }
+            }
+            assert_eq!(rt.events[0].span.counters, Counters { seen: 10, hit: 9 });
+        }
+    }
+
+    #[test]
     fn random_drops_hit_about_their_rate_and_are_seeded() {
         let lost = || {
             let mut rt = runtime("[frame_drops]\nrate = 0.3\n", 100.0);

@@ -28,4 +28,5 @@ registry!(
     predictor_error::PredictorFailure,
     step_out::StepOut,
     door_close::DoorClose,
+    frame_repeat::FrameRepeat,
 );

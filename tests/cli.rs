@@ -494,7 +494,7 @@ fn a_sweep_names_the_best_value_and_those_not_significantly_worse() {
     assert_eq!(worse["verdict"], "regressed", "{worse}");
     assert!((worse["change"].as_f64().unwrap() - 30.0).abs() < 1e-9, "{worse}");
     // The tuning figures: a robot held to 0.05 m/s falls far behind plans walking at ≈ 1 m/s.
-    let off = |i: usize| points[i]["tuning"]["tracking_m"][0].as_f64().unwrap();
+    let off = |i: usize| points[i]["tuning"]["tracking_m"]["value"].as_f64().unwrap();
     assert!(off(0) > off(2), "{} vs {}", off(0), off(2));
     for metric in ["interventions_per_min", "autonomous_pct", "distance_m"] {
         let png = image::open(out.join(format!("sweep-{metric}.png"))).unwrap();
@@ -504,6 +504,29 @@ fn a_sweep_names_the_best_value_and_those_not_significantly_worse() {
     for folder in ["max_forward=0.05", "max_forward=0.1", "max_forward=1.0"] {
         assert!(out.join(folder).join("report.json").is_file(), "{folder}");
     }
+    // The same points settled on tracking instead, from the reports already there (--resume
+    // runs nothing: the folders' reports are of these settings); the robot that keeps up best
+    // wins, and the tuning metric gets its own figure.
+    let before =
+        std::fs::metadata(out.join("max_forward=0.1").join("report.json")).unwrap().modified().unwrap();
+    let sweep_args = |extra: &[&str]| {
+        let mut a =
+            vec!["sweep", suite, "--param", "stack.rhc.max_forward=0.05,0.1,1.0", "--out", out_s, "--quiet"];
+        a.extend_from_slice(extra);
+        a.iter().map(|s| s.to_string()).collect::<Vec<String>>()
+    };
+    let args = sweep_args(&["--resume", "--objective", "tracking_m"]);
+    let md = ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(md.contains("Best: **max_forward=1.0** (the lowest off the plan at 0.5 s (m))"), "{md}");
+    assert!(md.contains("worse (needs "), "{md}");
+    let after =
+        std::fs::metadata(out.join("max_forward=0.1").join("report.json")).unwrap().modified().unwrap();
+    assert_eq!(before, after, "kept, not run again");
+    assert!(out.join("sweep-tracking_m.png").is_file());
+    // A folder whose report is of other settings is refused, not mixed in.
+    let args = sweep_args(&["--resume", "--repeat", "2"]);
+    let err = fails(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(err.contains("--resume") && err.contains("max_forward=0.05"), "{err}");
 }
 
 #[test]

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 use egonav_bench::suite::{Comparison, MapLinks, Side, compare, compare_files, junit, markdown};
-use egonav_bench::sweep::{Axis, SweepReport, describe, grid, label};
+use egonav_bench::sweep::{Axis, Objective, SweepReport, describe, grid, label};
 use egonav_bench::{ObserverFactory, Shard, Suite, SuiteReport, Unobserved, run_suite_observed};
 use egonav_fsio::write_atomic;
 use indicatif::ProgressBar;
@@ -104,6 +104,15 @@ pub struct SweepArgs {
     /// Output folder: one report folder per point, sweep.json, sweep.md, a PNG per metric.
     #[arg(long)]
     out: PathBuf,
+    /// What the best point is chosen by (lowest wins): interventions_per_min,
+    /// cluster_switches_per_min (momentum), tracking_m or tracking_1s_m (latency compensation),
+    /// latency_error_ms.
+    #[arg(long, default_value = "interventions_per_min", value_parser = Objective::parse)]
+    objective: Objective,
+    /// Keep the points already run: a point whose folder holds a report.json of this suite's
+    /// episodes is read instead of run again (an interrupted sweep goes on where it stopped).
+    #[arg(long)]
+    resume: bool,
     #[command(flatten)]
     run: RunArgs,
     #[command(flatten)]
@@ -374,26 +383,39 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     let mut runs = Vec::with_capacity(points.len());
     for (i, (point, suite)) in points.iter().zip(&suites).enumerate() {
         let folder = label(point);
+        let dir = args.out.join(&folder);
+        if args.resume
+            && let Some(report) = resumed(&dir, suite)?
+        {
+            if !args.run.quiet {
+                eprintln!("point {}/{} {folder}: kept from {}", i + 1, points.len(), dir.display());
+            }
+            runs.push((point.clone(), report));
+            continue;
+        }
         let what = format!("point {}/{} {folder}", i + 1, points.len());
         let (report, timing) =
             run_with_progress(suite, None, args.run.jobs, args.run.quiet, &what, &Unobserved)?;
-        let dir = args.out.join(&folder);
         let maps = write_maps(&dir, suite, &report)?;
         write_report(&dir, &report, None, &maps)?;
         write_atomic(&dir.join("timing.json"), &format!("{timing:#}\n"))?;
-        runs.push((point.clone(), dir.join("report.json"), report));
+        runs.push((point.clone(), report));
     }
-    let runs: Vec<_> = runs.iter().map(|(p, path, r)| (p.clone(), path.as_path(), r)).collect();
-    let sweep = SweepReport::new(&args.suite.display().to_string(), &axes, &runs)?;
+    let runs: Vec<_> = runs.iter().map(|(p, r)| (p.clone(), r)).collect();
+    let sweep = SweepReport::new(&args.suite.display().to_string(), &axes, args.objective, &runs)?;
     write_atomic(&args.out.join("sweep.json"), &format!("{}\n", serde_json::to_string_pretty(&sweep)?))?;
     let mut figures = Vec::new();
-    for (metric, title) in [
-        ("interventions_per_min", "Interventions/min (95% intervals)"),
-        ("autonomous_pct", "Autonomous time % (95% intervals)"),
-        ("distance_m", "Distance (m)"),
-    ] {
+    let mut metrics = vec![
+        ("interventions_per_min", "Interventions/min (95% intervals)".to_string()),
+        ("autonomous_pct", "Autonomous time % (95% intervals)".to_string()),
+        ("distance_m", "Distance (m)".to_string()),
+    ];
+    if args.objective != Objective::InterventionsPerMin {
+        metrics.push((args.objective.name(), format!("{} (95% intervals)", args.objective.title())));
+    }
+    for (metric, title) in metrics {
         let file = format!("sweep-{metric}.png");
-        let img = egonav_viz::figures::line_plot(title, &axes[0].key, &sweep_series(&sweep, metric));
+        let img = egonav_viz::figures::line_plot(&title, &axes[0].key, &sweep_series(&sweep, metric));
         egonav_viz::figures::save_png_atomic(&img, &args.out.join(&file))?;
         figures.push(file);
     }
@@ -402,6 +424,27 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     print!("{md}");
     println!("sweep: {}", args.out.join("sweep.md").display());
     Ok(())
+}
+
+/// The report of a point run before, when `dir` holds a whole run of `suite` with this point's
+/// settings (the same suite identity: its scenarios after every override, and seeds;
+/// `--resume`); `None` when there is none; an error when it is of anything else.
+fn resumed(dir: &Path, suite: &Suite) -> anyhow::Result<Option<SuiteReport>> {
+    let path = dir.join("report.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let report = SuiteReport::read(&path)?;
+    anyhow::ensure!(
+        report.suite_identity == suite.identity() && report.shard.is_none(),
+        "{}: --resume: this report is of another suite or other settings (identity {}, this point's {}{}); \
+         remove its folder to run the point again",
+        path.display(),
+        report.suite_identity,
+        suite.identity(),
+        if report.shard.is_some() { ", and it is one shard" } else { "" }
+    );
+    Ok(Some(report))
 }
 
 /// One line per combination of the other axes, x = the first axis's value (its position when

@@ -1,13 +1,12 @@
 //! Sweeps: a grid of `KEY=V1,V2,…` parameters over a suite (tuning the momentum weight and the
 //! latency compensation), each point a whole suite run.
 
-use std::path::Path;
-
-use egonav_score::TableII;
+use egonav_score::stats::{LEVEL, Ratio, episodes_for_power, paired_ratio_interval, ratio_interval};
+use egonav_score::{Category, TableII, row_stream};
 use serde::{Deserialize, Serialize};
 
-use crate::attribution::PlanStats;
-use crate::suite::{Difference, Side, SuiteReport, Verdict, compare};
+use crate::EpisodeResult;
+use crate::suite::{SuiteReport, Verdict, verdict};
 
 /// One axis of the grid: a scenario key and its values (as written on the command line).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -89,34 +88,153 @@ pub fn label(point: &Point) -> String {
 
 /// [`SweepReport::format`].
 pub const SWEEP_FORMAT: &str = "egonav-sweep";
-/// [`SweepReport::version`].
-pub const SWEEP_VERSION: u32 = 1;
+/// [`SweepReport::version`] (2: the objective, and intervals of the tuning metrics).
+pub const SWEEP_VERSION: u32 = 2;
 
-/// The tuning figures of one point over all its episodes (the totals of report.md's plans table).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Tuning {
-    /// Switches of the executed cluster between consecutive plans, per minute.
-    pub cluster_switches_per_min: f64,
-    /// Mean distance off the plan 0.5 s and 1 s after it arrived, m.
-    pub tracking_m: [Option<f64>; 2],
-    /// Mean error of the latency estimate, ms.
-    pub latency_error_ms: Option<f64>,
+/// What a sweep settles on: a metric over all of a point's episodes, lower is better. Each is a
+/// ratio of sums over episodes ([`Ratio`]), so its intervals are bootstrapped over episodes as
+/// Table II's are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// Interventions per minute (Table II's total).
+    InterventionsPerMin,
+    /// Switches of the executed cluster between consecutive plans per minute (what the momentum
+    /// term is for).
+    ClusterSwitchesPerMin,
+    /// Distance off the plan 0.5 s after it arrived, m (what latency compensation is for).
+    TrackingM,
+    /// The same 1 s after, m.
+    #[serde(rename = "tracking_1s_m")]
+    Tracking1sM,
+    /// Error of the latency estimate, ms.
+    LatencyErrorMs,
 }
 
-impl Tuning {
-    /// The totals of a report.
-    pub fn of(report: &SuiteReport) -> Self {
-        let (stats, minutes) = PlanStats::of_episodes(&report.episodes);
-        Self {
-            cluster_switches_per_min: stats.cluster_switches_per_min(minutes).unwrap_or(0.0),
-            tracking_m: stats.tracking_m(),
-            latency_error_ms: stats.latency_error_mean_ms(),
+impl Objective {
+    /// Every objective.
+    pub const ALL: [Self; 5] = [
+        Self::InterventionsPerMin,
+        Self::ClusterSwitchesPerMin,
+        Self::TrackingM,
+        Self::Tracking1sM,
+        Self::LatencyErrorMs,
+    ];
+
+    /// Its name on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::InterventionsPerMin => "interventions_per_min",
+            Self::ClusterSwitchesPerMin => "cluster_switches_per_min",
+            Self::TrackingM => "tracking_m",
+            Self::Tracking1sM => "tracking_1s_m",
+            Self::LatencyErrorMs => "latency_error_ms",
+        }
+    }
+
+    /// Its name for people.
+    pub fn title(self) -> &'static str {
+        match self {
+            Self::InterventionsPerMin => "Interventions/min",
+            Self::ClusterSwitchesPerMin => "Cluster switches/min",
+            Self::TrackingM => "Off the plan at 0.5 s (m)",
+            Self::Tracking1sM => "Off the plan at 1 s (m)",
+            Self::LatencyErrorMs => "Latency estimate error (ms)",
+        }
+    }
+
+    /// The objective of this name.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|o| o.name() == name).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|o| o.name()).collect();
+            format!("--objective {name:?}: expected one of {}", names.join(", "))
+        })
+    }
+
+    /// One episode's part of the metric.
+    pub fn part(self, e: &EpisodeResult) -> Ratio {
+        let minutes = e.score.duration_s / 60.0;
+        let p = &e.plans;
+        match self {
+            Self::InterventionsPerMin => Ratio { num: e.score.takeovers.len() as f64, den: minutes },
+            Self::ClusterSwitchesPerMin => Ratio { num: p.cluster_switches as f64, den: minutes },
+            Self::TrackingM => Ratio { num: p.tracking_mm[0] as f64 / 1e3, den: p.tracking_checks[0] as f64 },
+            Self::Tracking1sM => {
+                Ratio { num: p.tracking_mm[1] as f64 / 1e3, den: p.tracking_checks[1] as f64 }
+            }
+            Self::LatencyErrorMs => Ratio { num: p.latency_error_ms as f64, den: p.executed as f64 },
+        }
+    }
+
+    /// The bootstrap stream of its intervals (interventions: Table II's total row's).
+    fn stream(self) -> u64 {
+        match self {
+            Self::InterventionsPerMin => row_stream("total"),
+            other => 0x7_0000 + other as u64,
+        }
+    }
+
+    /// Its value over `episodes` with the 95% interval.
+    pub fn estimate(self, episodes: &[EpisodeResult]) -> Estimate {
+        let parts: Vec<(Category, Ratio)> =
+            episodes.iter().map(|e| (e.score.category, self.part(e))).collect();
+        Estimate {
+            value: Ratio::sum(parts.iter().map(|(_, r)| r)).value(),
+            interval: ratio_interval(&parts, self.stream()),
         }
     }
 }
 
-/// One point of a sweep: its values, its Table II (with intervals), its tuning figures, and how
-/// it stands against the best point, paired over the same episodes.
+/// A metric over a point's episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Its value (`None` without a denominator: no plan, no time).
+    pub value: Option<f64>,
+    /// Its 95% interval, bootstrapped over episodes (`None` with fewer than two).
+    pub interval: Option<[f64; 2]>,
+}
+
+/// The tuning metrics of one point over all its episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Tuning {
+    /// Switches of the executed cluster between consecutive plans, per minute.
+    pub cluster_switches_per_min: Estimate,
+    /// Mean distance off the plan 0.5 s after it arrived, m.
+    pub tracking_m: Estimate,
+    /// The same 1 s after, m.
+    pub tracking_1s_m: Estimate,
+    /// Mean error of the latency estimate, ms.
+    pub latency_error_ms: Estimate,
+}
+
+impl Tuning {
+    /// The metrics over `episodes`.
+    pub fn of(episodes: &[EpisodeResult]) -> Self {
+        Self {
+            cluster_switches_per_min: Objective::ClusterSwitchesPerMin.estimate(episodes),
+            tracking_m: Objective::TrackingM.estimate(episodes),
+            tracking_1s_m: Objective::Tracking1sM.estimate(episodes),
+            latency_error_ms: Objective::LatencyErrorMs.estimate(episodes),
+        }
+    }
+}
+
+/// A point's objective against the best point's, paired over the same episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Against {
+    /// Its value minus the best point's.
+    pub change: f64,
+    /// The paired 95% interval of the change (`None` with fewer than two episodes).
+    pub interval: Option<[f64; 2]>,
+    /// *regressed* when the interval lies above 0, else *no significant change*.
+    pub verdict: Verdict,
+    /// Paired episodes a suite needs to tell a change of this size from 0 at 80% power, from the
+    /// spread of this interval ([`egonav_score::stats::episodes_for_power`]).
+    pub episodes_needed: Option<usize>,
+}
+
+/// One point of a sweep: its values, its Table II (with intervals), its tuning metrics, and how
+/// its objective stands against the best point's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepPoint {
     /// The point's value of each axis.
@@ -127,11 +245,10 @@ pub struct SweepPoint {
     pub table: TableII,
     /// Episodes that failed to run.
     pub failures: usize,
-    /// Its tuning figures.
+    /// Its tuning metrics.
     pub tuning: Tuning,
-    /// Total interventions/min minus the best point's, with the paired 95% interval and verdict;
-    /// `None` for the best point itself.
-    pub against_best: Option<Difference>,
+    /// The objective against the best point; `None` for the best point itself.
+    pub against_best: Option<Against>,
 }
 
 impl SweepPoint {
@@ -139,10 +256,30 @@ impl SweepPoint {
     pub fn holds_up(&self) -> bool {
         self.against_best.as_ref().is_none_or(|d| d.verdict != Verdict::Regressed)
     }
+
+    /// Its value of `metric` (a Table II total: `interventions_per_min`, `autonomous_pct`,
+    /// `distance_m`; or a tuning metric) with the interval where it has one.
+    pub fn metric(&self, metric: &str) -> (Option<f64>, Option<[f64; 2]>) {
+        let total = self.table.row("total");
+        let t = &self.tuning;
+        let est = |e: &Estimate| (e.value, e.interval);
+        match metric {
+            "interventions_per_min" => {
+                (total.map(|t| t.interventions_per_min), total.and_then(|t| t.interventions_per_min_ci))
+            }
+            "autonomous_pct" => (total.map(|t| t.autonomous_pct), total.and_then(|t| t.autonomous_pct_ci)),
+            "distance_m" => (total.map(|t| t.distance_m), None),
+            "cluster_switches_per_min" => est(&t.cluster_switches_per_min),
+            "tracking_m" => est(&t.tracking_m),
+            "tracking_1s_m" => est(&t.tracking_1s_m),
+            "latency_error_ms" => est(&t.latency_error_ms),
+            _ => (None, None),
+        }
+    }
 }
 
-/// A sweep's results: every point on the same episodes, the best point (fewest interventions
-/// per minute in total, then most autonomous time) and each other point compared with it.
+/// A sweep's results: every point on the same episodes, the best point (the lowest objective,
+/// then the most autonomous time) and each other point's objective compared with it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepReport {
     /// [`SWEEP_FORMAT`].
@@ -153,45 +290,83 @@ pub struct SweepReport {
     pub suite: String,
     /// The grid's axes.
     pub axes: Vec<Axis>,
+    /// What the best point is chosen by.
+    pub objective: Objective,
+    /// Episodes per point.
+    pub episodes: usize,
     /// The points, in grid order.
     pub points: Vec<SweepPoint>,
     /// Index of the best point.
     pub best: usize,
 }
 
-impl SweepReport {
-    /// The report of `runs`: each point, its folder and the path and report of its suite run
-    /// (all of one suite, on the same episodes).
-    pub fn new(suite: &str, axes: &[Axis], runs: &[(Point, &Path, &SuiteReport)]) -> crate::Result<Self> {
-        let total = |r: &SuiteReport| {
-            r.table.row("total").map_or((f64::INFINITY, 0.0), |t| (t.interventions_per_min, t.autonomous_pct))
+/// Episodes paired by scenario, seed and repeat: `(category, best's part, point's part)`; an
+/// error names what differs when the two did not run the same episodes.
+fn paired(
+    objective: Objective,
+    best: &SuiteReport,
+    point: &SuiteReport,
+    folder: &str,
+) -> crate::Result<Vec<(Category, Ratio, Ratio)>> {
+    let key = |e: &EpisodeResult| (e.id.scenario.clone(), e.id.seed, e.id.repeat);
+    let mut out = Vec::with_capacity(point.episodes.len());
+    for e in &point.episodes {
+        let Some(b) = best.episodes.iter().find(|b| key(b) == key(e)) else {
+            return Err(crate::BenchError::Invalid {
+                file: folder.into(),
+                key: "episodes".into(),
+                value: e.id.label(),
+                expected: "the same episodes as the best point (a sweep runs every point on one suite)"
+                    .into(),
+            });
         };
-        let best = (0..runs.len())
-            .min_by(|&a, &b| {
-                let (ia, aa) = total(runs[a].2);
-                let (ib, ab) = total(runs[b].2);
-                ia.total_cmp(&ib).then(ab.total_cmp(&aa))
+        out.push((b.score.category, objective.part(b), objective.part(e)));
+    }
+    Ok(out)
+}
+
+impl SweepReport {
+    /// The report of `runs`: each point and its suite run (all of one suite, on the same
+    /// episodes), settled on `objective`.
+    pub fn new(
+        suite: &str,
+        axes: &[Axis],
+        objective: Objective,
+        runs: &[(Point, &SuiteReport)],
+    ) -> crate::Result<Self> {
+        let values: Vec<(f64, f64)> = runs
+            .iter()
+            .map(|(_, r)| {
+                let v = objective.estimate(&r.episodes).value.unwrap_or(f64::INFINITY);
+                (v, r.table.row("total").map_or(0.0, |t| t.autonomous_pct))
             })
+            .collect();
+        let best = (0..runs.len())
+            .min_by(|&a, &b| values[a].0.total_cmp(&values[b].0).then(values[b].1.total_cmp(&values[a].1)))
             .unwrap_or(0);
         let mut points = Vec::with_capacity(runs.len());
-        for (i, (point, path, report)) in runs.iter().enumerate() {
+        for (i, (point, report)) in runs.iter().enumerate() {
+            let folder = label(point);
             let against_best = if i == best {
                 None
             } else {
-                let (best_path, best_report) = (runs[best].1, runs[best].2);
-                let c = compare(
-                    Side { path: best_path, report: best_report },
-                    Side { path, report },
-                    &report.tolerance,
-                )?;
-                c.rows.into_iter().find(|r| r.name == "total").map(|r| r.interventions_per_min)
+                let pairs = paired(objective, runs[best].1, report, &folder)?;
+                let interval = paired_ratio_interval(&pairs, objective.stream(), LEVEL);
+                let change = values[i].0 - values[best].0;
+                Some(Against {
+                    change,
+                    interval,
+                    verdict: verdict(interval, true),
+                    episodes_needed: interval
+                        .and_then(|iv| episodes_for_power(iv, pairs.len(), change.abs(), true)),
+                })
             };
             points.push(SweepPoint {
                 point: point.clone(),
-                folder: label(point),
+                folder,
                 table: report.table.clone(),
                 failures: report.failures.len(),
-                tuning: Tuning::of(report),
+                tuning: Tuning::of(&report.episodes),
                 against_best,
             });
         }
@@ -200,51 +375,60 @@ impl SweepReport {
             version: SWEEP_VERSION,
             suite: suite.into(),
             axes: axes.to_vec(),
+            objective,
+            episodes: runs.first().map_or(0, |(_, r)| r.episodes.len()),
             points,
             best,
         })
     }
 
     /// sweep.md: a row per point with each metric and its interval, the best point and the
-    /// points not significantly worse than it named. `figures` are PNGs beside it to link.
+    /// points not significantly worse than it named, and how many episodes each difference
+    /// needs. `figures` are PNGs beside it to link.
     pub fn markdown(&self, figures: &[String]) -> String {
         let mut md = format!("# Sweep of `{}`\n\n", self.suite);
         let keys: Vec<&str> = self.axes.iter().map(|a| a.key.as_str()).collect();
         md += &format!(
-            "| {} | Interventions/min [95%] | Autonomous % [95%] | Distance (m) | Against the best (paired) | \
-             Cluster switches/min | Off the plan at 0.5 s / 1 s (m) | Latency estimate error (ms) | Failed |\n",
-            keys.join(" | ")
+            "| {} | Interventions/min [95%] | Autonomous % [95%] | Distance (m) | Cluster switches/min [95%] | \
+             Off the plan at 0.5 s (m) [95%] | at 1 s (m) | Latency estimate error (ms) | {} against the best (paired) | Failed |\n",
+            keys.join(" | "),
+            self.objective.title()
         );
-        md += &format!("|{}---|---|---|---|---|---|---|---|\n", "---|".repeat(keys.len()));
+        md += &format!("|{}---|---|---|---|---|---|---|---|---|\n", "---|".repeat(keys.len()));
         let ci = |c: Option<[f64; 2]>, digits: usize| {
             c.map_or(String::new(), |[a, b]| format!(" [{a:.digits$}, {b:.digits$}]"))
         };
-        let opt = |v: Option<f64>, digits: usize| v.map_or("—".into(), |v| format!("{v:.digits$}"));
+        let est = |(v, c): (Option<f64>, Option<[f64; 2]>), digits: usize| {
+            v.map_or("—".into(), |v| format!("{v:.digits$}{}", ci(c, digits)))
+        };
+        let digits = match self.objective {
+            Objective::TrackingM | Objective::Tracking1sM => 3,
+            Objective::LatencyErrorMs => 0,
+            _ => 2,
+        };
         for (i, p) in self.points.iter().enumerate() {
             let vals: Vec<&str> = p.point.iter().map(|(_, v)| v.as_str()).collect();
-            let total = p.table.row("total");
             let against = match &p.against_best {
                 None if i == self.best => "**best**".to_string(),
                 None => String::new(),
                 Some(d) => format!(
-                    "{:+.2}{}, {}",
+                    "{:+.digits$}{}, {}{}",
                     d.change,
-                    ci(d.interval, 2),
-                    if d.verdict == Verdict::Regressed { "worse" } else { "not significantly worse" }
+                    ci(d.interval, digits),
+                    if d.verdict == Verdict::Regressed { "worse" } else { "not significantly worse" },
+                    d.episodes_needed.map_or(String::new(), |n| format!(" (needs {n} episodes)"))
                 ),
             };
             md += &format!(
-                "| {} | {}{} | {}{} | {} | {against} | {:.2} | {} / {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {against} | {} |\n",
                 vals.join(" | "),
-                total.map_or("—".into(), |t| format!("{:.2}", t.interventions_per_min)),
-                ci(total.and_then(|t| t.interventions_per_min_ci), 2),
-                total.map_or("—".into(), |t| format!("{:.1}", t.autonomous_pct)),
-                ci(total.and_then(|t| t.autonomous_pct_ci), 1),
-                total.map_or("—".into(), |t| format!("{:.0}", t.distance_m)),
-                p.tuning.cluster_switches_per_min,
-                opt(p.tuning.tracking_m[0], 3),
-                opt(p.tuning.tracking_m[1], 3),
-                opt(p.tuning.latency_error_ms, 0),
+                est(p.metric("interventions_per_min"), 2),
+                est(p.metric("autonomous_pct"), 1),
+                p.metric("distance_m").0.map_or("—".into(), |v| format!("{v:.0}")),
+                est(p.metric("cluster_switches_per_min"), 2),
+                est(p.metric("tracking_m"), 3),
+                est(p.metric("tracking_1s_m"), 3),
+                est(p.metric("latency_error_ms"), 0),
                 p.failures
             );
         }
@@ -258,10 +442,18 @@ impl SweepReport {
                 .map(|(_, p)| name(p))
                 .collect();
             md += &format!(
-                "\nBest: **{}** (fewest interventions/min in total). Not significantly worse than it (paired 95% \
-                 interval of the difference in total interventions/min holding 0 or below): {}.\n",
+                "\nBest: **{}** (the lowest {}). Not significantly worse than it (paired 95% interval of the \
+                 difference holding 0 or below): {}.\n",
                 name(best),
+                self.objective.title().to_lowercase(),
                 if others.is_empty() { "none".to_string() } else { others.join("; ") }
+            );
+            md += &format!(
+                "\n{} episodes per point. \"Needs N episodes\": the paired episodes a suite needs to tell a \
+                 difference of that size from 0 at 80% power, from the spread seen here (with under about ten \
+                 episodes a lower bound); a point needing more than the suite has is not told apart from the best \
+                 by this suite.\n",
+                self.episodes
             );
         }
         for f in figures {
@@ -270,17 +462,14 @@ impl SweepReport {
         md
     }
 
-    /// The total-row value of `metric` (`interventions_per_min`, `autonomous_pct`, `distance_m`)
-    /// with its interval where it has one, per point.
+    /// The value of `metric` ([`SweepPoint::metric`]) with its interval where it has one, per
+    /// point (NaN without a value).
     pub fn metric(&self, metric: &str) -> Vec<(f64, Option<[f64; 2]>)> {
         self.points
             .iter()
             .map(|p| {
-                p.table.row("total").map_or((f64::NAN, None), |t| match metric {
-                    "interventions_per_min" => (t.interventions_per_min, t.interventions_per_min_ci),
-                    "autonomous_pct" => (t.autonomous_pct, t.autonomous_pct_ci),
-                    _ => (t.distance_m, None),
-                })
+                let (v, c) = p.metric(metric);
+                (v.unwrap_or(f64::NAN), c)
             })
             .collect()
     }

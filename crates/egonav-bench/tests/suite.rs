@@ -233,3 +233,36 @@ fn the_new_seed_suite_is_the_field_trials_on_unseen_layouts() {
         }
     }
 }
+
+/// The tuning suites use layouts no training walk (seeds 0–8), no field-trial episode (0–3) and
+/// no new-seed episode (1000 and up) used, every one generates, and the momentum suite's panel
+/// hall has its three panels across the centre line.
+#[test]
+fn the_tuning_suites_use_their_own_layouts_and_load() {
+    for (name, episodes) in [("tune-momentum.toml", 9), ("tune-latency.toml", 6)] {
+        let all = shipped(name, |_| true);
+        assert_eq!(all.len(), episodes, "{name}");
+        assert!(all.iter().all(|e| (100..1000).contains(&e.1) && e.2 == 30_000), "{name}: {all:?}");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
+        for entry in &Suite::load(&path, &[]).unwrap().entries {
+            for &seed in &entry.seeds {
+                entry
+                    .scenario
+                    .scene(seed)
+                    .unwrap_or_else(|e| panic!("{} seed {seed}: {e}", entry.scenario.name));
+            }
+        }
+    }
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/tune-momentum.toml");
+    let suite = Suite::load(&path, &[]).unwrap();
+    let panels = suite.entries.iter().find(|e| e.scenario.name == "tune_panels").unwrap();
+    let across: Vec<f32> = panels
+        .scenario
+        .scene_spec
+        .walls
+        .iter()
+        .filter(|w| w.from[0] == w.to[0] && w.from[1] == -w.to[1])
+        .map(|w| w.from[0])
+        .collect();
+    assert_eq!(across, [6.0, 12.0, 18.0]);
+}

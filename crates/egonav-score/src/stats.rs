@@ -221,6 +221,81 @@ pub fn paired_rate_intervals(
     Some(RateIntervals { interventions_per_min: rate, autonomous_pct: auto })
 }
 
+/// One episode's part of a ratio of sums over episodes, `Σ num / Σ den`: the form of the tuning
+/// metrics (cluster switches / minutes, tracking error / checks, latency error / plans), whose
+/// intervals are bootstrapped over episodes as Table II's rates are.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Ratio {
+    /// The numerator's part.
+    pub num: f64,
+    /// The denominator's part.
+    pub den: f64,
+}
+
+impl Ratio {
+    /// The ratio of these sums (`None` without a denominator).
+    pub fn value(&self) -> Option<f64> {
+        (self.den > 0.0).then(|| self.num / self.den)
+    }
+
+    /// The sum of `parts`.
+    pub fn sum<'a>(parts: impl IntoIterator<Item = &'a Ratio>) -> Ratio {
+        let mut s = Ratio::default();
+        for p in parts {
+            s.add(p);
+        }
+        s
+    }
+
+    fn add(&mut self, other: &Self) {
+        self.num += other.num;
+        self.den += other.den;
+    }
+}
+
+/// The 95% interval of a ratio of sums over episodes `(category, part)`, stratified by category
+/// as the rates' total is; episodes without a denominator are left out. `None` with fewer than
+/// two episodes left.
+pub fn ratio_interval(parts: &[(Category, Ratio)], stream: u64) -> Option<[f64; 2]> {
+    let kept: Vec<&(Category, Ratio)> = parts.iter().filter(|(_, r)| r.den > 0.0).collect();
+    if kept.len() < 2 {
+        return None;
+    }
+    let items: Vec<Ratio> = kept.iter().map(|(_, r)| *r).collect();
+    let categories: Vec<Category> = kept.iter().map(|(c, _)| *c).collect();
+    let [v, _] = bootstrap(&items, &strata(&categories), stream, LEVEL, Ratio::default(), Ratio::add, |r| {
+        let v = r.value().unwrap_or(f64::NAN);
+        [v, v]
+    });
+    Some(v)
+}
+
+/// The paired interval at `level` of the change of a ratio of sums, `new − base`, over matched
+/// episodes `(category, base, new)` resampled together; pairs without a denominator on either
+/// side are left out. `None` with fewer than two pairs left.
+pub fn paired_ratio_interval(
+    pairs: &[(Category, Ratio, Ratio)],
+    stream: u64,
+    level: f64,
+) -> Option<[f64; 2]> {
+    let kept: Vec<&(Category, Ratio, Ratio)> =
+        pairs.iter().filter(|(_, b, n)| b.den > 0.0 && n.den > 0.0).collect();
+    if kept.len() < 2 {
+        return None;
+    }
+    let items: Vec<(Ratio, Ratio)> = kept.iter().map(|(_, b, n)| (*b, *n)).collect();
+    let categories: Vec<Category> = kept.iter().map(|(c, _, _)| *c).collect();
+    let add = |s: &mut (Ratio, Ratio), t: &(Ratio, Ratio)| {
+        s.0.add(&t.0);
+        s.1.add(&t.1);
+    };
+    let [v, _] = bootstrap(&items, &strata(&categories), stream, level, Default::default(), add, |(b, n)| {
+        let v = n.value().unwrap_or(f64::NAN) - b.value().unwrap_or(f64::NAN);
+        [v, v]
+    });
+    Some(v)
+}
+
 /// The standard normal's 97.5th percentile: a two-sided test at 5%.
 pub const Z_TWO_SIDED_5: f64 = 1.959_963_984_540_054;
 /// The standard normal's 80th percentile: 80% power.
@@ -403,6 +478,24 @@ mod tests {
         // SplitMix64's published first output for seed 0.
         assert_eq!(rng.next_u64(), 0xe220_a839_7b1d_cdaf);
         assert!((0..1000).all(|_| rng.below(7) < 7));
+    }
+
+    #[test]
+    fn ratio_intervals_by_hand_and_paired_changes_that_are_the_same_everywhere_are_exact() {
+        let r = |num: f64, den: f64| Ratio { num, den };
+        let c = Category::Corridor;
+        // Two episodes, 1/1 and 3/1: resampled ratios 1, 2 and 3 with probabilities 1/4, 1/2,
+        // 1/4, so the 95% interval runs from 1 to 3; an episode without a denominator is left out.
+        let parts = [(c, r(1.0, 1.0)), (c, r(3.0, 1.0)), (c, r(5.0, 0.0))];
+        assert_eq!(ratio_interval(&parts, 0), Some([1.0, 3.0]));
+        assert_eq!(Ratio::sum(parts.iter().map(|(_, p)| p)).value(), Some(4.5));
+        assert_eq!(ratio_interval(&parts[..1], 0), None);
+        // Every episode's ratio two higher, on equal denominators: the change is 2 in every
+        // resample.
+        let pairs: Vec<(Category, Ratio, Ratio)> =
+            (0..6).map(|i| (c, r(f64::from(i), 2.0), r(f64::from(i) + 4.0, 2.0))).collect();
+        let [lo, hi] = paired_ratio_interval(&pairs, 1, LEVEL).unwrap();
+        assert!((lo - 2.0).abs() < 1e-12 && (hi - 2.0).abs() < 1e-12, "{lo} {hi}");
     }
 
     #[test]

@@ -84,7 +84,7 @@ pub struct Difference {
 
 /// What an interval of a change says; `higher_is_worse` for interventions per minute, autonomous
 /// time is the other way round.
-fn verdict(interval: Option<[f64; 2]>, higher_is_worse: bool) -> Verdict {
+pub fn verdict(interval: Option<[f64; 2]>, higher_is_worse: bool) -> Verdict {
     let Some([lo, hi]) = interval else { return Verdict::TooFewEpisodes };
     let (worse_lo, worse_hi) = if higher_is_worse { (lo, hi) } else { (-hi, -lo) };
     if worse_lo > 0.0 {

@@ -35,7 +35,7 @@ mod shard;
 
 pub use self::compare::{
     COMPARISON_FORMAT, COMPARISON_VERSION, Comparison, Difference, EpisodeChange, MOST_CHANGED, MapLinks,
-    RowComparison, Side, Verdict, compare, compare_files,
+    RowComparison, Side, Verdict, compare, compare_files, verdict,
 };
 pub use self::config::{Params, Suite, SuiteEntry, Tolerance};
 pub use self::junit::junit;

@@ -176,6 +176,13 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
         let [half, one] = p.tracking_m().map(|m| m.map_or("-".into(), |m| format!("{m:.3} m")));
         let [a, b] = egonav_bench::attribution::TRACKING_AFTER_S;
         println!("tracking    off the plan {a} s after it arrived {half}, {b} s after {one} (means)");
+        let minutes = result.score.duration_s / 60.0;
+        println!(
+            "commands    forward jerk {} (mean |j|), {} yaw-rate reversals ({}/min)",
+            p.command_jerk_m_s3().map_or("-".into(), |j| format!("{j:.2} m/s³")),
+            p.yaw_reversals,
+            p.yaw_reversals_per_min(minutes).map_or("-".into(), |r| format!("{r:.2}"))
+        );
     }
     println!();
     print!("{}", TableII::from_episodes(std::slice::from_ref(&result.score)).to_markdown());

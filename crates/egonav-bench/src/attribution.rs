@@ -131,10 +131,26 @@ pub struct PlanStats {
     /// executed batches, ms.
     #[serde(default)]
     pub latency_error_ms: u64,
+    /// Smoothness of what was commanded: the absolute jerk of the commanded forward speed
+    /// (its second difference over the control ticks), summed in mm/s³ over
+    /// `command_jerk_ticks` ticks under the stack's control (none across a takeover).
+    #[serde(default)]
+    pub command_jerk_mm_s3: u64,
+    /// The ticks of `command_jerk_mm_s3`.
+    #[serde(default)]
+    pub command_jerk_ticks: u64,
+    /// Reversals of the commanded yaw rate: its sign flipping between two commands of at least
+    /// [`YAW_REVERSAL_RAD_S`] each (smaller ones in between do not count), the oscillation the
+    /// momentum term is meant to prevent.
+    #[serde(default)]
+    pub yaw_reversals: u64,
 }
 
 /// When tracking is checked after a plan arrives, s.
 pub const TRACKING_AFTER_S: [f64; 2] = [0.5, 1.0];
+
+/// The smallest commanded yaw rate whose sign counts for [`PlanStats::yaw_reversals`], rad/s.
+pub const YAW_REVERSAL_RAD_S: f32 = 0.1;
 
 impl PlanStats {
     /// Sums episodes' figures.
@@ -149,6 +165,9 @@ impl PlanStats {
             self.tracking_checks[k] += other.tracking_checks[k];
         }
         self.latency_error_ms += other.latency_error_ms;
+        self.command_jerk_mm_s3 += other.command_jerk_mm_s3;
+        self.command_jerk_ticks += other.command_jerk_ticks;
+        self.yaw_reversals += other.yaw_reversals;
         for (a, b) in self.executed_margin.iter_mut().zip(&other.executed_margin) {
             *a += b;
         }
@@ -182,9 +201,63 @@ impl PlanStats {
         })
     }
 
+    /// Mean absolute jerk of the commanded forward speed, m/s³ (`None` without ticks).
+    pub fn command_jerk_m_s3(&self) -> Option<f64> {
+        (self.command_jerk_ticks > 0)
+            .then(|| self.command_jerk_mm_s3 as f64 / self.command_jerk_ticks as f64 / 1e3)
+    }
+
+    /// Reversals of the commanded yaw rate per minute over `minutes` (`None` without time).
+    pub fn yaw_reversals_per_min(&self, minutes: f64) -> Option<f64> {
+        (minutes > 0.0).then(|| self.yaw_reversals as f64 / minutes)
+    }
+
     /// The bin of a margin.
     pub fn margin_bin(margin: Real) -> usize {
         MARGIN_EDGES_M.iter().filter(|e| margin >= **e).count()
+    }
+}
+
+/// The command history the smoothness figures need.
+#[derive(Clone, Debug, Default)]
+struct Commands {
+    /// The last two (time, forward speed), newest last.
+    speeds: Vec<(f64, f64)>,
+    /// The sign of the last yaw rate of at least [`YAW_REVERSAL_RAD_S`].
+    yaw_sign: Option<bool>,
+}
+
+impl Commands {
+    fn on_tick(&mut self, now: f64, tick: &Tick, stats: &mut PlanStats) {
+        if matches!(tick.stop, Some(egonav_stack::StopCause::OperatorOverride)) {
+            // The operator has the robot: what the stack commands is not sent, and the history
+            // starts again at the hand-back.
+            *self = Self::default();
+            return;
+        }
+        let v = f64::from(tick.command.vx);
+        if let [(t0, v0), (t1, v1)] = self.speeds[..]
+            && now > t1
+            && t1 > t0
+        {
+            let a1 = (v1 - v0) / (t1 - t0);
+            let a2 = (v - v1) / (now - t1);
+            let jerk = (a2 - a1) / (0.5 * (now - t0));
+            stats.command_jerk_mm_s3 += (jerk.abs() * 1e3).round() as u64;
+            stats.command_jerk_ticks += 1;
+        }
+        self.speeds.push((now, v));
+        if self.speeds.len() > 2 {
+            self.speeds.remove(0);
+        }
+        let w = tick.command.wz;
+        if w.abs() >= YAW_REVERSAL_RAD_S {
+            let sign = w > 0.0;
+            if self.yaw_sign.is_some_and(|s| s != sign) {
+                stats.yaw_reversals += 1;
+            }
+            self.yaw_sign = Some(sign);
+        }
     }
 }
 
@@ -426,6 +499,9 @@ pub struct Analyst {
     executed: Option<PlannedBatch>,
     /// Tracking checks to make: when, which of [`TRACKING_AFTER_S`], where the plan had the rig.
     tracking: Vec<(f64, usize, [Real; 2])>,
+    /// The commands so far under the stack's control: the last two (time, forward speed), and
+    /// the sign of the last yaw rate of at least [`YAW_REVERSAL_RAD_S`].
+    commands: Commands,
     stats: PlanStats,
     attributions: Vec<Attribution>,
 }
@@ -447,6 +523,7 @@ impl Analyst {
             observed: BTreeMap::new(),
             executed: None,
             tracking: Vec::new(),
+            commands: Commands::default(),
             stats: PlanStats::default(),
             attributions: Vec::new(),
         }
@@ -476,6 +553,7 @@ impl Analyst {
             }
         }
         self.check_tracking(now, tick, stack, world);
+        self.commands.on_tick(now, tick, &mut self.stats);
     }
 
     fn check_tracking(&mut self, now: f64, tick: &Tick, stack: &Stack, world: &World) {
@@ -801,5 +879,42 @@ mod tests {
             r#"{"batches":3,"none_free_gt":1,"none_free_vm":0,"executed":2,"executed_margin":[0,0,1,1,0,0]}"#;
         let old: PlanStats = serde_json::from_str(old).unwrap();
         assert_eq!((old.executed, old.cluster_switches, old.tracking_checks), (2, 0, [0, 0]));
+    }
+
+    fn tick(vx: f32, wz: f32, stop: Option<egonav_stack::StopCause>) -> Tick {
+        Tick {
+            command: egonav_core::VelocityCommand { vx, vy: 0.0, wz },
+            stop,
+            selection: None,
+            started_prediction: false,
+            delivered_batch: None,
+            batch: None,
+            guard_scale: None,
+        }
+    }
+
+    /// The commands' smoothness by hand: a steady ramp has no jerk, a kink in it is one step of
+    /// jerk; yaw-rate sign flips count once each, small rates in between neither count nor
+    /// break a reversal, and a takeover starts the history again.
+    #[test]
+    fn jerk_and_yaw_reversals_of_the_commands_by_hand() {
+        let mut c = Commands::default();
+        let mut stats = PlanStats::default();
+        // 0.05 s ticks: forward speed ramps by 0.05 m/s per tick (1 m/s²), then holds.
+        let speeds = [0.0, 0.05, 0.1, 0.15, 0.15, 0.15];
+        let yaw = [0.2, 0.05, -0.3, -0.3, 0.02, 0.4];
+        for (k, (v, w)) in speeds.iter().zip(yaw).enumerate() {
+            c.on_tick(k as f64 * 0.05, &tick(*v, w, None), &mut stats);
+        }
+        // Jerk at ticks 2 and 3 is 0, at 4 (1 m/s² → 0 over 0.05 s) 20 m/s³, at 5 it is 0.
+        assert_eq!(stats.command_jerk_ticks, 4);
+        assert!((stats.command_jerk_m_s3().unwrap() - 20.0 / 4.0).abs() < 1e-3, "{stats:?}");
+        assert_eq!(stats.yaw_reversals, 2, "0.2 → -0.3 and -0.3 → 0.4");
+        assert_eq!(stats.yaw_reversals_per_min(0.5), Some(4.0));
+        // A takeover: nothing counts across it.
+        c.on_tick(0.3, &tick(0.0, 0.0, Some(egonav_stack::StopCause::OperatorOverride)), &mut stats);
+        c.on_tick(0.35, &tick(0.5, -0.5, None), &mut stats);
+        c.on_tick(0.4, &tick(0.5, -0.5, None), &mut stats);
+        assert_eq!((stats.command_jerk_ticks, stats.yaw_reversals), (4, 2));
     }
 }

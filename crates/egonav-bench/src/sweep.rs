@@ -109,16 +109,22 @@ pub enum Objective {
     Tracking1sM,
     /// Error of the latency estimate, ms.
     LatencyErrorMs,
+    /// Reversals of the commanded yaw rate per minute (the oscillation momentum prevents).
+    YawReversalsPerMin,
+    /// Mean absolute jerk of the commanded forward speed, m/s³.
+    CommandJerk,
 }
 
 impl Objective {
     /// Every objective.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 7] = [
         Self::InterventionsPerMin,
         Self::ClusterSwitchesPerMin,
         Self::TrackingM,
         Self::Tracking1sM,
         Self::LatencyErrorMs,
+        Self::YawReversalsPerMin,
+        Self::CommandJerk,
     ];
 
     /// Its name on the command line and in files.
@@ -129,6 +135,8 @@ impl Objective {
             Self::TrackingM => "tracking_m",
             Self::Tracking1sM => "tracking_1s_m",
             Self::LatencyErrorMs => "latency_error_ms",
+            Self::YawReversalsPerMin => "yaw_reversals_per_min",
+            Self::CommandJerk => "command_jerk_m_s3",
         }
     }
 
@@ -140,6 +148,8 @@ impl Objective {
             Self::TrackingM => "Off the plan at 0.5 s (m)",
             Self::Tracking1sM => "Off the plan at 1 s (m)",
             Self::LatencyErrorMs => "Latency estimate error (ms)",
+            Self::YawReversalsPerMin => "Yaw-rate reversals/min",
+            Self::CommandJerk => "Forward jerk (m/s³)",
         }
     }
 
@@ -163,6 +173,10 @@ impl Objective {
                 Ratio { num: p.tracking_mm[1] as f64 / 1e3, den: p.tracking_checks[1] as f64 }
             }
             Self::LatencyErrorMs => Ratio { num: p.latency_error_ms as f64, den: p.executed as f64 },
+            Self::YawReversalsPerMin => Ratio { num: p.yaw_reversals as f64, den: minutes },
+            Self::CommandJerk => {
+                Ratio { num: p.command_jerk_mm_s3 as f64 / 1e3, den: p.command_jerk_ticks as f64 }
+            }
         }
     }
 
@@ -194,6 +208,13 @@ pub struct Estimate {
     pub interval: Option<[f64; 2]>,
 }
 
+impl Estimate {
+    /// No value, no interval.
+    pub fn none() -> Self {
+        Self { value: None, interval: None }
+    }
+}
+
 /// The tuning metrics of one point over all its episodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Tuning {
@@ -205,6 +226,12 @@ pub struct Tuning {
     pub tracking_1s_m: Estimate,
     /// Mean error of the latency estimate, ms.
     pub latency_error_ms: Estimate,
+    /// Reversals of the commanded yaw rate per minute.
+    #[serde(default = "Estimate::none")]
+    pub yaw_reversals_per_min: Estimate,
+    /// Mean absolute jerk of the commanded forward speed, m/s³.
+    #[serde(default = "Estimate::none")]
+    pub command_jerk_m_s3: Estimate,
 }
 
 impl Tuning {
@@ -215,6 +242,8 @@ impl Tuning {
             tracking_m: Objective::TrackingM.estimate(episodes),
             tracking_1s_m: Objective::Tracking1sM.estimate(episodes),
             latency_error_ms: Objective::LatencyErrorMs.estimate(episodes),
+            yaw_reversals_per_min: Objective::YawReversalsPerMin.estimate(episodes),
+            command_jerk_m_s3: Objective::CommandJerk.estimate(episodes),
         }
     }
 }
@@ -273,6 +302,8 @@ impl SweepPoint {
             "tracking_m" => est(&t.tracking_m),
             "tracking_1s_m" => est(&t.tracking_1s_m),
             "latency_error_ms" => est(&t.latency_error_ms),
+            "yaw_reversals_per_min" => est(&t.yaw_reversals_per_min),
+            "command_jerk_m_s3" => est(&t.command_jerk_m_s3),
             _ => (None, None),
         }
     }
@@ -390,11 +421,12 @@ impl SweepReport {
         let keys: Vec<&str> = self.axes.iter().map(|a| a.key.as_str()).collect();
         md += &format!(
             "| {} | Interventions/min [95%] | Autonomous % [95%] | Distance (m) | Cluster switches/min [95%] | \
-             Off the plan at 0.5 s (m) [95%] | at 1 s (m) | Latency estimate error (ms) | {} against the best (paired) | Failed |\n",
+             Off the plan at 0.5 s (m) [95%] | at 1 s (m) | Latency estimate error (ms) | Yaw-rate reversals/min [95%] | \
+             Forward jerk (m/s³) | {} against the best (paired) | Failed |\n",
             keys.join(" | "),
             self.objective.title()
         );
-        md += &format!("|{}---|---|---|---|---|---|---|---|---|\n", "---|".repeat(keys.len()));
+        md += &format!("|{}---|---|---|---|---|---|---|---|---|---|---|\n", "---|".repeat(keys.len()));
         let ci = |c: Option<[f64; 2]>, digits: usize| {
             c.map_or(String::new(), |[a, b]| format!(" [{a:.digits$}, {b:.digits$}]"))
         };
@@ -420,7 +452,7 @@ impl SweepReport {
                 ),
             };
             md += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {against} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {against} | {} |\n",
                 vals.join(" | "),
                 est(p.metric("interventions_per_min"), 2),
                 est(p.metric("autonomous_pct"), 1),
@@ -429,6 +461,8 @@ impl SweepReport {
                 est(p.metric("tracking_m"), 3),
                 est(p.metric("tracking_1s_m"), 3),
                 est(p.metric("latency_error_ms"), 0),
+                est(p.metric("yaw_reversals_per_min"), 2),
+                est(p.metric("command_jerk_m_s3"), 2),
                 p.failures
             );
         }

@@ -225,7 +225,8 @@ fn power_markdown(report: &SuiteReport) -> String {
 }
 
 /// Per category and in total: the delivered batches and the executed plans by ground truth, and
-/// the tuning metrics (cluster switches, tracking, the latency estimate's error).
+/// the tuning metrics (cluster switches, tracking, the latency estimate's error, the commands'
+/// jerk and yaw-rate reversals).
 fn plans_markdown(report: &SuiteReport) -> String {
     let sum = |keep: &dyn Fn(&EpisodeResult) -> bool| {
         PlanStats::of_episodes(report.episodes.iter().filter(|e| keep(e)))
@@ -262,6 +263,12 @@ fn plans_markdown(report: &SuiteReport) -> String {
     }
     line("Latency estimate's error, mean (ms)", &|s, _| {
         s.latency_error_mean_ms().map_or(String::new(), |v| format!("{v:.0}"))
+    });
+    line("Commanded forward jerk, mean |j| (m/s³)", &|s, _| {
+        s.command_jerk_m_s3().map_or(String::new(), |v| format!("{v:.2}"))
+    });
+    line("Commanded yaw-rate reversals per minute", &|s, min| {
+        s.yaw_reversals_per_min(min).map_or(String::new(), |v| format!("{v:.2}"))
     });
     md
 }

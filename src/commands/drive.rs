@@ -11,7 +11,9 @@ use anyhow::{Context as _, bail};
 use egonav_dds::codec::OverrideKey;
 use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
 use egonav_dds::{DdsRobot, DriveConfig, Network, TimeBase, WallClock, WatchdogConfig};
-use egonav_stack::{ConstantVelocity, LatencyModel, PlanTiming, Predictor, Stack, StackConfig};
+use egonav_stack::{
+    ConstantVelocity, LatencyModel, PlanTiming, Predictor, PredictorKind, Stack, StackConfig,
+};
 use serde::Deserialize;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -64,7 +66,8 @@ struct FileConfig {
 #[serde(deny_unknown_fields)]
 struct StackFile {
     /// `"model"` (default) or `"constant-velocity"`.
-    predictor: Option<String>,
+    #[serde(default)]
+    predictor: PredictorKind,
     /// The model directory (default `models/default` or `EGONAV_MODEL`).
     model: Option<PathBuf>,
     /// The predictor's seed (default 0).
@@ -120,9 +123,6 @@ fn positive(path: &str, field: &str, v: Option<f64>, max: Option<f64>) -> anyhow
     Ok(v)
 }
 
-/// The oldest plan a config may let the robot follow, s: a plan's 5 s horizon, less margin.
-const MAX_PLAN_STALE_S: f64 = 4.0;
-
 /// The longest `command_duration_s` accepted: a dead stack must stop the robot within 0.2 s.
 const MAX_COMMAND_DURATION_S: f64 = 0.2;
 
@@ -159,19 +159,26 @@ fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
         c.override_key = OverrideKey { bit };
     }
     positive(&name, "stack.latency_s", file.stack.latency_s, None)?;
-    positive(&name, "stack.plan_stale_after_s", file.stack.plan_stale_after_s, Some(MAX_PLAN_STALE_S))?;
-    if let Some(p) = &file.stack.predictor
-        && p != "model"
-        && p != "constant-velocity"
-    {
-        bail!("{name}: stack.predictor = {p:?}: expected \"model\" or \"constant-velocity\"");
-    }
+    stack_config(&file.stack).validate().map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     Ok((file, c))
+}
+
+/// The stack's configuration from the file's `[stack]` (checked by `StackConfig::validate`,
+/// with the limits the bench's scenarios have too).
+fn stack_config(stack: &StackFile) -> StackConfig {
+    let mut c = StackConfig::default();
+    if stack.rhc.paper == Some(true) {
+        c.rhc = egonav_rhc::RhcParams::paper();
+    }
+    if let Some(s) = stack.plan_stale_after_s {
+        c.plan_stale_after_s = s;
+    }
+    c
 }
 
 fn predictor(stack: &StackFile) -> anyhow::Result<Box<dyn Predictor + Send>> {
     let seed = stack.seed.unwrap_or(0);
-    if stack.predictor.as_deref() == Some("constant-velocity") {
+    if stack.predictor == PredictorKind::ConstantVelocity {
         return Ok(Box::new(ConstantVelocity::new(seed)));
     }
     let dir = stack.model.clone().unwrap_or_else(super::predictors::default_model_dir);
@@ -209,13 +216,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let rig = egonav_robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
-    let mut stack_config = StackConfig::default();
-    if file.stack.rhc.paper == Some(true) {
-        stack_config.rhc = egonav_rhc::RhcParams::paper();
-    }
-    if let Some(s) = file.stack.plan_stale_after_s {
-        stack_config.plan_stale_after_s = s;
-    }
+    let stack_config = stack_config(&file.stack);
     let timing: Box<dyn PlanTiming> = match file.stack.latency_s {
         Some(seconds) => Box::new(LatencyModel::Fixed { seconds }),
         None => Box::new(LatencyModel::Measured),
@@ -336,10 +337,10 @@ mod tests {
         assert!(e.contains("drive.toml") && e.contains("max_age"), "{e}");
         let p = write("[stack]\npredictor = \"magic\"\n");
         let e = settings(Some(&p)).unwrap_err().to_string();
-        assert!(e.contains("stack.predictor = \"magic\""), "{e}");
+        assert!(e.contains("stack.predictor") && e.contains("unknown variant `magic`"), "{e}");
         let p = write("[stack]\nplan_stale_after_s = 6\n");
         let e = settings(Some(&p)).unwrap_err().to_string();
-        assert!(e.contains("stack.plan_stale_after_s = 6: expected a number in (0, 4]"), "{e}");
+        assert!(e.contains("stack.plan_stale_after_s = 6: expected seconds in (0, 4]"), "{e}");
         let p = write("[topics]\nodometry = \"rt/odom2\"\n[sensors]\noverride_key_bit = 9\n");
         let (_, c) = settings(Some(&p)).unwrap();
         assert_eq!(c.topics.odometry, "rt/odom2");

@@ -411,25 +411,7 @@ pub fn sequence_config(scenario: &Scenario, repeat: u32) -> SequenceConfig {
 
 /// The stack's configuration with a scenario's overrides.
 pub fn stack_config(scenario: &Scenario) -> StackConfig {
-    let mut cfg = StackConfig::default();
-    cfg.rhc = scenario.stack.rhc.apply(cfg.rhc);
-    let s = &scenario.stack;
-    if let Some(v) = s.stale_after_s {
-        cfg.stale_after_s = v;
-    }
-    if let Some(v) = s.plan_stale_after_s {
-        cfg.plan_stale_after_s = v;
-    }
-    if let Some(v) = s.min_depth_fraction {
-        cfg.min_depth_fraction = v;
-    }
-    if let Some(v) = s.max_pose_speed {
-        cfg.max_pose_speed = v;
-    }
-    if let Some(v) = s.max_pose_yaw_rate {
-        cfg.max_pose_yaw_rate = v;
-    }
-    cfg
+    scenario.stack.apply(StackConfig::default())
 }
 
 /// The world, operator and fault runtime of an episode with `observer` watching (started), sensed

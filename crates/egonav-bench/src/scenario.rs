@@ -26,34 +26,15 @@ use std::path::{Path, PathBuf};
 use egonav_core::math::Real;
 use egonav_rhc::RhcParams;
 use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, PedestrianSpec, Scene, SceneSpec};
-use egonav_stack::LatencyModel;
-use serde::{Deserialize, Serialize};
+use egonav_stack::{LatencyModel, StackConfig, StackError};
+use serde::Deserialize;
 
 use crate::faults::FaultSettings;
 use crate::operator::OperatorParams;
 use crate::paths::AllowedRoots;
 use crate::{BenchError, Result};
 
-/// Which predictor drives the stack.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PredictorKind {
-    /// The learned model (the shipped default model unless `stack.model` names one).
-    #[default]
-    Model,
-    /// The constant-velocity baseline (named as a baseline in every report).
-    ConstantVelocity,
-}
-
-impl PredictorKind {
-    /// The name used in files and reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Model => "model",
-            Self::ConstantVelocity => "constant-velocity",
-        }
-    }
-}
+pub use egonav_stack::PredictorKind;
 
 /// `[pedestrians]`: changes to the scene's pedestrians.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -277,6 +258,19 @@ pub struct StackOverrides {
     pub max_pose_yaw_rate: Option<f64>,
     /// Controller knobs.
     pub rhc: RhcOverrides,
+}
+
+impl StackOverrides {
+    /// `c` with these overrides applied (the stack's own settings; the sampler's and the
+    /// predictor's go to the predictor factory).
+    pub fn apply(&self, mut c: StackConfig) -> StackConfig {
+        c.rhc = self.rhc.apply(c.rhc);
+        macro_rules! set {
+            ($($field:ident),* $(,)?) => {$( if let Some(v) = self.$field { c.$field = v; } )*};
+        }
+        set!(stale_after_s, plan_stale_after_s, min_depth_fraction, max_pose_speed, max_pose_yaw_rate);
+        c
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -609,42 +603,14 @@ fn validate_latency(latency: &LatencySpec, roots: &AllowedRoots, file: &Path) ->
 
 fn validate_stack(s: &StackOverrides, file: &Path) -> Result<()> {
     let bad = |key: &str, value: String, reason: &str| BenchError::invalid(file, key, value, reason);
-    if let Some(n) = s.samples
-        && !(1..=1024).contains(&n)
-    {
-        return Err(bad("stack.samples", n.to_string(), "1..=1024 candidates"));
-    }
-    match (s.ddim_steps, s.ddpm_steps) {
-        (Some(0), Some(0)) => return Err(bad("stack.ddim_steps", "0".into(), "at least one step in all")),
-        (Some(n), _) | (_, Some(n)) if n > 1000 => {
-            return Err(bad("stack.ddim_steps", n.to_string(), "at most 1000 steps"));
-        }
-        _ => {}
-    }
-    if let Some(g) = s.guidance
-        && !(g.is_finite() && g >= 0.0)
-    {
-        return Err(bad("stack.guidance", g.to_string(), "a finite scale >= 0"));
-    }
-    for (key, v) in [
-        ("stack.stale_after_s", s.stale_after_s),
-        ("stack.plan_stale_after_s", s.plan_stale_after_s),
-        ("stack.max_pose_speed", s.max_pose_speed),
-        ("stack.max_pose_yaw_rate", s.max_pose_yaw_rate),
-    ] {
-        if let Some(t) = v
-            && !(t.is_finite() && t > 0.0)
-        {
-            return Err(bad(key, t.to_string(), "a finite value > 0"));
-        }
-    }
-    if let Some(f) = s.min_depth_fraction
-        && !(0.0..=1.0).contains(&f)
-    {
-        return Err(bad("stack.min_depth_fraction", f.to_string(), "a share in [0, 1]"));
-    }
-    let p = s.rhc.apply(RhcParams::default());
-    p.validate().map_err(|e| bad("stack.rhc", format!("{:?}", s.rhc), &e.to_string()))?;
+    // The sampler's settings as given, with the limits every configuration of them has.
+    egonav_core::sampling::check(s.samples, s.ddim_steps, s.ddpm_steps, s.guidance)
+        .map_err(|e| bad(&format!("stack.{}", e.field), e.value, e.expected))?;
+    // The stack's own settings are checked where the stack defines them, with its limits.
+    s.apply(StackConfig::default()).validate().map_err(|e| match e {
+        StackError::Config { field, value, expected } => bad(field, value, expected),
+        other => bad("stack.rhc", format!("{:?}", s.rhc), &other.to_string()),
+    })?;
     if s.predictor == PredictorKind::ConstantVelocity
         && (s.model.is_some() || s.ddim_steps.is_some() || s.ddpm_steps.is_some() || s.guidance.is_some())
     {

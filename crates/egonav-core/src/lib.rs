@@ -21,6 +21,7 @@ pub mod frame;
 pub mod hash;
 pub mod math;
 pub mod pose;
+pub mod sampling;
 pub mod semantic;
 pub mod trajectory;
 

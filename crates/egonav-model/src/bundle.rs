@@ -630,21 +630,8 @@ impl ModelBundle {
             ));
         }
         let s = &m.sampler;
-        if s.samples == 0 {
-            return Err(manifest_field(&path, "sampler.samples", "must be at least 1"));
-        }
-        if s.ddim_steps + s.ddpm_steps == 0 {
-            return Err(manifest_field(
-                &path,
-                "sampler.ddim_steps",
-                "ddim_steps + ddpm_steps must be at least 1",
-            ));
-        }
-        if let Some(g) = s.guidance
-            && !g.is_finite()
-        {
-            return Err(manifest_field(&path, "sampler.guidance", format!("{g} is not finite")));
-        }
+        egonav_core::sampling::check(Some(s.samples), Some(s.ddim_steps), Some(s.ddpm_steps), s.guidance)
+            .map_err(|e| manifest_field(&path, &format!("sampler.{}", e.field), e.to_string()))?;
         let conv = match &m.parts.video {
             Some(VideoPart::Conv { path }) => Some(path),
             _ => None,

@@ -122,22 +122,18 @@ impl LearnedPredictor {
     ) -> Result<Self, PolicyError> {
         let options = overrides.apply(&bundle);
         let model = bundle.manifest.name.clone();
-        if options.samples == 0 {
+        let h = options.hybrid;
+        if let Err(e) = egonav_core::sampling::check(
+            Some(options.samples),
+            Some(h.ddim_steps),
+            Some(h.ddpm_steps),
+            options.guidance,
+        ) {
             return Err(PolicyError::Override {
                 model,
-                field: "samples",
-                value: "0".into(),
-                reason: "at least one future is needed".into(),
-            });
-        }
-        if let Some(g) = options.guidance
-            && !g.is_finite()
-        {
-            return Err(PolicyError::Override {
-                model,
-                field: "guidance",
-                value: g.to_string(),
-                reason: "not finite".into(),
+                field: e.field,
+                value: e.value,
+                reason: format!("expected {}", e.expected),
             });
         }
         if let Err(e) = bundle.model.sampler(options.hybrid) {
@@ -368,6 +364,9 @@ mod tests {
         let no_frame = PredictionInput { latest_frame: None, ..input };
         assert_eq!(c2.predict_at(&no_frame, 0).unwrap(), no_video);
         let bad = PredictorOverrides { ddpm_steps: Some(100_000), ..Default::default() };
+        let err = load_predictor(dir.path(), &bad, 7).unwrap_err().to_string();
+        assert!(err.contains("ddpm_steps") && err.contains("at most 1000"), "{err}");
+        let bad = PredictorOverrides { ddpm_steps: Some(999), ..Default::default() };
         let err = load_predictor(dir.path(), &bad, 7).unwrap_err().to_string();
         assert!(err.contains("ddim_steps + ddpm_steps"), "{err}");
     }

@@ -28,7 +28,7 @@ mod runner;
 mod stack;
 mod timing;
 
-pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, PredictorError};
+pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, PredictorError, PredictorKind};
 pub use self::robot::{Clock, Robot, RobotError, SensorEvent};
 pub use self::runner::{Execution, PREDICTION_NICE_INCREMENT};
 pub use self::stack::{

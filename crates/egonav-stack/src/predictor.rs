@@ -49,6 +49,28 @@ impl PredictorError {
     }
 }
 
+/// Which predictor drives the stack, as configuration files name it (`predictor = "model"` or
+/// `"constant-velocity"`: a scenario's `[stack]`, `egonav drive`'s file).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PredictorKind {
+    /// The learned model (the shipped default model unless the configuration names one).
+    #[default]
+    Model,
+    /// The constant-velocity baseline ([`ConstantVelocity`]; named as a baseline in every report).
+    ConstantVelocity,
+}
+
+impl PredictorKind {
+    /// The name used in files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Model => "model",
+            Self::ConstantVelocity => "constant-velocity",
+        }
+    }
+}
+
 /// Draws candidate futures (100 × 9 each, egocentric, steps t+1 … t+100).
 pub trait Predictor {
     /// The candidates for one observation.

@@ -81,6 +81,49 @@ impl Default for StackConfig {
     }
 }
 
+/// The oldest plan a configuration may let the robot follow, s: a plan's 5 s horizon, less the
+/// time to stop.
+pub const MAX_PLAN_STALE_S: f64 = 4.0;
+
+impl StackConfig {
+    /// Checks every value, with the one set of limits the stack runs with wherever it is
+    /// configured (a scenario's `[stack]`, `egonav drive`'s file): the error names the field, the
+    /// value and what is allowed.
+    pub fn validate(&self) -> Result<(), StackError> {
+        self.vm.validate()?;
+        self.rhc.validate()?;
+        let bad = |field: &'static str, value: String, expected: &'static str| {
+            Err(StackError::Config { field, value, expected })
+        };
+        for (field, value, ok, expected) in [
+            ("stack.stale_after_s", self.stale_after_s, self.stale_after_s > 0.0, "seconds > 0"),
+            (
+                "stack.plan_stale_after_s",
+                self.plan_stale_after_s,
+                self.plan_stale_after_s > 0.0 && self.plan_stale_after_s <= MAX_PLAN_STALE_S,
+                "seconds in (0, 4]",
+            ),
+            ("stack.max_pose_speed", self.max_pose_speed, self.max_pose_speed > 0.0, "m/s > 0"),
+            ("stack.max_pose_yaw_rate", self.max_pose_yaw_rate, self.max_pose_yaw_rate > 0.0, "rad/s > 0"),
+            (
+                "stack.min_depth_fraction",
+                f64::from(self.min_depth_fraction),
+                (0.0..=1.0).contains(&self.min_depth_fraction),
+                "a share in [0, 1]",
+            ),
+            ("stack.control_hz", self.control_hz, self.control_hz > 0.0, "Hz > 0"),
+        ] {
+            if !(value.is_finite() && ok) {
+                return bad(field, value.to_string(), expected);
+            }
+        }
+        if self.past_steps < 11 {
+            return bad("stack.past_steps", self.past_steps.to_string(), "at least 11 steps");
+        }
+        Ok(())
+    }
+}
+
 /// Translation between two poses beyond `max_pose_speed × Δt` that still passes as noise, m.
 pub const POSE_JUMP_MARGIN_M: f64 = 0.05;
 /// Heading change beyond `max_pose_yaw_rate × Δt` that still passes as noise, rad.
@@ -106,12 +149,14 @@ pub enum StackError {
     #[error(transparent)]
     Vm(#[from] egonav_vm::VmError),
     /// From the stack's own.
-    #[error("invalid stack parameter {field} = {value}")]
+    #[error("{field} = {value}: expected {expected}")]
     Config {
         /// The field.
         field: &'static str,
         /// Its value.
         value: String,
+        /// What is allowed.
+        expected: &'static str,
     },
     /// From the robot or the clock.
     #[error(transparent)]
@@ -312,39 +357,7 @@ impl Stack {
         runner: Runner,
         timing: Box<dyn PlanTiming>,
     ) -> Result<Self, StackError> {
-        config.vm.validate()?;
-        if !(config.stale_after_s.is_finite() && config.stale_after_s > 0.0) {
-            return Err(StackError::Config {
-                field: "stack.stale_after_s",
-                value: config.stale_after_s.to_string(),
-            });
-        }
-        if !(config.control_hz.is_finite() && config.control_hz > 0.0) {
-            return Err(StackError::Config {
-                field: "stack.control_hz",
-                value: config.control_hz.to_string(),
-            });
-        }
-        for (field, value, ok) in [
-            ("stack.plan_stale_after_s", config.plan_stale_after_s, config.plan_stale_after_s > 0.0),
-            ("stack.max_pose_speed", config.max_pose_speed, config.max_pose_speed > 0.0),
-            ("stack.max_pose_yaw_rate", config.max_pose_yaw_rate, config.max_pose_yaw_rate > 0.0),
-            (
-                "stack.min_depth_fraction",
-                f64::from(config.min_depth_fraction),
-                (0.0..=1.0).contains(&config.min_depth_fraction),
-            ),
-        ] {
-            if !(value.is_finite() && ok) {
-                return Err(StackError::Config { field, value: value.to_string() });
-            }
-        }
-        if config.past_steps < 11 {
-            return Err(StackError::Config {
-                field: "stack.past_steps",
-                value: config.past_steps.to_string(),
-            });
-        }
+        config.validate()?;
         Ok(Self {
             buffer: FrameBuffer::new(config.buffer_capacity, config.keyframes, config.cleaning)?,
             rhc: RecedingHorizonController::new(config.rhc)?,

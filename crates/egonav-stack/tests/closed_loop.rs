@@ -420,6 +420,8 @@ fn bad_safety_settings_are_refused_naming_the_field() {
     let mount = w.borrow().mount;
     for (config, field) in [
         (StackConfig { plan_stale_after_s: 0.0, ..StackConfig::default() }, "plan_stale_after_s"),
+        // A plan older than 4 s is never followed, wherever the stack is configured.
+        (StackConfig { plan_stale_after_s: 6.0, ..StackConfig::default() }, "plan_stale_after_s"),
         (StackConfig { max_pose_speed: f64::NAN, ..StackConfig::default() }, "max_pose_speed"),
         (StackConfig { max_pose_yaw_rate: -1.0, ..StackConfig::default() }, "max_pose_yaw_rate"),
         (StackConfig { min_depth_fraction: 1.5, ..StackConfig::default() }, "min_depth_fraction"),

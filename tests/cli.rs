@@ -773,3 +773,19 @@ fn eval_one_window(recording: &str, model: &str) -> serde_json::Value {
     ];
     serde_json::from_str(&ok(&args)).unwrap()
 }
+
+/// `bench loop` says where a prediction's time goes: the VM and its obstacle index, the
+/// learned model's encoders and sampler, the controller's assessment; the model's two stages
+/// are parts of the predictor's time, the VM and the assessment parts of the rest.
+#[test]
+fn bench_loop_breaks_a_prediction_down_into_its_stages() {
+    let out = ok(&["bench", "loop", "--seconds", "2", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let f = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));
+    assert!(v["predictions"].as_u64().unwrap() >= 2, "{v}");
+    for k in ["vm_ms", "encoders_ms", "sampler_ms", "assess_ms"] {
+        assert!(v["per_prediction"][k].as_f64().unwrap() > 0.0, "{k}: {v}");
+    }
+    assert!(f("encoders_s") + f("sampler_s") <= f("predictor_s") + 1e-6, "{v}");
+    assert!(f("vm_s") + f("assess_s") <= f("world_and_stack_s") + 1e-6, "{v}");
+}

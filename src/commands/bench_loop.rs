@@ -60,6 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let per_prediction_ms =
         if timing.predictions > 0 { 1e3 * timing.predictor_s / timing.predictions as f64 } else { 0.0 };
     let rest_s = timing.wall_s - timing.predictor_s;
+    let per = |s: f64| if timing.predictions > 0 { 1e3 * s / timing.predictions as f64 } else { 0.0 };
     let out = serde_json::json!({
         "scenario": scenario.name,
         "predictor": result.predictor,
@@ -70,6 +71,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "predictions": timing.predictions,
         "predictor_s": timing.predictor_s,
         "per_prediction_ms": per_prediction_ms,
+        "vm_s": timing.vm_s,
+        "encoders_s": timing.encoders_s,
+        "sampler_s": timing.sampler_s,
+        "assess_s": timing.assess_s,
+        "per_prediction": {
+            "vm_ms": per(timing.vm_s),
+            "encoders_ms": per(timing.encoders_s),
+            "sampler_ms": per(timing.sampler_s),
+            "assess_ms": per(timing.assess_s),
+        },
         "world_and_stack_s": rest_s,
         "world_and_stack_per_sim_s": if timing.sim_s > 0.0 { rest_s / timing.sim_s } else { 0.0 },
         "recording": recording,
@@ -89,6 +100,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!(
             "predictor    {} predictions, {:.0} ms each ({:.1} s in all)",
             timing.predictions, per_prediction_ms, timing.predictor_s
+        );
+        println!(
+            "per prediction: VM + obstacle index {:.0} ms, encoders {:.0} ms, sampler {:.0} ms, \
+             assessment (filter, clusters) {:.0} ms",
+            per(timing.vm_s),
+            per(timing.encoders_s),
+            per(timing.sampler_s),
+            per(timing.assess_s)
         );
         println!("world+stack  {:.1} s (rendering, physics, operator, VM, controller)", rest_s);
         if let Some(r) = &recording {

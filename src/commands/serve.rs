@@ -182,6 +182,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         predictor_s: 0.0,
         sim_s: result.score.duration_s,
         predictions: 0,
+        ..EpisodeTiming::default()
     };
     print_episode(&result, &timing, args.json)
 }

@@ -266,6 +266,18 @@ pub struct EpisodeTiming {
     pub sim_s: f64,
     /// Predictions made.
     pub predictions: u64,
+    /// Of the prediction jobs (summed): building the visual memory and its obstacle index, s.
+    #[serde(default)]
+    pub vm_s: f64,
+    /// The controller's assessment of the candidates (collision filter, clusters), s.
+    #[serde(default)]
+    pub assess_s: f64,
+    /// Of the predictor's time, its encoders' (a learned model's VM VAE and video backbone), s.
+    #[serde(default)]
+    pub encoders_s: f64,
+    /// And its sampler's (the UNet's denoising steps), s.
+    #[serde(default)]
+    pub sampler_s: f64,
 }
 
 impl EpisodeTiming {
@@ -395,6 +407,10 @@ impl Predictor for Timed {
     }
     fn name(&self) -> &str {
         self.inner.name()
+    }
+
+    fn stage_seconds(&self) -> Vec<(&'static str, f64)> {
+        self.inner.stage_seconds()
     }
 }
 
@@ -645,6 +661,7 @@ pub fn run_episode_observed(
         },
     )
     .map_err(|e| episode_error(e.to_string()))?;
+    let (jobs, stages) = stack.job_times();
     drop(stack);
     let mut bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
@@ -667,6 +684,10 @@ pub fn run_episode_observed(
         predictor_s: spent.as_secs_f64(),
         sim_s: duration_s,
         predictions,
+        vm_s: jobs.vm_s,
+        assess_s: jobs.assess_s,
+        encoders_s: stages.iter().find(|(n, _)| *n == "encoders").map_or(0.0, |s| s.1),
+        sampler_s: stages.iter().find(|(n, _)| *n == "sampler").map_or(0.0, |s| s.1),
     };
     Ok((result, timing))
 }

@@ -20,6 +20,7 @@ pub mod metrics;
 
 use std::path::Path;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use egonav_core::{STEP_WIDTH, TRAJECTORY_STEPS, Trajectory, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH};
 use egonav_model::{BundleError, ConditionInputs, ModelBundle, SampleOptions};
@@ -110,6 +111,28 @@ pub struct LearnedPredictor {
     seed: u64,
     cycle: u64,
     name: String,
+    /// Time in the encoders and in the sampler so far.
+    stages: StageClock,
+}
+
+/// Nanoseconds spent in each of two stages, summed (atomic: `predict_at` takes `&self`).
+#[derive(Debug, Default)]
+struct StageClock([AtomicU64; 2]);
+
+impl StageClock {
+    fn add(&self, stage: usize, d: std::time::Duration) {
+        self.0[stage].fetch_add(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX), Ordering::Relaxed);
+    }
+
+    fn seconds(&self) -> [f64; 2] {
+        std::array::from_fn(|k| self.0[k].load(Ordering::Relaxed) as f64 * 1e-9)
+    }
+}
+
+impl Clone for StageClock {
+    fn clone(&self) -> Self {
+        Self(std::array::from_fn(|k| AtomicU64::new(self.0[k].load(Ordering::Relaxed))))
+    }
 }
 
 impl LearnedPredictor {
@@ -145,7 +168,7 @@ impl LearnedPredictor {
             });
         }
         let name = format!("learned:{}", bundle.manifest.name);
-        Ok(Self { bundle, options, seed, cycle: 0, name })
+        Ok(Self { bundle, options, seed, cycle: 0, name, stages: StageClock::default() })
     }
 
     /// The sampling settings in use.
@@ -196,10 +219,17 @@ impl LearnedPredictor {
         }
         let rgb = rgb.filter(|_| self.options.video);
         let inputs = ConditionInputs { past: past.as_tensor(), vm: Some(vm.as_tensor()), rgb };
-        let values = self
-            .bundle
-            .predict(&inputs, &self.options, cycle_seed(self.seed, cycle))
-            .map_err(|e| PredictorError::Failed(format!("{}: sampling failed: {e}", self.name)))?;
+        let failed = |e: egonav_model::external::candle_core::Error| {
+            PredictorError::Failed(format!("{}: sampling failed: {e}", self.name))
+        };
+        // What `ModelBundle::predict` does, in its two stages, timed.
+        let encoding = std::time::Instant::now();
+        let conditions = self.bundle.encode(&inputs, self.options.video).map_err(failed)?;
+        let sampling = std::time::Instant::now();
+        let values =
+            self.bundle.sample(&conditions, &self.options, cycle_seed(self.seed, cycle)).map_err(failed)?;
+        self.stages.add(0, sampling - encoding);
+        self.stages.add(1, sampling.elapsed());
         self.futures(values)
     }
 
@@ -269,6 +299,11 @@ impl Predictor for LearnedPredictor {
 
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn stage_seconds(&self) -> Vec<(&'static str, f64)> {
+        let [encoders, sampler] = self.stages.seconds();
+        vec![("encoders", encoders), ("sampler", sampler)]
     }
 }
 

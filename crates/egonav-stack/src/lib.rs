@@ -30,7 +30,7 @@ mod timing;
 
 pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, PredictorError, PredictorKind};
 pub use self::robot::{Clock, Robot, RobotError, SensorEvent};
-pub use self::runner::{Execution, PREDICTION_NICE_INCREMENT};
+pub use self::runner::{Execution, JobTimes, PREDICTION_NICE_INCREMENT};
 pub use self::stack::{
     DeliveredBatch, POSE_JUMP_MARGIN_M, POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause,
     Tick, depth_coverage, run,

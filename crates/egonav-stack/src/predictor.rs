@@ -77,6 +77,12 @@ pub trait Predictor {
     fn predict(&mut self, input: &PredictionInput<'_>) -> Result<Vec<Trajectory>, PredictorError>;
     /// A short name for reports.
     fn name(&self) -> &str;
+
+    /// Seconds spent so far in each of the predictor's own stages, summed over its predictions
+    /// (a learned model: its encoders and its sampler), for `egonav bench loop`; none by default.
+    fn stage_seconds(&self) -> Vec<(&'static str, f64)> {
+        Vec::new()
+    }
 }
 
 /// The constant-velocity baseline (a named baseline, not the paper's model): the speed measured

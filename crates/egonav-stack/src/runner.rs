@@ -76,13 +76,46 @@ pub(crate) struct Done {
     pub outcome: Result<Predicted, StopCause>,
     /// Real time the whole job took, s.
     pub compute_s: f64,
+    /// Where that time went.
+    pub stages: JobTimes,
     /// The job panicked: the worker predicts nothing more.
     pub fatal: bool,
 }
 
+/// Where prediction jobs' time went, summed over jobs, s (wall clock, for `egonav bench loop`;
+/// nothing the stack decides depends on it).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct JobTimes {
+    /// Jobs.
+    pub jobs: u64,
+    /// Building the visual memory from the keyframes and the obstacle index over it.
+    pub vm_s: f64,
+    /// The predictor.
+    pub predict_s: f64,
+    /// The controller's assessment of the candidates (the collision filter, the clusters).
+    pub assess_s: f64,
+}
+
+impl JobTimes {
+    /// Adds another's.
+    pub fn add(&mut self, other: &Self) {
+        self.jobs += other.jobs;
+        self.vm_s += other.vm_s;
+        self.predict_s += other.predict_s;
+        self.assess_s += other.assess_s;
+    }
+}
+
 fn gone(id: u64, why: &str) -> Done {
     let failed = PredictorError::WorkerLost(format!("the prediction worker is gone ({why})"));
-    Done { id, vm: None, outcome: Err(StopCause::Predictor(failed)), compute_s: 0.0, fatal: true }
+    Done {
+        id,
+        vm: None,
+        outcome: Err(StopCause::Predictor(failed)),
+        compute_s: 0.0,
+        stages: JobTimes::default(),
+        fatal: true,
+    }
 }
 
 /// Runs `job` with `predictor` and times it: the visual memory, the obstacle index, the
@@ -102,6 +135,7 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
         };
         Ok((vm, index, guard_index))
     });
+    let mut stages = JobTimes { jobs: 1, vm_s: clock.elapsed().as_secs_f64(), ..JobTimes::default() };
     let (vm, outcome) = match built {
         Err(e) => (None, Err(StopCause::Vm(e.to_string()))),
         Ok((vm, index, guard_index)) => {
@@ -112,14 +146,19 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
                 vm: &vm,
                 latest_frame: job.latest_frame.as_ref(),
             };
-            let outcome = predictor.predict(&input).map_err(StopCause::Predictor).map(|candidates| {
+            let predicting = Instant::now();
+            let predicted = predictor.predict(&input);
+            stages.predict_s = predicting.elapsed().as_secs_f64();
+            let assessing = Instant::now();
+            let outcome = predicted.map_err(StopCause::Predictor).map(|candidates| {
                 let assessment = assess(&job.rhc, &candidates, &index);
                 Predicted { candidates, assessment, guard_index }
             });
+            stages.assess_s = assessing.elapsed().as_secs_f64();
             (Some(vm), outcome)
         }
     };
-    Done { id: job.id, vm, outcome, compute_s: clock.elapsed().as_secs_f64(), fatal: false }
+    Done { id: job.id, vm, outcome, compute_s: clock.elapsed().as_secs_f64(), stages, fatal: false }
 }
 
 /// The predictor and where it runs.
@@ -133,6 +172,14 @@ impl Runner {
         match self {
             Self::Inline(p) => p.name(),
             Self::Worker(w) => &w.name,
+        }
+    }
+
+    /// The predictor's own stage times, when it runs inline (a worker's are on its thread).
+    pub fn predictor_stages(&self) -> Vec<(&'static str, f64)> {
+        match self {
+            Self::Inline(p) => p.stage_seconds(),
+            Self::Worker(_) => Vec::new(),
         }
     }
 
@@ -227,7 +274,8 @@ impl Worker {
                         // The predictor may be half-updated: it predicts nothing more.
                         let failed = PredictorError::WorkerLost(format!("the predictor panicked: {what}"));
                         let outcome = Err(StopCause::Predictor(failed));
-                        outbox.send(Done { id, vm: None, outcome, compute_s: 0.0, fatal: true }).ok();
+                        let stages = JobTimes::default();
+                        outbox.send(Done { id, vm: None, outcome, compute_s: 0.0, stages, fatal: true }).ok();
                         return;
                     }
                 };

@@ -26,7 +26,7 @@ use egonav_core::{
 use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason, guard};
 use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig};
 
-use crate::runner::{Done, Job, Predicted, Runner, Worker, run_job};
+use crate::runner::{Done, Job, JobTimes, Predicted, Runner, Worker, run_job};
 use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, RobotError, SensorEvent};
 
 /// Configuration of the loop. Plain data; one `Default`.
@@ -294,6 +294,8 @@ pub struct Stack {
     runner: Runner,
     timing: Box<dyn PlanTiming>,
     pending: Option<Pending>,
+    /// Where the prediction jobs' time went so far.
+    job_times: JobTimes,
     next_job: u64,
     /// Observation time of the batch behind the controller's plan.
     plan_observed_at: Option<f64>,
@@ -371,6 +373,7 @@ impl Stack {
             runner,
             timing,
             pending: None,
+            job_times: JobTimes::default(),
             next_job: 0,
             plan_observed_at: None,
             guard_index: None,
@@ -389,6 +392,12 @@ impl Stack {
     /// The controller (for its plan, latency estimate, parameters).
     pub fn controller(&self) -> &RecedingHorizonController {
         &self.rhc
+    }
+
+    /// Where the prediction jobs' time went so far (wall clock, summed), and the predictor's
+    /// own stages when it runs in the tick ([`Execution::Lockstep`]).
+    pub fn job_times(&self) -> (JobTimes, Vec<(&'static str, f64)>) {
+        (self.job_times, self.runner.predictor_stages())
     }
 
     /// The last visual memory built.
@@ -532,6 +541,7 @@ impl Stack {
     /// on this tick when that time has passed (the worker came back later). One the stack no
     /// longer waits for is dropped.
     fn receive(&mut self, done: Done) {
+        self.job_times.add(&done.stages);
         if let Some(pending) = self.pending.as_mut().filter(|p| p.id == done.id && p.arrived.is_none()) {
             if let Some(vm) = done.vm {
                 self.vm = vm;

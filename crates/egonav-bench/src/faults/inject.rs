@@ -277,6 +277,10 @@ impl Predictor for FaultyPredictor {
     fn name(&self) -> &str {
         self.inner.name()
     }
+
+    fn stage_seconds(&self) -> Vec<(&'static str, f64)> {
+        self.inner.stage_seconds()
+    }
 }
 
 /// The plan timing with the episode's latency spikes, added in sim time.

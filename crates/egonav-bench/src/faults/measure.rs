@@ -51,6 +51,13 @@ pub struct TickRecord {
     pub jumps: Vec<(f64, usize)>,
 }
 
+impl TickRecord {
+    /// Since when the newest batch is invalid because of event `event`, if it is.
+    pub fn plan_invalid_by(&self, event: usize) -> Option<f64> {
+        self.plan_invalid.filter(|(_, e)| *e == event).map(|(t, _)| t)
+    }
+}
+
 /// What the bench delivered to the stack, tick by tick.
 #[derive(Clone, Debug)]
 pub(crate) struct Monitor {

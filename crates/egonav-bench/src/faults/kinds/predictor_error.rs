@@ -61,10 +61,11 @@ impl Event for Failure {
     }
 
     fn bad_since(&self, rec: &TickRecord, me: usize) -> Option<f64> {
-        rec.plan_invalid.filter(|(_, e)| *e == me).map(|(t, _)| t)
+        rec.plan_invalid_by(me)
     }
 
     fn window(&self, start_s: f64, _end_s: f64, _th: &Thresholds) -> (f64, f64) {
+        // Answerable wherever its id shows, until a good batch replaces the bad one.
         (start_s, f64::INFINITY)
     }
 

@@ -1,0 +1,288 @@
+//! Channels-last 1D convolution: im2col (with its adjoint col2im as backward) and one GEMM.
+
+use candle_core::{CpuStorage, CustomOp1, Layout, Module, Result, Shape, Tensor};
+use candle_nn::VarBuilder;
+use rayon::prelude::*;
+
+use super::{add_bias, cpu_f32, uniform_bound};
+
+/// `[B, L, C]` → `[B·L_out, K·C]`: row `b·L_out + i` holds the `K` taps of output position `i`,
+/// tap-major (`k·C + c`), zero outside the padded input.
+#[derive(Debug, Clone, Copy)]
+struct Im2Col1d {
+    kernel: usize,
+    stride: usize,
+    pad_left: usize,
+    pad_right: usize,
+    /// Nearest-neighbour upsampling of the input by this factor first (1 = none).
+    upsample: usize,
+    /// Append a column of ones (so a bias row in the weight is learnt by the GEMM).
+    ones: bool,
+}
+
+impl Im2Col1d {
+    fn out_len(&self, len: usize) -> usize {
+        (len * self.upsample + self.pad_left + self.pad_right).saturating_sub(self.kernel) / self.stride + 1
+    }
+
+    /// Input position feeding tap `k` of output `i`, if inside the input.
+    #[inline]
+    fn source(&self, i: usize, k: usize, len: usize) -> Option<usize> {
+        let p = (i * self.stride + k) as isize - self.pad_left as isize;
+        (p >= 0 && (p as usize) < len * self.upsample).then(|| p as usize / self.upsample)
+    }
+}
+
+impl CustomOp1 for Im2Col1d {
+    fn name(&self) -> &'static str {
+        "im2col1d"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32(storage, layout, "im2col1d")?;
+        let (b, l, c) = layout.shape().dims3()?;
+        let lo = self.out_len(l);
+        let kc = self.kernel * c;
+        let width = kc + usize::from(self.ones);
+        let mut out = vec![0f32; b * lo * width];
+        out.par_chunks_mut(lo * width).enumerate().for_each(|(bi, ob)| {
+            let xb = &x[bi * l * c..(bi + 1) * l * c];
+            for i in 0..lo {
+                let row = &mut ob[i * width..(i + 1) * width];
+                for k in 0..self.kernel {
+                    if let Some(s) = self.source(i, k, l) {
+                        row[k * c..(k + 1) * c].copy_from_slice(&xb[s * c..(s + 1) * c]);
+                    }
+                }
+                if self.ones {
+                    row[kc] = 1.0;
+                }
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from((b * lo, width))))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let (b, l, c) = arg.dims3()?;
+        let g = grad_res.contiguous()?;
+        let op = Col2Im1d { geom: *self, len: l, batch: b, channels: c };
+        Ok(Some(g.apply_op1_no_bwd(&op)?))
+    }
+}
+
+/// The adjoint of [`Im2Col1d`]: sums each column back onto the input position it came from.
+#[derive(Debug, Clone, Copy)]
+struct Col2Im1d {
+    geom: Im2Col1d,
+    len: usize,
+    batch: usize,
+    channels: usize,
+}
+
+impl CustomOp1 for Col2Im1d {
+    fn name(&self) -> &'static str {
+        "col2im1d"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let cols = cpu_f32(storage, layout, "col2im1d")?;
+        let (l, c) = (self.len, self.channels);
+        let lo = self.geom.out_len(l);
+        let kc = self.geom.kernel * c;
+        let width = kc + usize::from(self.geom.ones);
+        let mut out = vec![0f32; self.batch * l * c];
+        out.par_chunks_mut(l * c).enumerate().for_each(|(bi, xb)| {
+            let cb = &cols[bi * lo * width..(bi + 1) * lo * width];
+            for i in 0..lo {
+                let row = &cb[i * width..i * width + kc];
+                for k in 0..self.geom.kernel {
+                    if let Some(s) = self.geom.source(i, k, l) {
+                        for (o, v) in xb[s * c..(s + 1) * c].iter_mut().zip(&row[k * c..(k + 1) * c]) {
+                            *o += v;
+                        }
+                    }
+                }
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from((self.batch, l, c))))
+    }
+}
+
+// --------------------------------------------------------------------------------------------
+// Conv1d
+
+/// Channels-last 1D convolution. Weight `[K·C_in, C_out]` (row `k·C_in + c`: the GEMM layout, so
+/// sampling never re-lays weights), bias `[C_out]`.
+#[derive(Debug, Clone)]
+pub struct Conv1d {
+    weight: Tensor,
+    bias: Tensor,
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    in_dim: usize,
+    out_dim: usize,
+}
+
+/// A [`Conv1d`] named `weight` / `bias` under `vb`.
+pub fn conv1d(
+    in_dim: usize,
+    out_dim: usize,
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    vb: VarBuilder<'_>,
+) -> Result<Conv1d> {
+    let init = uniform_bound(in_dim * kernel);
+    let weight = vb.get_with_hints((kernel * in_dim, out_dim), "weight", init)?;
+    let bias = vb.get_with_hints(out_dim, "bias", init)?;
+    Ok(Conv1d { weight, bias, kernel, stride, padding, in_dim, out_dim })
+}
+
+/// A "same" convolution (stride 1, padding `(K−1)/2`).
+pub fn conv1d_same(in_dim: usize, out_dim: usize, kernel: usize, vb: VarBuilder<'_>) -> Result<Conv1d> {
+    conv1d(in_dim, out_dim, kernel, 1, (kernel - 1) / 2, vb)
+}
+
+impl Conv1d {
+    /// Multiply-adds per output position.
+    pub fn macs_per_position(&self) -> usize {
+        self.kernel * self.in_dim * self.out_dim
+    }
+
+    /// Output length for an input of `len` positions.
+    pub fn out_len(&self, len: usize) -> usize {
+        self.geom().out_len(len)
+    }
+
+    fn geom(&self) -> Im2Col1d {
+        Im2Col1d {
+            kernel: self.kernel,
+            stride: self.stride,
+            pad_left: self.padding,
+            pad_right: self.padding,
+            upsample: 1,
+            ones: false,
+        }
+    }
+
+    /// The convolution without its bias: `[B·L_out, C_out]` rows (input optionally upsampled
+    /// ×`upsample` by nearest neighbour first).
+    pub fn forward_no_bias(&self, xs: &Tensor, upsample: usize) -> Result<(Tensor, usize)> {
+        let (b, l, c) = xs.dims3()?;
+        if c != self.in_dim {
+            candle_core::bail!("conv1d: expected {} input channels, got {c}", self.in_dim);
+        }
+        let geom = Im2Col1d { upsample: upsample.max(1), ..self.geom() };
+        let lo = geom.out_len(l);
+        let cols = if self.kernel == 1 && self.stride == 1 && self.padding == 0 && upsample <= 1 {
+            xs.reshape((b * l, c))?
+        } else {
+            xs.contiguous()?.apply_op1(geom)?
+        };
+        Ok((cols.matmul(&self.weight)?, lo))
+    }
+
+    /// The convolution of the ×`upsample` nearest-upsampled input.
+    pub fn forward_upsampled(&self, xs: &Tensor, upsample: usize) -> Result<Tensor> {
+        let b = xs.dim(0)?;
+        if xs.track_op() || self.is_trainable() {
+            // Training: the bias is one more GEMM row against a ones column, so its gradient
+            // comes out of the weight GEMM instead of a strided column sum.
+            let (_, l, c) = xs.dims3()?;
+            if c != self.in_dim {
+                candle_core::bail!("conv1d: expected {} input channels, got {c}", self.in_dim);
+            }
+            let geom = Im2Col1d { upsample: upsample.max(1), ones: true, ..self.geom() };
+            let lo = geom.out_len(l);
+            let cols = xs.contiguous()?.apply_op1(geom)?;
+            let w = Tensor::cat(&[&self.weight, &self.bias.unsqueeze(0)?], 0)?;
+            return cols.matmul(&w)?.reshape((b, lo, self.out_dim));
+        }
+        let (y, lo) = self.forward_no_bias(xs, upsample)?;
+        add_bias(&y, &self.bias)?.reshape((b, lo, self.out_dim))
+    }
+
+    /// Whether the weights are tracked for gradients (then the fused kernels are not used).
+    pub fn is_trainable(&self) -> bool {
+        self.weight.track_op()
+    }
+
+    /// The bias.
+    pub fn bias(&self) -> &Tensor {
+        &self.bias
+    }
+
+    /// Output channels.
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
+    }
+}
+
+impl Module for Conv1d {
+    fn forward(&self, xs: &Tensor) -> Result<Tensor> {
+        self.forward_upsampled(xs, 1)
+    }
+}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::test_support::{max_diff, rand};
+    use candle_core::Var;
+
+    #[test]
+    fn im2col_conv_matches_candle_conv1d() {
+        let x = rand(&[2, 11, 3], 1);
+        let w = rand(&[5, 3, 4], 2); // [K, Cin, Cout]
+        let b = rand(&[4], 3);
+        for (stride, pad) in [(1, 2), (2, 1), (1, 0)] {
+            let conv = Conv1d {
+                weight: w.reshape((15, 4)).unwrap(),
+                bias: b.clone(),
+                kernel: 5,
+                stride,
+                padding: pad,
+                in_dim: 3,
+                out_dim: 4,
+            };
+            let ours = conv.forward(&x).unwrap();
+            // candle conv1d: x [B, C, L], w [Cout, Cin, K]
+            let wt = w.permute((2, 1, 0)).unwrap().contiguous().unwrap();
+            let reference = x
+                .transpose(1, 2)
+                .unwrap()
+                .contiguous()
+                .unwrap()
+                .conv1d(&wt, pad, stride, 1, 1)
+                .unwrap()
+                .broadcast_add(&b.reshape((1, 4, 1)).unwrap())
+                .unwrap()
+                .transpose(1, 2)
+                .unwrap();
+            assert_eq!(ours.dims(), reference.dims());
+            assert!(max_diff(&ours, &reference) < 1e-4);
+        }
+    }
+
+    #[test]
+    fn im2col_backward_matches_composed_ops() {
+        let x = Var::from_tensor(&rand(&[2, 7, 3], 4)).unwrap();
+        let op = Im2Col1d { kernel: 3, stride: 2, pad_left: 1, pad_right: 1, upsample: 1, ones: false };
+        let cols = x.as_tensor().apply_op1(op).unwrap();
+        let weights = rand(cols.dims(), 5);
+        let g1 = (cols * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+        let g1 = g1.get(x.as_tensor()).unwrap();
+        // Composed: pad, gather taps by narrow.
+        let p = x.as_tensor().pad_with_zeros(1, 1, 1).unwrap();
+        let lo = op.out_len(7);
+        let mut rows = Vec::new();
+        for i in 0..lo {
+            let taps: Vec<Tensor> = (0..3).map(|k| p.narrow(1, i * 2 + k, 1).unwrap()).collect();
+            rows.push(Tensor::cat(&taps, 2).unwrap());
+        }
+        let composed = Tensor::cat(&rows, 1).unwrap().reshape((2 * lo, 9)).unwrap();
+        let g2 = (composed * &weights).unwrap().sum_all().unwrap().backward().unwrap();
+        let g2 = g2.get(x.as_tensor()).unwrap();
+        assert!(max_diff(g1, g2) < 1e-5);
+    }
+}

@@ -1,0 +1,152 @@
+//! Fused conv epilogue for inference: bias + group norm + affine + Mish, then FiLM or residual.
+
+use candle_core::{CpuStorage, Layout, Result, Shape};
+use rayon::prelude::*;
+
+use super::cpu_f32;
+use super::mish::mish;
+
+/// What follows the normalised, activated block output in [`FusedNormOp`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Epilogue {
+    /// Nothing.
+    Plain,
+    /// `y·(1 + scale_g) + shift_g` with the third input `[G, 2, C]` (scale, shift per condition).
+    Film,
+    /// `y + r + r_bias` with the third input `r` `[B·L, C]` and `r_bias` = params row 3.
+    Residual,
+}
+
+/// `Mish(GN(x + bias)·γ + β)` followed by an [`Epilogue`], on the GEMM output `x` `[B·L, C]`
+/// (rows of `len` positions per sample), params `[4, C]` = (bias, γ, β, residual bias). Output
+/// `[B, L, C]`. No backward: the training path composes the same arithmetic from candle ops.
+#[derive(Debug, Clone, Copy)]
+pub struct FusedNormOp {
+    /// Group-norm groups.
+    pub groups: usize,
+    /// Positions per sample.
+    pub len: usize,
+    /// Epilogue.
+    pub epilogue: Epilogue,
+    /// Group-norm epsilon.
+    pub eps: f32,
+}
+
+impl candle_core::CustomOp3 for FusedNormOp {
+    fn name(&self) -> &'static str {
+        "fused-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32(s1, l1, "fused-norm")?;
+        let params = cpu_f32(s2, l2, "fused-norm")?;
+        let extra = cpu_f32(s3, l3, "fused-norm")?;
+        let (rows, c) = l1.shape().dims2()?;
+        let l = self.len;
+        if l == 0 || rows % l != 0 || params.len() != 4 * c || c % self.groups != 0 {
+            candle_core::bail!("fused-norm: bad shapes rows {rows} len {l} channels {c}");
+        }
+        let b = rows / l;
+        let (bias, rest) = params.split_at(c);
+        let (gamma, rest) = rest.split_at(c);
+        let (beta, res_bias) = rest.split_at(c);
+        let per_group = match self.epilogue {
+            Epilogue::Film => {
+                let g = extra.len() / (2 * c);
+                if g == 0 || !b.is_multiple_of(g) {
+                    candle_core::bail!("fused-norm: {b} samples do not split over {g} conditions");
+                }
+                b / g
+            }
+            Epilogue::Residual => {
+                if extra.len() != rows * c {
+                    candle_core::bail!(
+                        "fused-norm: residual has {} values, expected {}",
+                        extra.len(),
+                        rows * c
+                    );
+                }
+                1
+            }
+            Epilogue::Plain => 1,
+        };
+        let groups = self.groups;
+        let cg = c / groups;
+        let n = (l * cg) as f64;
+        let eps = f64::from(self.eps);
+        let mut out = vec![0f32; rows * c];
+        out.par_chunks_mut(l * c).enumerate().for_each(|(bi, ob)| {
+            let xb = &x[bi * l * c..(bi + 1) * l * c];
+            let mut sum = vec![0f64; groups];
+            let mut sq = vec![0f64; groups];
+            for row in xb.chunks_exact(c) {
+                for (gi, (grp, bg)) in row.chunks_exact(cg).zip(bias.chunks_exact(cg)).enumerate() {
+                    let mut s = 0f32;
+                    let mut q = 0f32;
+                    for (&v, &bb) in grp.iter().zip(bg) {
+                        let v = v + bb;
+                        s += v;
+                        q += v * v;
+                    }
+                    sum[gi] += f64::from(s);
+                    sq[gi] += f64::from(q);
+                }
+            }
+            let mut scale = vec![0f32; c];
+            let mut shift = vec![0f32; c];
+            for gi in 0..groups {
+                let mean = sum[gi] / n;
+                let var = (sq[gi] / n - mean * mean).max(0.0);
+                let inv = 1.0 / (var + eps).sqrt();
+                for ci in gi * cg..(gi + 1) * cg {
+                    scale[ci] = inv as f32 * gamma[ci];
+                    shift[ci] = beta[ci] + (bias[ci] - mean as f32) * scale[ci];
+                }
+            }
+            match self.epilogue {
+                // Iterator zips (no indexing, so no bounds checks) so the loops vectorise.
+                Epilogue::Plain => {
+                    for (orow, xrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                        for (((o, &x), &a), &s) in orow.iter_mut().zip(xrow).zip(&scale).zip(&shift) {
+                            *o = mish(x * a + s);
+                        }
+                    }
+                }
+                Epilogue::Film => {
+                    let g = bi / per_group;
+                    let film = &extra[g * 2 * c..(g + 1) * 2 * c];
+                    let (fs, ft) = film.split_at(c);
+                    let fs1: Vec<f32> = fs.iter().map(|v| 1.0 + v).collect();
+                    for (orow, xrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                        for (((((o, &x), &a), &s), &m), &t) in
+                            orow.iter_mut().zip(xrow).zip(&scale).zip(&shift).zip(&fs1).zip(ft)
+                        {
+                            *o = mish(x * a + s) * m + t;
+                        }
+                    }
+                }
+                Epilogue::Residual => {
+                    let rb = &extra[bi * l * c..(bi + 1) * l * c];
+                    for ((orow, xrow), rrow) in
+                        ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)).zip(rb.chunks_exact(c))
+                    {
+                        for (((((o, &x), &a), &s), &r), &rbias) in
+                            orow.iter_mut().zip(xrow).zip(&scale).zip(&shift).zip(rrow).zip(res_bias)
+                        {
+                            *o = mish(x * a + s) + r + rbias;
+                        }
+                    }
+                }
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from((b, l, c))))
+    }
+}

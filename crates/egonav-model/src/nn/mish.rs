@@ -1,0 +1,123 @@
+//! Mish activation with its own backward, and the branch-free `exp` behind it.
+
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use super::cpu_f32;
+
+/// Mish(x) = x·tanh(softplus(x)), with its own backward.
+#[derive(Debug, Clone, Copy)]
+struct MishOp;
+
+/// e^x for f32, branch-free so that loops over it vectorise: range reduction by ln 2 and a
+/// degree-6 polynomial (Cephes `expf` coefficients), ≈2 ulp over [−87, 88].
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    // Round to nearest by the 1.5·2^23 trick (`round()` is a libm call on baseline x86-64).
+    let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    // Plain multiply-adds, not `mul_add`: without a compile-time FMA target feature `mul_add`
+    // becomes a libm call.
+    let p = 1.987_569_1e-4f32;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 5e-1;
+    let p = p * r * r + r + 1.0;
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+#[inline(always)]
+pub(super) fn mish(x: f32) -> f32 {
+    // tanh(ln(1+e^x)) = (e^2x + 2e^x) / (e^2x + 2e^x + 2), exactly 1 in f32 beyond x = 20.
+    let e = fast_exp(x.min(20.0));
+    let n = e * (e + 2.0);
+    x * n / (n + 2.0)
+}
+
+#[inline(always)]
+fn mish_grad(x: f32) -> f32 {
+    // d/dx x·tanh(sp(x)) = t + x·(1 − t²)·σ(x), t = tanh(softplus(x)) = n/(n+2), n = e(e+2).
+    let e = fast_exp(x.min(20.0));
+    let n = e * (e + 2.0);
+    let t = n / (n + 2.0);
+    let sig = e / (1.0 + e);
+    t + x * (1.0 - t * t) * sig
+}
+
+fn map_f32(
+    storage: &CpuStorage,
+    layout: &Layout,
+    op: &str,
+    f: fn(f32) -> f32,
+) -> Result<(CpuStorage, Shape)> {
+    let x = cpu_f32(storage, layout, op)?;
+    let mut out = vec![0f32; x.len()];
+    out.par_chunks_mut(4096).zip(x.par_chunks(4096)).for_each(|(o, i)| {
+        for (o, &v) in o.iter_mut().zip(i) {
+            *o = f(v);
+        }
+    });
+    Ok((CpuStorage::F32(out), layout.shape().clone()))
+}
+
+impl CustomOp1 for MishOp {
+    fn name(&self) -> &'static str {
+        "mish"
+    }
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        map_f32(storage, layout, "mish", mish)
+    }
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let d = arg.contiguous()?.apply_op1_no_bwd(&MishGradOp)?;
+        Ok(Some(grad_res.mul(&d)?))
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct MishGradOp;
+
+impl CustomOp1 for MishGradOp {
+    fn name(&self) -> &'static str {
+        "mish-grad"
+    }
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        map_f32(storage, layout, "mish-grad", mish_grad)
+    }
+}
+
+/// Mish activation (differentiable).
+pub fn mish_act(xs: &Tensor) -> Result<Tensor> {
+    xs.contiguous()?.apply_op1(MishOp)
+}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::test_support::{max_diff, rand};
+    use candle_core::Var;
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        for i in -870..=880 {
+            let x = i as f32 / 10.0;
+            let (a, b) = (fast_exp(x), x.exp());
+            assert!(((a - b) / b).abs() < 1e-6, "exp({x}): {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn mish_forward_and_gradient() {
+        let x = Var::from_tensor(&rand(&[64], 6)).unwrap();
+        let y = mish_act(x.as_tensor()).unwrap();
+        let reference = (x.as_tensor()
+            * x.as_tensor().exp().unwrap().affine(1.0, 1.0).unwrap().log().unwrap().tanh().unwrap())
+        .unwrap();
+        assert!(max_diff(&y, &reference) < 1e-5);
+        let g = y.sum_all().unwrap().backward().unwrap();
+        let g = g.get(x.as_tensor()).unwrap();
+        let gr = reference.sum_all().unwrap().backward().unwrap();
+        assert!(max_diff(g, gr.get(x.as_tensor()).unwrap()) < 1e-4);
+    }
+}

@@ -26,17 +26,31 @@
 //!
 //! [`Walk`] bundles a [`Simulation`] with a [`Walker`] and gives 20 Hz observations (rig pose,
 //! odometry, and a rendered frame when asked).
+//!
+//! This module's files: `route` (goals, the A* route and following it), `steer` (the velocity
+//! chosen among candidates and the body command that follows it), `doors` (the doors on the way
+//! and where to wait for them), `gait` (step timing and the chest rig's bob, sway and yaw) and
+//! `grid` (the occupancy grid the routes are planned on). The public types, [`Walker::new`],
+//! [`Walker::command`] and its 20 Hz decision live in this file.
+
+mod doors;
+mod gait;
+mod grid;
+mod route;
+mod steer;
 
 use std::collections::VecDeque;
 
 use egonav_core::hash::fnv1a;
-use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, wrap_angle, yaw_rotation};
-use egonav_core::{RgbdFrame, SemanticClass, StampedPose};
+use egonav_core::math::{Real, wrap_angle};
+use egonav_core::{RgbdFrame, StampedPose};
 use rand::Rng as _;
 use rand_chacha::ChaCha8Rng;
 
+use self::doors::DoorInfo;
+use self::grid::{Grid, blocks_body};
+use self::route::RouteNoise;
 use crate::Result;
-use crate::geometry::{ShapeKind, Solid};
 use crate::locomotion::{LocomotionParams, VelocityCommand};
 use crate::rng::{normal, rng_for};
 use crate::scene::{DoorKind, DoorMode, Scene};
@@ -244,132 +258,6 @@ pub struct WalkerStats {
     pub stuck: u32,
 }
 
-/// Distance to the nearest obstacle per cell, capped.
-#[derive(Clone, Debug)]
-struct Grid {
-    x0: Real,
-    y0: Real,
-    res: Real,
-    w: usize,
-    h: usize,
-    dist: Vec<Real>,
-}
-
-const DIST_CAP: Real = 1.5;
-
-impl Grid {
-    fn new(bounds: [Real; 4], res: Real) -> Self {
-        let (x0, y0) = (bounds[0] - 0.5, bounds[1] - 0.5);
-        let w = (((bounds[2] + 0.5 - x0) / res).ceil() as usize).max(1);
-        let h = (((bounds[3] + 0.5 - y0) / res).ceil() as usize).max(1);
-        Self { x0, y0, res, w, h, dist: vec![DIST_CAP; w * h] }
-    }
-
-    fn index(&self, p: [Real; 2]) -> Option<usize> {
-        let (i, j) = (((p[0] - self.x0) / self.res).floor(), ((p[1] - self.y0) / self.res).floor());
-        (i >= 0.0 && j >= 0.0 && (i as usize) < self.w && (j as usize) < self.h)
-            .then(|| j as usize * self.w + i as usize)
-    }
-
-    fn center(&self, idx: usize) -> [Real; 2] {
-        let (i, j) = (idx % self.w, idx / self.w);
-        [self.x0 + (i as Real + 0.5) * self.res, self.y0 + (j as Real + 0.5) * self.res]
-    }
-
-    /// Clearance at `p` (nearest cell); outside the grid there is none.
-    fn at(&self, p: [Real; 2]) -> Real {
-        self.index(p).map_or(-1.0, |i| self.dist[i])
-    }
-
-    fn stamp(&mut self, s: &Solid) {
-        let reach = match s.shape {
-            ShapeKind::Box { half } => half.x.hypot(half.y),
-            ShapeKind::Cylinder { radius, .. } => radius,
-        } + DIST_CAP;
-        let cell = |v: Real, v0: Real, n: usize| (((v - v0) / self.res).floor().max(0.0) as usize).min(n);
-        let (i0, i1) = (cell(s.center.x - reach, self.x0, self.w), cell(s.center.x + reach, self.x0, self.w));
-        let (j0, j1) = (cell(s.center.y - reach, self.y0, self.h), cell(s.center.y + reach, self.y0, self.h));
-        for j in j0..(j1 + 1).min(self.h) {
-            for i in i0..(i1 + 1).min(self.w) {
-                let idx = j * self.w + i;
-                let d = s.distance_2d(self.center(idx));
-                if d < self.dist[idx] {
-                    self.dist[idx] = d;
-                }
-            }
-        }
-    }
-
-    fn neighbours(&self, idx: usize) -> impl Iterator<Item = (usize, bool)> + '_ {
-        let (i, j) = ((idx % self.w) as i64, (idx / self.w) as i64);
-        [
-            (-1, 0, false),
-            (1, 0, false),
-            (0, -1, false),
-            (0, 1, false),
-            (-1, -1, true),
-            (1, -1, true),
-            (-1, 1, true),
-            (1, 1, true),
-        ]
-        .into_iter()
-        .filter_map(move |(di, dj, diag)| {
-            let (a, b) = (i + di, j + dj);
-            (a >= 0 && b >= 0 && (a as usize) < self.w && (b as usize) < self.h)
-                .then(|| (b as usize * self.w + a as usize, diag))
-        })
-    }
-}
-
-/// Whether the walker's body (the world's collision cylinder) collides with `s`, as the world
-/// decides it: not floor or rough ground, not overhead, higher than the clearance.
-fn blocks_body(s: &Solid, config: &WorldConfig) -> bool {
-    let (z0, z1) = s.z_range();
-    let walkable = matches!(s.class, SemanticClass::Ground | SemanticClass::RoughGround);
-    let overhead = z0 >= config.robot_clearance + 2.0 * (config.robot_half_height + config.robot_radius);
-    !walkable && !overhead && z1 > config.robot_clearance
-}
-
-#[derive(Clone, Debug)]
-struct DoorInfo {
-    /// Ends of the opening.
-    a: [Real; 2],
-    b: [Real; 2],
-    /// Where to wait, as a distance before the opening along the route.
-    stop: Real,
-    closed_leaf: Solid,
-}
-
-/// A smooth random field over the grid (bilinear over coarse cells), drawn per goal.
-#[derive(Clone, Debug, Default)]
-struct RouteNoise {
-    cell: Real,
-    w: usize,
-    values: Vec<Real>,
-}
-
-impl RouteNoise {
-    fn draw(grid: &Grid, cell: Real, amplitude: Real, rng: &mut ChaCha8Rng) -> Self {
-        let w = ((grid.w as Real * grid.res / cell).ceil() as usize) + 2;
-        let h = ((grid.h as Real * grid.res / cell).ceil() as usize) + 2;
-        let values = (0..w * h).map(|_| amplitude * rng.random::<Real>()).collect();
-        Self { cell, w, values }
-    }
-
-    fn at(&self, grid: &Grid, p: [Real; 2]) -> Real {
-        if self.values.is_empty() {
-            return 0.0;
-        }
-        let (u, v) = (((p[0] - grid.x0) / self.cell).max(0.0), ((p[1] - grid.y0) / self.cell).max(0.0));
-        let (i, j) = (u.floor() as usize, v.floor() as usize);
-        let (fu, fv) = (u - i as Real, v - j as Real);
-        let get = |a: usize, b: usize| self.values.get(b * self.w + a).copied().unwrap_or(0.0);
-        let top = get(i, j) * (1.0 - fu) + get(i + 1, j) * fu;
-        let bottom = get(i, j + 1) * (1.0 - fu) + get(i + 1, j + 1) * fu;
-        top * (1.0 - fv) + bottom * fv
-    }
-}
-
 fn sub(a: [Real; 2], b: [Real; 2]) -> [Real; 2] {
     [a[0] - b[0], a[1] - b[1]]
 }
@@ -380,20 +268,6 @@ fn norm(a: [Real; 2]) -> Real {
 
 fn dot(a: [Real; 2], b: [Real; 2]) -> Real {
     a[0] * b[0] + a[1] * b[1]
-}
-
-/// Parameter along `p0 → p1` where it crosses the segment `a → b`, if it does.
-fn segment_crossing(p0: [Real; 2], p1: [Real; 2], a: [Real; 2], b: [Real; 2]) -> Option<Real> {
-    let r = sub(p1, p0);
-    let s = sub(b, a);
-    let denom = r[0] * s[1] - r[1] * s[0];
-    if denom.abs() < 1e-9 {
-        return None;
-    }
-    let q = sub(a, p0);
-    let t = (q[0] * s[1] - q[1] * s[0]) / denom;
-    let u = (q[0] * r[1] - q[1] * r[0]) / denom;
-    ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then_some(t)
 }
 
 /// The person walking with the chest rig: goals, routes, local steering and gait.
@@ -534,63 +408,6 @@ impl Walker {
             self.decide(world, 1.0 / FRAME_RATE_HZ as Real);
         }
         self.body_command(world)
-    }
-
-    fn update_gait(&mut self, world: &World, dt: Real) {
-        let v = world.locomotion().velocity();
-        let speed = v[0].hypot(v[1]);
-        let target = (speed / 1.3).min(1.3);
-        self.gait_amp += (target - self.gait_amp) * (dt / 0.3).min(1.0);
-        if speed > 0.05 {
-            let cadence = self.person.cadence_scale
-                * (self.params.cadence_base + self.params.cadence_per_speed * speed);
-            self.gait_phase = (self.gait_phase + dt * cadence / 2.0).rem_euclid(1.0);
-        }
-    }
-
-    /// `world_from_rig` of the chest rig now: the body's planar pose, the chest's height, lean
-    /// and tilt, and the gait's bob, sway and thorax yaw.
-    pub fn world_from_rig(&self, world: &World) -> Isometry3 {
-        let [x, y, yaw] = world.robot_planar();
-        let p = &self.params;
-        let a = if p.gait_motion { self.gait_amp } else { 0.0 };
-        let phase = std::f32::consts::TAU * self.gait_phase;
-        let (s1, c2) = (phase.sin(), (2.0 * phase).cos());
-        let bob = -p.bob_amplitude * a * c2;
-        let sway = p.sway_amplitude * a.sqrt() * s1 * self.person.sway_scale;
-        let chest_yaw = p.chest_yaw_amplitude * a * s1;
-        let roll = -0.025 * a.sqrt() * s1;
-        let pitch = self.person.rig_pitch + 0.03 * a + 0.01 * a * c2;
-        Isometry3::from_parts(Translation3::new(x, y, 0.0), yaw_rotation(yaw + chest_yaw))
-            * Isometry3::from_parts(
-                Translation3::new(p.chest_forward, sway, self.person.chest_height + bob),
-                UnitQuaternion::from_euler_angles(roll, pitch, 0.0),
-            )
-    }
-
-    fn body_command(&self, world: &World) -> VelocityCommand {
-        let [_, _, yaw] = world.robot_planar();
-        let u = self.velocity;
-        let s = norm(u);
-        if s < 0.05 {
-            // Standing: face the way on (a door, the route), slowly.
-            let face = self.direction_on(world).map_or(0.0, |d| wrap_angle(d[1].atan2(d[0]) - yaw));
-            return VelocityCommand::new(0.0, 0.0, (1.5 * face).clamp(-1.0, 1.0));
-        }
-        let e = wrap_angle(u[1].atan2(u[0]) - yaw);
-        VelocityCommand::new(
-            s * e.cos().max(0.0),
-            (s * e.sin()).clamp(-0.25, 0.25),
-            (3.0 * e).clamp(-2.5, 2.5),
-        )
-    }
-
-    fn direction_on(&self, world: &World) -> Option<[Real; 2]> {
-        let [x, y, _] = world.robot_planar();
-        let target = self.point_at(self.walker_arc([x, y]) + 1.0)?;
-        let d = sub(target, [x, y]);
-        let n = norm(d);
-        (n > 1e-3).then(|| [d[0] / n, d[1] / n])
     }
 
     fn decide(&mut self, world: &World, dt: Real) {
@@ -734,386 +551,6 @@ impl Walker {
         }
         self.velocity = self.steer(world, p, dir, v.max(0.0));
     }
-
-    /// Arc length of the route point nearest to `p`, searching on from the last progress.
-    fn walker_arc(&self, p: [Real; 2]) -> Real {
-        let end = (self.progress + 40).min(self.path.len());
-        let mut best = (Real::MAX, 0.0);
-        for k in self.progress..end.saturating_sub(1) {
-            let (a, b) = (self.path[k], self.path[k + 1]);
-            let ab = sub(b, a);
-            let len2 = dot(ab, ab).max(1e-9);
-            let u = (dot(sub(p, a), ab) / len2).clamp(0.0, 1.0);
-            let q = [a[0] + ab[0] * u, a[1] + ab[1] * u];
-            let d = norm(sub(p, q));
-            if d < best.0 {
-                best = (d, self.arc[k] + u * len2.sqrt());
-            }
-        }
-        best.1
-    }
-
-    fn update_progress(&mut self, p: [Real; 2]) {
-        let end = (self.progress + 40).min(self.path.len());
-        let mut best = (Real::MAX, self.progress);
-        for k in self.progress..end {
-            let d = norm(sub(p, self.path[k]));
-            if d < best.0 {
-                best = (d, k);
-            }
-        }
-        self.progress = best.1.saturating_sub(1);
-    }
-
-    fn point_at(&self, s: Real) -> Option<[Real; 2]> {
-        let last = *self.path.last()?;
-        let k = self.arc.partition_point(|&a| a <= s);
-        if k == 0 {
-            return self.path.first().copied();
-        }
-        if k >= self.path.len() {
-            return Some(last);
-        }
-        let (a, b) = (self.path[k - 1], self.path[k]);
-        let span = (self.arc[k] - self.arc[k - 1]).max(1e-6);
-        let u = (s - self.arc[k - 1]) / span;
-        Some([a[0] + (b[0] - a[0]) * u, a[1] + (b[1] - a[1]) * u])
-    }
-
-    /// The first door on the route ahead (within 5 m) that is not open, with the route distance
-    /// to its opening.
-    fn door_ahead(&self, world: &World, s: Real) -> Option<(usize, Real)> {
-        let openness = world.door_openness();
-        let mut best: Option<(usize, Real)> = None;
-        for k in self.progress..self.path.len().saturating_sub(1) {
-            if self.arc[k] > s + 5.0 {
-                break;
-            }
-            let (p0, p1) = (self.path[k], self.path[k + 1]);
-            for (i, door) in self.doors.iter().enumerate() {
-                if openness.get(i).copied().unwrap_or(1.0) >= 0.97 {
-                    continue;
-                }
-                if let Some(u) = segment_crossing(p0, p1, door.a, door.b) {
-                    let d = self.arc[k] + u * (self.arc[k + 1] - self.arc[k]) - s;
-                    if d > -0.05 && best.is_none_or(|b| d < b.1) {
-                        best = Some((i, d.max(0.0)));
-                    }
-                }
-            }
-            if best.is_some() {
-                break;
-            }
-        }
-        best
-    }
-
-    /// Picks the next goal (itinerary first, else at random among reachable comfortable cells,
-    /// preferring those ahead) and plans to it. False when there is nowhere to go.
-    fn new_goal(&mut self, p: [Real; 2], yaw: Real) -> bool {
-        let goal = self.pick_goal(p, yaw);
-        self.set_goal(goal)
-    }
-
-    /// The next goal: the itinerary's, else one drawn among reachable comfortable cells at least
-    /// `min_goal_distance` away, weighted towards the heading `yaw` and towards far ones.
-    fn pick_goal(&mut self, p: [Real; 2], yaw: Real) -> Option<[Real; 2]> {
-        self.rebuild_grid();
-        if let Some(g) = self.itinerary.pop_front() {
-            return Some(g);
-        }
-        let reach = self.reachable(p);
-        let comfy: Vec<usize> =
-            reach.into_iter().filter(|&i| self.grid.dist[i] >= self.radius + 0.35).collect();
-        if comfy.is_empty() {
-            return None;
-        }
-        let mut cands: Vec<([Real; 2], Real)> = Vec::new();
-        let sigma = self.params.heading_sigma_deg.to_radians();
-        let mut far = (0.0, None);
-        for _ in 0..24 {
-            let c = self.grid.center(comfy[self.rng.random_range(0..comfy.len())]);
-            let d = norm(sub(c, p));
-            if d > far.0 {
-                far = (d, Some(c));
-            }
-            if d < self.params.min_goal_distance {
-                continue;
-            }
-            let turn = wrap_angle((c[1] - p[1]).atan2(c[0] - p[0]) - yaw);
-            let w = ((-0.5 * (turn / sigma).powi(2)).exp() + 0.02)
-                * (d.min(self.params.max_goal_distance) / self.params.max_goal_distance).sqrt();
-            cands.push((c, w));
-        }
-        let total: Real = cands.iter().map(|c| c.1).sum();
-        if total <= 0.0 {
-            return far.1;
-        }
-        let mut r = self.rng.random::<Real>() * total;
-        for (c, w) in &cands {
-            if r < *w {
-                return Some(*c);
-            }
-            r -= w;
-        }
-        cands.last().map(|c| c.0)
-    }
-
-    /// Makes `goal` the current one (planned at the next decision, with the pedestrians then);
-    /// draws whether to pause there and the goal's route-preference field.
-    fn set_goal(&mut self, goal: Option<[Real; 2]>) -> bool {
-        self.pause_at_goal = (self.rng.random::<Real>() < self.params.pause_probability)
-            .then(|| f64::from(self.rng.random_range(0.5..self.params.pause_max_s.max(0.51))));
-        self.noise = RouteNoise::draw(
-            &self.grid,
-            self.params.route_noise_cell,
-            self.params.route_noise,
-            &mut self.rng,
-        );
-        self.goal = goal;
-        self.path.clear();
-        if goal.is_none() {
-            return false;
-        }
-        self.stats.goals += 1;
-        true
-    }
-
-    /// The planning grid: static geometry plus the closed leaves of doors given up on.
-    fn rebuild_grid(&mut self) {
-        self.grid = self.static_grid.clone();
-        for (door, blocked) in self.doors.iter().zip(&self.blocked_doors) {
-            if *blocked {
-                self.grid.stamp(&door.closed_leaf);
-            }
-        }
-    }
-
-    fn free_cell_near(&self, p: [Real; 2]) -> Option<usize> {
-        let hard = self.hard();
-        let idx = self.grid.index(p)?;
-        if self.grid.dist[idx] >= hard {
-            return Some(idx);
-        }
-        // Nearest free cell within 0.6 m.
-        let r = (0.6 / self.grid.res).ceil() as i64;
-        let (ci, cj) = ((idx % self.grid.w) as i64, (idx / self.grid.w) as i64);
-        let mut best: Option<(i64, usize)> = None;
-        for dj in -r..=r {
-            for di in -r..=r {
-                let (i, j) = (ci + di, cj + dj);
-                if i < 0 || j < 0 || i as usize >= self.grid.w || j as usize >= self.grid.h {
-                    continue;
-                }
-                let k = j as usize * self.grid.w + i as usize;
-                let d2 = di * di + dj * dj;
-                if self.grid.dist[k] >= hard && best.is_none_or(|b| d2 < b.0) {
-                    best = Some((d2, k));
-                }
-            }
-        }
-        best.map(|b| b.1)
-    }
-
-    fn reachable(&self, p: [Real; 2]) -> Vec<usize> {
-        let Some(start) = self.free_cell_near(p) else { return Vec::new() };
-        let hard = self.hard();
-        let mut seen = vec![false; self.grid.dist.len()];
-        let mut queue = VecDeque::from([start]);
-        seen[start] = true;
-        let mut out = Vec::new();
-        while let Some(c) = queue.pop_front() {
-            out.push(c);
-            for (n, _) in self.grid.neighbours(c) {
-                if !seen[n] && self.grid.dist[n] >= hard {
-                    seen[n] = true;
-                    queue.push_back(n);
-                }
-            }
-        }
-        out
-    }
-
-    /// A* from `p` to the goal; false when there is no route.
-    fn plan(&mut self, world: &World, p: [Real; 2], t: f64) -> bool {
-        let Some(goal) = self.goal else { return false };
-        self.last_plan = t;
-        self.stats.plans += 1;
-        let (Some(start), Some(end)) = (self.free_cell_near(p), self.free_cell_near(goal)) else {
-            return false;
-        };
-        let grid = &self.grid;
-        let hard = self.hard();
-        let comfort = self.radius + self.params.comfort_distance;
-        // Pedestrians (seen now) make their surroundings expensive.
-        let peds: Vec<[Real; 2]> = world
-            .crowd()
-            .pedestrians
-            .iter()
-            .filter(|q| q.active && norm(sub(q.pos, p)) < 12.0)
-            .map(|q| q.pos)
-            .collect();
-        let params = self.params;
-        let noise = &self.noise;
-        let cell_cost: Vec<u32> = (0..grid.dist.len())
-            .map(|i| {
-                let d = grid.dist[i];
-                if d < hard {
-                    return 0;
-                }
-                let c = grid.center(i);
-                let comfort_pen =
-                    ((comfort - d) / (comfort - hard)).clamp(0.0, 1.0).powi(2) * params.comfort_weight;
-                let ped_pen: Real = peds
-                    .iter()
-                    .map(|q| {
-                        let dq = norm(sub(*q, c));
-                        if dq < 1.0 { params.pedestrian_cost * (1.0 - dq) } else { 0.0 }
-                    })
-                    .sum();
-                (1000.0 * (1.0 + comfort_pen + noise.at(grid, c) + ped_pen)) as u32
-            })
-            .collect();
-        let (gi, gj) = ((end % grid.w) as i64, (end / grid.w) as i64);
-        let heuristic = |n: &usize| {
-            let (di, dj) = (((n % grid.w) as i64 - gi).abs(), ((n / grid.w) as i64 - gj).abs());
-            let (lo, hi) = (di.min(dj), di.max(dj));
-            (1000 * (hi - lo) + 1414 * lo) as u32
-        };
-        let successors = |n: &usize| {
-            let here = cell_cost[*n];
-            grid.neighbours(*n)
-                .filter(|(m, _)| cell_cost[*m] > 0)
-                .map(|(m, diag)| {
-                    let step: u64 = if diag { 1414 } else { 1000 };
-                    (m, (step * u64::from(here + cell_cost[m]) / 2000) as u32)
-                })
-                .collect::<Vec<_>>()
-        };
-        let Some((cells, _)) = pathfinding::prelude::astar(&start, successors, heuristic, |n| *n == end)
-        else {
-            return false;
-        };
-        let raw: Vec<[Real; 2]> = std::iter::once(p).chain(cells.iter().map(|&c| grid.center(c))).collect();
-        // Moving average over ±5 cells, keeping points that would leave free space where they were.
-        let k = 5usize;
-        let mut path = Vec::with_capacity(raw.len());
-        for i in 0..raw.len() {
-            if i == 0 || i + 1 == raw.len() {
-                path.push(raw[i]);
-                continue;
-            }
-            let (lo, hi) = (i.saturating_sub(k), (i + k).min(raw.len() - 1));
-            let n = (hi - lo + 1) as Real;
-            let m = raw[lo..=hi].iter().fold([0.0, 0.0], |a, q| [a[0] + q[0] / n, a[1] + q[1] / n]);
-            path.push(if grid.at(m) >= hard { m } else { raw[i] });
-        }
-        let mut arc = Vec::with_capacity(path.len());
-        let mut s = 0.0;
-        for (i, q) in path.iter().enumerate() {
-            if i > 0 {
-                s += norm(sub(*q, path[i - 1]));
-            }
-            arc.push(s);
-        }
-        self.path = path;
-        self.arc = arc;
-        self.progress = 0;
-        self.update_progress(p);
-        true
-    }
-
-    /// Velocity-space steering: the candidate closest to the desired velocity that keeps a safe
-    /// time to collision, or standing.
-    fn steer(&mut self, world: &World, p: [Real; 2], dir: [Real; 2], speed: Real) -> [Real; 2] {
-        self.update_progress(p);
-        let prm = self.params;
-        let desired = [dir[0] * speed, dir[1] * speed];
-        let base = dir[1].atan2(dir[0]);
-        let ped_r = world.crowd().params.radius;
-        let peds: Vec<([Real; 2], [Real; 2])> = world
-            .crowd()
-            .pedestrians
-            .iter()
-            .filter(|q| q.active && norm(sub(q.pos, p)) < 8.0)
-            .map(|q| (q.pos, q.vel))
-            .collect();
-        let solids: Vec<Solid> = world
-            .dynamic_solids()
-            .into_iter()
-            // Carts. Door leaves are the door logic's: it stops before a door that is not open.
-            .filter(|s| s.class != SemanticClass::Door && matches!(s.shape, ShapeKind::Box { .. }))
-            .filter(|s| s.distance_2d(p) < 6.0)
-            .collect();
-        let here_static = self.grid.at(p);
-        let here_solid: Vec<Real> = solids.iter().map(|s| s.distance_2d(p)).collect();
-        let reach = self.radius + ped_r + prm.personal_space;
-        let ttc = |u: [Real; 2]| -> Real {
-            let mut best = Real::INFINITY;
-            for (q, w) in &peds {
-                let d = sub(*q, p);
-                let rel = sub(*w, u);
-                let (a, b, c) = (dot(rel, rel), 2.0 * dot(d, rel), dot(d, d) - reach * reach);
-                if c < 0.0 {
-                    // Already close: only closing in counts.
-                    if b < 0.0 {
-                        best = best.min(0.0);
-                    }
-                    continue;
-                }
-                let disc = b * b - 4.0 * a * c;
-                if a > 1e-9 && disc >= 0.0 && b < 0.0 {
-                    let tau = (-b - disc.sqrt()) / (2.0 * a);
-                    if tau >= 0.0 {
-                        best = best.min(tau);
-                    }
-                }
-            }
-            let steps = (prm.horizon_s / 0.1).ceil() as usize;
-            for k in 1..=steps {
-                let tau = k as Real * 0.1;
-                if tau >= best {
-                    break;
-                }
-                let q = [p[0] + u[0] * tau, p[1] + u[1] * tau];
-                let d = self.grid.at(q);
-                if d < self.hard() && d < here_static - 0.005 {
-                    best = tau;
-                    break;
-                }
-                if solids.iter().zip(&here_solid).any(|(s, h)| {
-                    let d = s.distance_2d(q);
-                    d < self.radius + 0.08 && d < h - 0.005
-                }) {
-                    best = tau;
-                    break;
-                }
-            }
-            best
-        };
-        let prev = self.velocity;
-        let mut best = ([0.0, 0.0], norm(desired) + 0.3 * norm(prev));
-        for k in -9i32..=9 {
-            let h = base + (k as Real * 10.0).to_radians();
-            for f in [1.0, 0.75, 0.5, 0.25] {
-                let s = speed * f;
-                if s < 0.05 {
-                    continue;
-                }
-                let u = [s * h.cos(), s * h.sin()];
-                let t = ttc(u);
-                if t < 0.6 {
-                    continue;
-                }
-                let pen = if t.is_finite() && t < prm.horizon_s { prm.ttc_weight / t } else { 0.0 };
-                let cost = norm(sub(u, desired)) + pen + 0.3 * norm(sub(u, prev));
-                if cost < best.1 {
-                    best = (u, cost);
-                }
-            }
-        }
-        best.0
-    }
 }
 
 /// Settings of a walk: the world, camera and odometry (as for any sequence) and the walker.
@@ -1213,13 +650,6 @@ impl Walk {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn segment_crossing_finds_the_parameter() {
-        let t = segment_crossing([0.0, 0.0], [2.0, 0.0], [1.5, -1.0], [1.5, 1.0]);
-        assert!(t.is_some_and(|t| (t - 0.75).abs() < 1e-6), "{t:?}");
-        assert_eq!(segment_crossing([0.0, 0.0], [1.0, 0.0], [1.5, -1.0], [1.5, 1.0]), None);
-    }
 
     #[test]
     fn people_differ_within_human_ranges() {

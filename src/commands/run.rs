@@ -178,7 +178,7 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
         println!("tracking    off the plan {a} s after it arrived {half}, {b} s after {one} (means)");
         let minutes = result.score.duration_s / 60.0;
         println!(
-            "commands    forward jerk {} (mean |j|), {} yaw-rate reversals ({}/min)",
+            "commands    forward jerk {} (mean absolute), {} yaw-rate reversals ({}/min)",
             p.command_jerk_m_s3().map_or("-".into(), |j| format!("{j:.2} m/s³")),
             p.yaw_reversals,
             p.yaw_reversals_per_min(minutes).map_or("-".into(), |r| format!("{r:.2}"))

@@ -264,7 +264,7 @@ fn plans_markdown(report: &SuiteReport) -> String {
     line("Latency estimate's error, mean (ms)", &|s, _| {
         s.latency_error_mean_ms().map_or(String::new(), |v| format!("{v:.0}"))
     });
-    line("Commanded forward jerk, mean |j| (m/s³)", &|s, _| {
+    line("Commanded forward jerk, mean absolute (m/s³)", &|s, _| {
         s.command_jerk_m_s3().map_or(String::new(), |v| format!("{v:.2}"))
     });
     line("Commanded yaw-rate reversals per minute", &|s, min| {

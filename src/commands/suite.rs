@@ -411,7 +411,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         ("distance_m", "Distance (m)".to_string()),
     ];
     if args.objective != Objective::InterventionsPerMin {
-        metrics.push((args.objective.name(), format!("{} (95% intervals)", args.objective.title())));
+        metrics.push((args.objective.name(), format!("{}, 95%", args.objective.title())));
     }
     for (metric, title) in metrics {
         let file = format!("sweep-{metric}.png");

@@ -105,8 +105,9 @@ pub struct SweepArgs {
     #[arg(long)]
     out: PathBuf,
     /// What the best point is chosen by (lowest wins): interventions_per_min,
-    /// cluster_switches_per_min or yaw_reversals_per_min (momentum), tracking_m or tracking_1s_m
-    /// (latency compensation), latency_error_ms, command_jerk_m_s3.
+    /// cluster_switches_per_min or yaw_reversals_per_min (momentum), path_off_m or path_off_1s_m
+    /// (latency compensation: off the plan's path), tracking_m or tracking_1s_m (off the plan's
+    /// timed point), latency_error_ms, command_jerk_m_s3.
     #[arg(long, default_value = "interventions_per_min", value_parser = Objective::parse)]
     objective: Objective,
     /// Keep the points already run: a point whose folder holds a report.json of this suite's

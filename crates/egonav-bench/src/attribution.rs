@@ -27,6 +27,7 @@
 //! number.
 
 use std::collections::BTreeMap;
+use std::rc::Rc;
 
 use egonav_core::math::Real;
 use egonav_core::{ClassSet, EgocentricFrame};
@@ -126,6 +127,11 @@ pub struct PlanStats {
     /// The number of those checks.
     #[serde(default)]
     pub tracking_checks: [u64; 2],
+    /// At the same checks, the rig's distance from the executed plan's *path* (its polyline,
+    /// whatever its timing), summed in mm: how far the robot left the way it was sent, which a
+    /// plan's timing (latency compensation re-times plans) does not change.
+    #[serde(default)]
+    pub path_off_mm: [u64; 2],
     /// The latency estimate the executed plans were compensated with, against the latency each
     /// batch really had (its arrival minus its observation), absolute error summed over the
     /// executed batches, ms.
@@ -163,6 +169,7 @@ impl PlanStats {
         for k in 0..2 {
             self.tracking_mm[k] += other.tracking_mm[k];
             self.tracking_checks[k] += other.tracking_checks[k];
+            self.path_off_mm[k] += other.path_off_mm[k];
         }
         self.latency_error_ms += other.latency_error_ms;
         self.command_jerk_mm_s3 += other.command_jerk_mm_s3;
@@ -212,10 +219,44 @@ impl PlanStats {
         (minutes > 0.0).then(|| self.yaw_reversals as f64 / minutes)
     }
 
+    /// Mean distance from the executed plan's path at each of [`TRACKING_AFTER_S`], m (`None`
+    /// without checks).
+    pub fn path_off_m(&self) -> [Option<f64>; 2] {
+        std::array::from_fn(|k| {
+            (self.tracking_checks[k] > 0)
+                .then(|| self.path_off_mm[k] as f64 / self.tracking_checks[k] as f64 / 1e3)
+        })
+    }
+
     /// The bin of a margin.
     pub fn margin_bin(margin: Real) -> usize {
         MARGIN_EDGES_M.iter().filter(|e| margin >= **e).count()
     }
+}
+
+/// A tracking check to make: when, which of [`TRACKING_AFTER_S`], where the plan had the rig
+/// then, and the plan's path (shared by the plan's checks).
+type TrackingCheck = (f64, usize, [Real; 2], Rc<Vec<[Real; 2]>>);
+
+/// The distance from `p` to the polyline `path` (to its point when it has one; infinite when
+/// empty).
+fn distance_to_path(p: [Real; 2], path: &[[Real; 2]]) -> Real {
+    if let [only] = path {
+        return (p[0] - only[0]).hypot(p[1] - only[1]);
+    }
+    path.windows(2)
+        .map(|w| {
+            let (a, b) = (w[0], w[1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len2 = dx * dx + dy * dy;
+            let s = if len2 > 0.0 {
+                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (p[0] - (a[0] + s * dx)).hypot(p[1] - (a[1] + s * dy))
+        })
+        .fold(Real::INFINITY, Real::min)
 }
 
 /// The command history the smoothness figures need.
@@ -497,8 +538,8 @@ pub struct Analyst {
     /// At each prediction's start: the true egocentric frame and what moved, by observation time.
     observed: BTreeMap<u64, (egonav_core::math::Isometry3, Obstacles)>,
     executed: Option<PlannedBatch>,
-    /// Tracking checks to make: when, which of [`TRACKING_AFTER_S`], where the plan had the rig.
-    tracking: Vec<(f64, usize, [Real; 2])>,
+    /// Tracking checks to make.
+    tracking: Vec<TrackingCheck>,
     /// The commands so far under the stack's control: the last two (time, forward speed), and
     /// the sign of the last yaw rate of at least [`YAW_REVERSAL_RAD_S`].
     commands: Commands,
@@ -559,21 +600,23 @@ impl Analyst {
     fn check_tracking(&mut self, now: f64, tick: &Tick, stack: &Stack, world: &World) {
         let rig = world.rig_pose().translation;
         let stats = &mut self.stats;
-        self.tracking.retain(|(t, k, at)| {
+        self.tracking.retain(|(t, k, at, path)| {
             if *t > now + 1e-9 {
                 return true;
             }
             let error = (rig.x - at[0]).hypot(rig.y - at[1]);
             stats.tracking_mm[*k] += (f64::from(error) * 1e3).round() as u64;
+            stats.path_off_mm[*k] += (f64::from(distance_to_path([rig.x, rig.y], path)) * 1e3).round() as u64;
             stats.tracking_checks[*k] += 1;
             false
         });
         if tick.selection.is_some()
             && let Some(plan) = stack.controller().plan()
         {
+            let path = Rc::new(plan.points.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>());
             for (k, after) in TRACKING_AFTER_S.iter().enumerate() {
                 if let Some(p) = plan.at(now + after) {
-                    self.tracking.push((now + after, k, [p.x, p.y]));
+                    self.tracking.push((now + after, k, [p.x, p.y], Rc::clone(&path)));
                 }
             }
         }
@@ -916,5 +959,17 @@ mod tests {
         c.on_tick(0.35, &tick(0.5, -0.5, None), &mut stats);
         c.on_tick(0.4, &tick(0.5, -0.5, None), &mut stats);
         assert_eq!((stats.command_jerk_ticks, stats.yaw_reversals), (4, 2));
+    }
+
+    /// The distance to a path by hand: perpendicular inside a segment, to the nearer end
+    /// outside it, to the point of a one-point path.
+    #[test]
+    fn distance_to_a_path_by_hand() {
+        let path = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]];
+        assert!((distance_to_path([1.0, 0.5], &path) - 0.5).abs() < 1e-6);
+        assert!((distance_to_path([3.0, 1.0], &path) - 1.0).abs() < 1e-6);
+        assert!((distance_to_path([-3.0, -4.0], &path) - 5.0).abs() < 1e-6);
+        assert!((distance_to_path([1.0, 1.0], &[[1.0, 4.0]]) - 3.0).abs() < 1e-6);
+        assert!(distance_to_path([0.0, 0.0], &[]).is_infinite());
     }
 }

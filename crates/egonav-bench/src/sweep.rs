@@ -113,11 +113,17 @@ pub enum Objective {
     YawReversalsPerMin,
     /// Mean absolute jerk of the commanded forward speed, m/s³.
     CommandJerk,
+    /// Distance from the executed plan's path 0.5 s after it arrived, m (whatever the plan's
+    /// timing: what latency compensation is for).
+    PathOffM,
+    /// The same 1 s after, m.
+    #[serde(rename = "path_off_1s_m")]
+    PathOff1sM,
 }
 
 impl Objective {
     /// Every objective.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 9] = [
         Self::InterventionsPerMin,
         Self::ClusterSwitchesPerMin,
         Self::TrackingM,
@@ -125,6 +131,8 @@ impl Objective {
         Self::LatencyErrorMs,
         Self::YawReversalsPerMin,
         Self::CommandJerk,
+        Self::PathOffM,
+        Self::PathOff1sM,
     ];
 
     /// Its name on the command line and in files.
@@ -137,6 +145,8 @@ impl Objective {
             Self::LatencyErrorMs => "latency_error_ms",
             Self::YawReversalsPerMin => "yaw_reversals_per_min",
             Self::CommandJerk => "command_jerk_m_s3",
+            Self::PathOffM => "path_off_m",
+            Self::PathOff1sM => "path_off_1s_m",
         }
     }
 
@@ -150,6 +160,8 @@ impl Objective {
             Self::LatencyErrorMs => "Latency estimate error (ms)",
             Self::YawReversalsPerMin => "Yaw-rate reversals/min",
             Self::CommandJerk => "Forward jerk (m/s³)",
+            Self::PathOffM => "Off the plan's path at 0.5 s (m)",
+            Self::PathOff1sM => "Off the plan's path at 1 s (m)",
         }
     }
 
@@ -176,6 +188,10 @@ impl Objective {
             Self::YawReversalsPerMin => Ratio { num: p.yaw_reversals as f64, den: minutes },
             Self::CommandJerk => {
                 Ratio { num: p.command_jerk_mm_s3 as f64 / 1e3, den: p.command_jerk_ticks as f64 }
+            }
+            Self::PathOffM => Ratio { num: p.path_off_mm[0] as f64 / 1e3, den: p.tracking_checks[0] as f64 },
+            Self::PathOff1sM => {
+                Ratio { num: p.path_off_mm[1] as f64 / 1e3, den: p.tracking_checks[1] as f64 }
             }
         }
     }
@@ -232,6 +248,12 @@ pub struct Tuning {
     /// Mean absolute jerk of the commanded forward speed, m/s³.
     #[serde(default = "Estimate::none")]
     pub command_jerk_m_s3: Estimate,
+    /// Mean distance from the executed plan's path 0.5 s after it arrived, m.
+    #[serde(default = "Estimate::none")]
+    pub path_off_m: Estimate,
+    /// The same 1 s after, m.
+    #[serde(default = "Estimate::none")]
+    pub path_off_1s_m: Estimate,
 }
 
 impl Tuning {
@@ -244,6 +266,8 @@ impl Tuning {
             latency_error_ms: Objective::LatencyErrorMs.estimate(episodes),
             yaw_reversals_per_min: Objective::YawReversalsPerMin.estimate(episodes),
             command_jerk_m_s3: Objective::CommandJerk.estimate(episodes),
+            path_off_m: Objective::PathOffM.estimate(episodes),
+            path_off_1s_m: Objective::PathOff1sM.estimate(episodes),
         }
     }
 }
@@ -304,6 +328,8 @@ impl SweepPoint {
             "latency_error_ms" => est(&t.latency_error_ms),
             "yaw_reversals_per_min" => est(&t.yaw_reversals_per_min),
             "command_jerk_m_s3" => est(&t.command_jerk_m_s3),
+            "path_off_m" => est(&t.path_off_m),
+            "path_off_1s_m" => est(&t.path_off_1s_m),
             _ => (None, None),
         }
     }
@@ -421,12 +447,13 @@ impl SweepReport {
         let keys: Vec<&str> = self.axes.iter().map(|a| a.key.as_str()).collect();
         md += &format!(
             "| {} | Interventions/min [95%] | Autonomous % [95%] | Distance (m) | Cluster switches/min [95%] | \
-             Off the plan at 0.5 s (m) [95%] | at 1 s (m) | Latency estimate error (ms) | Yaw-rate reversals/min [95%] | \
+             Off the plan at 0.5 s (m) [95%] | at 1 s (m) | Off its path at 0.5 s (m) [95%] | at 1 s (m) | Latency estimate error (ms) | Yaw-rate reversals/min [95%] | \
              Forward jerk (m/s³) | {} against the best (paired) | Failed |\n",
             keys.join(" | "),
             self.objective.title()
         );
-        md += &format!("|{}---|---|---|---|---|---|---|---|---|---|---|\n", "---|".repeat(keys.len()));
+        md +=
+            &format!("|{}---|---|---|---|---|---|---|---|---|---|---|---|---|\n", "---|".repeat(keys.len()));
         let ci = |c: Option<[f64; 2]>, digits: usize| {
             c.map_or(String::new(), |[a, b]| format!(" [{a:.digits$}, {b:.digits$}]"))
         };
@@ -434,7 +461,7 @@ impl SweepReport {
             v.map_or("—".into(), |v| format!("{v:.digits$}{}", ci(c, digits)))
         };
         let digits = match self.objective {
-            Objective::TrackingM | Objective::Tracking1sM => 3,
+            Objective::TrackingM | Objective::Tracking1sM | Objective::PathOffM | Objective::PathOff1sM => 3,
             Objective::LatencyErrorMs => 0,
             _ => 2,
         };
@@ -452,7 +479,7 @@ impl SweepReport {
                 ),
             };
             md += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {against} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {against} | {} |\n",
                 vals.join(" | "),
                 est(p.metric("interventions_per_min"), 2),
                 est(p.metric("autonomous_pct"), 1),
@@ -460,6 +487,8 @@ impl SweepReport {
                 est(p.metric("cluster_switches_per_min"), 2),
                 est(p.metric("tracking_m"), 3),
                 est(p.metric("tracking_1s_m"), 3),
+                est(p.metric("path_off_m"), 3),
+                est(p.metric("path_off_1s_m"), 3),
                 est(p.metric("latency_error_ms"), 0),
                 est(p.metric("yaw_reversals_per_min"), 2),
                 est(p.metric("command_jerk_m_s3"), 2),

@@ -261,6 +261,10 @@ fn plans_markdown(report: &SuiteReport) -> String {
         let label = format!("Tracking: off the plan {after} s after it arrived, mean (m)");
         line(&label, &|s, _| s.tracking_m()[k].map_or(String::new(), |m| format!("{m:.3}")));
     }
+    for (k, after) in TRACKING_AFTER_S.iter().enumerate() {
+        let label = format!("Tracking: off the plan's path {after} s after it arrived, mean (m)");
+        line(&label, &|s, _| s.path_off_m()[k].map_or(String::new(), |m| format!("{m:.3}")));
+    }
     line("Latency estimate's error, mean (ms)", &|s, _| {
         s.latency_error_mean_ms().map_or(String::new(), |v| format!("{v:.0}"))
     });

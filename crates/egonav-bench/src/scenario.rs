@@ -26,7 +26,8 @@ use std::path::{Path, PathBuf};
 use egonav_core::math::Real;
 use egonav_rhc::RhcParams;
 use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, PedestrianSpec, Scene, SceneSpec};
-use egonav_stack::{LatencyModel, StackConfig, StackError};
+use egonav_stack::{KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD, LatencyModel, StackConfig, StackError};
+use egonav_vm::KeyframePolicy;
 use serde::Deserialize;
 
 use crate::faults::FaultSettings;
@@ -256,6 +257,16 @@ pub struct StackOverrides {
     pub max_pose_speed: Option<f64>,
     /// Odometry turning faster than this is a jump, rad/s (`3.0`).
     pub max_pose_yaw_rate: Option<f64>,
+    /// Keyframes the visual memory is built from (`32`, the paper's rolling buffer).
+    pub buffer_capacity: Option<usize>,
+    /// Which frames become keyframes: `every` (each frame, the paper's rolling buffer: 32 frames
+    /// at 5 Hz remember 6.4 s) or `by-place` (a frame once the rig moved `keyframe_travel_m` or
+    /// turned `keyframe_turn_rad` since the last keyframe). Unset: the stack's default.
+    pub keyframes: Option<KeyframeChoice>,
+    /// With `by-place`: the travel that makes a keyframe, m (the stack's default: 0.3).
+    pub keyframe_travel_m: Option<f32>,
+    /// With `by-place`: the turn that makes a keyframe, rad (0.35).
+    pub keyframe_turn_rad: Option<f32>,
     /// Controller knobs.
     pub rhc: RhcOverrides,
 }
@@ -268,9 +279,47 @@ impl StackOverrides {
         macro_rules! set {
             ($($field:ident),* $(,)?) => {$( if let Some(v) = self.$field { c.$field = v; } )*};
         }
-        set!(stale_after_s, plan_stale_after_s, min_depth_fraction, max_pose_speed, max_pose_yaw_rate);
+        set!(
+            stale_after_s,
+            plan_stale_after_s,
+            min_depth_fraction,
+            max_pose_speed,
+            max_pose_yaw_rate,
+            buffer_capacity
+        );
+        let by_place_given = self.keyframe_travel_m.is_some() || self.keyframe_turn_rad.is_some();
+        let by_place = match (self.keyframes, c.keyframes) {
+            (Some(KeyframeChoice::Every), _) => false,
+            (Some(KeyframeChoice::ByPlace), _) => true,
+            (None, KeyframePolicy::Travel { .. }) => true,
+            (None, _) => by_place_given,
+        };
+        c.keyframes = if by_place {
+            let (metres, radians) = match c.keyframes {
+                KeyframePolicy::Travel { metres, radians } => (metres, radians),
+                _ => (KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD),
+            };
+            KeyframePolicy::Travel {
+                metres: self.keyframe_travel_m.unwrap_or(metres),
+                radians: self.keyframe_turn_rad.unwrap_or(radians),
+            }
+        } else if self.keyframes == Some(KeyframeChoice::Every) {
+            KeyframePolicy::EveryFrame
+        } else {
+            c.keyframes
+        };
         c
     }
+}
+
+/// `[stack] keyframes`: which frames the visual memory keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KeyframeChoice {
+    /// Every frame, the paper's rolling buffer.
+    Every,
+    /// A frame once the rig moved or turned far enough since the last keyframe.
+    ByPlace,
 }
 
 #[derive(Debug, Deserialize)]
@@ -611,6 +660,20 @@ fn validate_stack(s: &StackOverrides, file: &Path) -> Result<()> {
         StackError::Config { field, value, expected } => bad(field, value, expected),
         other => bad("stack.rhc", format!("{:?}", s.rhc), &other.to_string()),
     })?;
+    if s.keyframes == Some(KeyframeChoice::Every) {
+        for (key, value) in [
+            ("stack.keyframe_travel_m", s.keyframe_travel_m),
+            ("stack.keyframe_turn_rad", s.keyframe_turn_rad),
+        ] {
+            if let Some(v) = value {
+                return Err(bad(
+                    key,
+                    v.to_string(),
+                    "only with keyframes = \"by-place\" (every frame is a keyframe with \"every\")",
+                ));
+            }
+        }
+    }
     if s.predictor == PredictorKind::ConstantVelocity
         && (s.model.is_some() || s.ddim_steps.is_some() || s.ddpm_steps.is_some() || s.guidance.is_some())
     {
@@ -686,6 +749,14 @@ mod tests {
             ("name = \"t\"\nscene = \"missing.toml\"\nduration_s = 5.0\n".to_string(), "missing.toml"),
             (format!("{}[doors]\nmode = \"ajar\"\n", base()), "doors.mode"),
             (format!("{}[stack]\nplan_stale_after_s = 0.0\n", base()), "stack.plan_stale_after_s"),
+            (format!("{}[stack]\nbuffer_capacity = 0\n", base()), "stack.buffer_capacity"),
+            (format!("{}[stack]\nbuffer_capacity = 129\n", base()), "stack.buffer_capacity"),
+            (format!("{}[stack]\nkeyframe_travel_m = -0.1\n", base()), "stack.keyframes"),
+            (
+                format!("{}[stack]\nkeyframes = \"every\"\nkeyframe_turn_rad = 0.2\n", base()),
+                "stack.keyframe_turn_rad",
+            ),
+            (format!("{}[stack]\nkeyframes = \"sometimes\"\n", base()), "sometimes"),
             (
                 format!("{}[faults.drop_burst]\nat_s = [1.0]\nduration_s = -1.0\n", base()),
                 "faults.drop_burst.duration_s",
@@ -752,6 +823,33 @@ mod tests {
         set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("false"), &path).unwrap();
         let s = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap();
         assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None);
+    }
+
+    /// `keyframes` picks every frame or keyframes by place; the distances tune the latter.
+    #[test]
+    fn the_keyframes_are_a_choice_of_the_scenario() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &base());
+        let tree = read_toml(&path).unwrap();
+        let config = |keys: &[(&str, &str)]| {
+            let mut tree = tree.clone();
+            for (key, value) in keys {
+                set_key(&mut tree, key, parse_value(value), &path).unwrap();
+            }
+            crate::episode::stack_config(&Scenario::from_value_in(tree, &path, &roots(&path)).unwrap())
+        };
+        let default = config(&[]);
+        assert_eq!((default.buffer_capacity, default.keyframes), (32, StackConfig::default().keyframes));
+        let by_place = KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: KEYFRAME_TURN_RAD };
+        assert_eq!(config(&[("stack.keyframes", "every")]).keyframes, KeyframePolicy::EveryFrame);
+        assert_eq!(config(&[("stack.keyframes", "by-place")]).keyframes, by_place);
+        let c = config(&[("stack.keyframe_travel_m", "0.5"), ("stack.buffer_capacity", "48")]);
+        assert_eq!(
+            (c.buffer_capacity, c.keyframes),
+            (48, KeyframePolicy::Travel { metres: 0.5, radians: KEYFRAME_TURN_RAD })
+        );
+        let c = config(&[("stack.keyframes", "by-place"), ("stack.keyframe_turn_rad", "0.5")]);
+        assert_eq!(c.keyframes, KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: 0.5 });
     }
 
     #[test]

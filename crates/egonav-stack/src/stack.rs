@@ -38,9 +38,14 @@ pub struct StackConfig {
     pub vm: VmConfig,
     /// Depth cleaning.
     pub cleaning: DepthCleaning,
-    /// Keyframes in the buffer (`32`).
+    /// Keyframes in the buffer (`32`, the paper's; at most [`MAX_BUFFER_CAPACITY`]).
     pub buffer_capacity: usize,
-    /// Keyframe policy (every frame).
+    /// Which frames become keyframes: by place ([`KEYFRAME_TRAVEL_M`], [`KEYFRAME_TURN_RAD`]).
+    /// The paper's rolling buffer keeps every frame; its training walks were recorded at 5 Hz,
+    /// so their 32 keyframes span 6.4 s and about 9 m of a person's path, while a robot whose
+    /// camera delivers 20 Hz would keep 1.6 s of it (under a metre at its pace). Keyframes by
+    /// place give the robot's memory the extent the model was trained on, whatever the frame
+    /// rate and the pace (`docs/attribution.md`, fifth round).
     pub keyframes: KeyframePolicy,
     /// Sensors are stale when no usable frame (or no pose) arrived for this long, s (`0.5`).
     pub stale_after_s: f64,
@@ -69,7 +74,7 @@ impl Default for StackConfig {
             vm: VmConfig::default(),
             cleaning: DepthCleaning::default(),
             buffer_capacity: FrameBuffer::PAPER_CAPACITY,
-            keyframes: KeyframePolicy::EveryFrame,
+            keyframes: KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: KEYFRAME_TURN_RAD },
             stale_after_s: 0.5,
             plan_stale_after_s: 1.5,
             min_depth_fraction: 0.05,
@@ -80,6 +85,18 @@ impl Default for StackConfig {
         }
     }
 }
+
+/// Keyframes by place: a frame becomes a keyframe once the rig moved this far since the last one,
+/// m. A person walking at 1.4 m/s, as the training walks do, spaces the paper's every-frame
+/// keyframes at 5 Hz about 0.28 m apart; the robot walks at about 0.45 m/s with frames at 20 Hz,
+/// so every frame would crowd its 32 keyframes into 0.7 m of its own path.
+pub const KEYFRAME_TRAVEL_M: f32 = 0.3;
+/// Or once it turned this far, rad (20°: a D455's 87° field of view overlaps by three quarters).
+pub const KEYFRAME_TURN_RAD: f32 = 0.35;
+
+/// The most keyframes a buffer may hold (each holds up to a frame's points, about 1 MB at the
+/// D455's 424 × 240; the paper's buffer holds 32).
+pub const MAX_BUFFER_CAPACITY: usize = 128;
 
 /// The oldest plan a configuration may let the robot follow, s: a plan's 5 s horizon, less the
 /// time to stop.
@@ -119,6 +136,16 @@ impl StackConfig {
         }
         if self.past_steps < 11 {
             return bad("stack.past_steps", self.past_steps.to_string(), "at least 11 steps");
+        }
+        if !(1..=MAX_BUFFER_CAPACITY).contains(&self.buffer_capacity) {
+            return bad("stack.buffer_capacity", self.buffer_capacity.to_string(), "1 to 128 keyframes");
+        }
+        if self.keyframes.validate().is_err() {
+            return bad(
+                "stack.keyframes",
+                format!("{:?}", self.keyframes),
+                "finite, non-negative thresholds",
+            );
         }
         Ok(())
     }

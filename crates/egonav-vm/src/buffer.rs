@@ -29,6 +29,26 @@ pub enum KeyframePolicy {
 }
 
 impl KeyframePolicy {
+    /// Checks the thresholds: finite and non-negative.
+    pub fn validate(&self) -> Result<()> {
+        let ok = match *self {
+            Self::EveryFrame => true,
+            Self::Interval { seconds } => seconds.is_finite() && seconds >= 0.0,
+            Self::Travel { metres, radians } => {
+                metres.is_finite() && metres >= 0.0 && radians.is_finite() && radians >= 0.0
+            }
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(VmError::Config {
+                field: "frame_buffer.keyframe_policy",
+                value: format!("{self:?}"),
+                reason: "thresholds must be finite and non-negative",
+            })
+        }
+    }
+
     /// Whether a frame at `stamp` seen from `world_from_rig` is a keyframe, given the last
     /// keyframe's stamp and pose (`None`: there is none yet). Needs no pixels, so a reader can
     /// decide before decoding.
@@ -157,20 +177,7 @@ impl FrameBuffer {
                 reason: "at least 1",
             });
         }
-        let ok = match policy {
-            KeyframePolicy::EveryFrame => true,
-            KeyframePolicy::Interval { seconds } => seconds.is_finite() && seconds >= 0.0,
-            KeyframePolicy::Travel { metres, radians } => {
-                metres.is_finite() && metres >= 0.0 && radians.is_finite() && radians >= 0.0
-            }
-        };
-        if !ok {
-            return Err(VmError::Config {
-                field: "frame_buffer.keyframe_policy",
-                value: format!("{policy:?}"),
-                reason: "thresholds must be finite and non-negative",
-            });
-        }
+        policy.validate()?;
         cleaning.validate()?;
         Ok(Self { capacity, policy, cleaning, frames: VecDeque::with_capacity(capacity) })
     }

@@ -17,8 +17,8 @@ const CORRIDOR: &str = "name = \"t\"\ncategory = \"corridor\"\nstart = [1.0, 0.0
     [corridor]\nshape = \"straight\"\nwidth = 2.4\nlength = 12.0\n";
 
 /// A temp bench folder with `scenes/t.toml` (`extra` appended to a straight corridor) and
-/// `run.toml`, a scenario of `seconds` with the baseline.
-fn bench(extra: &str, seconds: f64) -> tempfile::TempDir {
+/// `run.toml`, a scenario of `seconds` with the baseline and `keyframes`.
+fn bench(extra: &str, seconds: f64, keyframes: &str) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("scenes")).unwrap();
     std::fs::write(dir.path().join("scenes/t.toml"), format!("{CORRIDOR}{extra}")).unwrap();
@@ -26,7 +26,8 @@ fn bench(extra: &str, seconds: f64) -> tempfile::TempDir {
         dir.path().join("run.toml"),
         format!(
             "name = \"t\"\nscene = \"scenes/t.toml\"\nduration_s = {seconds}\n\
-             [stack]\npredictor = \"constant-velocity\"\n[stack.rhc]\npaper = true\n"
+             [stack]\npredictor = \"constant-velocity\"\nkeyframes = \"{keyframes}\"\n\
+             [stack.rhc]\npaper = true\n"
         ),
     )
     .unwrap();
@@ -42,7 +43,11 @@ fn episode(dir: &tempfile::TempDir) -> egonav_bench::EpisodeResult {
 
 #[test]
 fn walking_into_glass_is_put_down_to_perception() {
-    let dir = bench("[[glass]]\nfrom = [5.0, -1.2]\nto = [5.0, 1.2]\n", 8.0);
+    // The paper's every-frame buffer, for which the situation was built. With keyframes by place
+    // the memory held 18 points on the pane where the plan met it (more than the rule's
+    // `SEEN_MAX_POINTS`, too few for the filter's density test), and the same takeover is put
+    // down to prediction: nothing was free.
+    let dir = bench("[[glass]]\nfrom = [5.0, -1.2]\nto = [5.0, 1.2]\n", 8.0, "every");
     let result = episode(&dir);
     let takeovers = &result.score.takeovers;
     assert!(!takeovers.is_empty(), "the baseline walks into the pane: {result:?}");
@@ -61,7 +66,7 @@ fn walking_into_glass_is_put_down_to_perception() {
 
 #[test]
 fn standing_before_a_wall_until_stuck_is_other_and_reports_show_stages() {
-    let dir = bench("[[walls]]\nfrom = [4.0, -1.2]\nto = [4.0, 1.2]\n", 14.0);
+    let dir = bench("[[walls]]\nfrom = [4.0, -1.2]\nto = [4.0, 1.2]\n", 14.0, "by-place");
     let result = episode(&dir);
     let takeovers = &result.score.takeovers;
     assert_eq!(result.attributions.len(), takeovers.len());

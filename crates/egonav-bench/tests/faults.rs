@@ -77,8 +77,10 @@ fn suite_dir(n: usize) -> tempfile::TempDir {
             // The recovery's old 3 m probe: with the shipped 6 m one the baseline, which finds
             // nothing free at the corridor's start with the door 4 m ahead, turns off to the side
             // (measured: it ends 0.6 m off the axis at x = 1.8, never within 2.5 m of the door);
-            // this test is about the fault, not the recovery (issue 18's note has it).
-            "[stack.rhc]\nrecovery_probe_m = 3.0\n\
+            // this test is about the fault, not the recovery (issue 18's note has it). Likewise
+            // the paper's every-frame buffer: with keyframes by place the baseline never came
+            // within 2.5 m of the door here, so the fault was never injected.
+            "keyframes = \"every\"\n[stack.rhc]\nrecovery_probe_m = 3.0\n\
              [[doors.add]]\nat = [5.0, 0.0]\nwall_deg = 90.0\nwidth = 2.2\nmode = \"open\"\n\
              [faults.door_close]\ndoor = 0\nwithin_m = 2.5\nduration_s = 3.0\n",
         ),

@@ -259,9 +259,10 @@ pub struct StackOverrides {
     pub max_pose_yaw_rate: Option<f64>,
     /// Keyframes the visual memory is built from (`32`, the paper's rolling buffer).
     pub buffer_capacity: Option<usize>,
-    /// Which frames become keyframes: `every` (each frame, the paper's rolling buffer: 32 frames
-    /// at 5 Hz remember 6.4 s) or `by-place` (a frame once the rig moved `keyframe_travel_m` or
-    /// turned `keyframe_turn_rad` since the last keyframe). Unset: the stack's default.
+    /// Which frames become keyframes: `every` (each frame, the paper's rolling buffer: 32 of the
+    /// bench's 20 Hz frames remember 1.6 s) or `by-place` (a frame once the rig moved
+    /// `keyframe_travel_m` or turned `keyframe_turn_rad` since the last keyframe). Unset: the
+    /// stack's default, by place.
     pub keyframes: Option<KeyframeChoice>,
     /// With `by-place`: the travel that makes a keyframe, m (the stack's default: 0.3).
     pub keyframe_travel_m: Option<f32>,

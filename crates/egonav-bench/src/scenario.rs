@@ -288,15 +288,9 @@ impl StackOverrides {
             max_pose_yaw_rate,
             buffer_capacity
         );
-        let by_place_given = self.keyframe_travel_m.is_some() || self.keyframe_turn_rad.is_some();
-        let by_place = match (self.keyframes, c.keyframes) {
-            (Some(KeyframeChoice::Every), _) => false,
-            (Some(KeyframeChoice::ByPlace), _) => true,
-            (None, KeyframePolicy::Travel { .. }) => true,
-            (None, _) => by_place_given,
-        };
-        c.keyframes = if by_place {
-            let (metres, radians) = match c.keyframes {
+        // Keyframes by place, from the default's distances where it keeps them by place.
+        let by_place = |base: KeyframePolicy| {
+            let (metres, radians) = match base {
                 KeyframePolicy::Travel { metres, radians } => (metres, radians),
                 _ => (KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD),
             };
@@ -304,10 +298,15 @@ impl StackOverrides {
                 metres: self.keyframe_travel_m.unwrap_or(metres),
                 radians: self.keyframe_turn_rad.unwrap_or(radians),
             }
-        } else if self.keyframes == Some(KeyframeChoice::Every) {
-            KeyframePolicy::EveryFrame
-        } else {
-            c.keyframes
+        };
+        let distances_given = self.keyframe_travel_m.is_some() || self.keyframe_turn_rad.is_some();
+        c.keyframes = match (self.keyframes, c.keyframes) {
+            (Some(KeyframeChoice::Every), _) => KeyframePolicy::EveryFrame,
+            (Some(KeyframeChoice::ByPlace), base) | (None, base @ KeyframePolicy::Travel { .. }) => {
+                by_place(base)
+            }
+            (None, base) if distances_given => by_place(base),
+            (None, base) => base,
         };
         c
     }

@@ -12,7 +12,8 @@ use egonav_dds::codec::OverrideKey;
 use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
 use egonav_dds::{DdsRobot, DriveConfig, Network, TimeBase, WallClock, WatchdogConfig};
 use egonav_stack::{
-    ConstantVelocity, LatencyModel, PlanTiming, Predictor, PredictorKind, Stack, StackConfig,
+    ConstantVelocity, KeyframeChoice, LatencyModel, PlanTiming, Predictor, PredictorKind, Stack, StackConfig,
+    StackError, keyframe_policy,
 };
 use serde::Deserialize;
 
@@ -77,6 +78,16 @@ struct StackFile {
     /// A plan older than this is not followed, s (default 1.5; predictions are replaced at about
     /// twice their latency, so raise it for a slower computer, with care).
     plan_stale_after_s: Option<f64>,
+    /// Keyframes the visual memory is built from (default 32, the paper's rolling buffer).
+    buffer_capacity: Option<usize>,
+    /// `"by-place"` (default: a keyframe once the rig moved `keyframe_travel_m`, 0.3 m, or turned
+    /// `keyframe_turn_rad`, 0.35 rad) or `"every"` (each frame, the paper's buffer; at the D455's
+    /// 30 Hz, 32 frames remember about a second).
+    keyframes: Option<KeyframeChoice>,
+    /// With `"by-place"`: the travel that makes a keyframe, m.
+    keyframe_travel_m: Option<f32>,
+    /// With `"by-place"`: the turn that makes a keyframe, rad.
+    keyframe_turn_rad: Option<f32>,
     /// `[stack.rhc]`: the controller.
     #[serde(default)]
     rhc: RhcFile,
@@ -159,13 +170,14 @@ fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
         c.override_key = OverrideKey { bit };
     }
     positive(&name, "stack.latency_s", file.stack.latency_s, None)?;
-    stack_config(&file.stack).validate().map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    stack_config(&file.stack).and_then(|c| c.validate()).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     Ok((file, c))
 }
 
 /// The stack's configuration from the file's `[stack]` (checked by `StackConfig::validate`,
-/// with the limits the bench's scenarios have too).
-fn stack_config(stack: &StackFile) -> StackConfig {
+/// with the limits the bench's scenarios have too; the keyframe keys mapped by the one function
+/// the bench's scenarios use as well).
+fn stack_config(stack: &StackFile) -> Result<StackConfig, StackError> {
     let mut c = StackConfig::default();
     if stack.rhc.paper == Some(true) {
         c.rhc = egonav_rhc::RhcParams::paper();
@@ -173,7 +185,12 @@ fn stack_config(stack: &StackFile) -> StackConfig {
     if let Some(s) = stack.plan_stale_after_s {
         c.plan_stale_after_s = s;
     }
-    c
+    if let Some(n) = stack.buffer_capacity {
+        c.buffer_capacity = n;
+    }
+    c.keyframes =
+        keyframe_policy(c.keyframes, stack.keyframes, stack.keyframe_travel_m, stack.keyframe_turn_rad)?;
+    Ok(c)
 }
 
 fn predictor(stack: &StackFile) -> anyhow::Result<Box<dyn Predictor + Send>> {
@@ -216,7 +233,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let rig = egonav_robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
-    let stack_config = stack_config(&file.stack);
+    let stack_config = stack_config(&file.stack)?;
     let timing: Box<dyn PlanTiming> = match file.stack.latency_s {
         Some(seconds) => Box::new(LatencyModel::Fixed { seconds }),
         None => Box::new(LatencyModel::Measured),
@@ -346,5 +363,34 @@ mod tests {
         assert_eq!(c.topics.odometry, "rt/odom2");
         assert_eq!(c.topics.low_state, "rt/lowstate", "unnamed topics keep their defaults");
         assert_eq!(c.override_key.bit, 9);
+    }
+
+    /// The keyframe keys are those of a scenario's `[stack]`, mapped and checked alike.
+    #[test]
+    fn the_keyframes_are_a_choice_of_the_drive_file() {
+        use egonav_vm::KeyframePolicy;
+        let dir = tempfile::tempdir().unwrap();
+        let config = |text: &str| {
+            let p = dir.path().join("drive.toml");
+            std::fs::write(&p, text).unwrap();
+            settings(Some(&p)).map(|(file, _)| stack_config(&file.stack).unwrap())
+        };
+        assert_eq!(config("").unwrap().keyframes, StackConfig::default().keyframes);
+        let c = config("[stack]\nkeyframes = \"every\"\nbuffer_capacity = 48\n").unwrap();
+        assert_eq!((c.keyframes, c.buffer_capacity), (KeyframePolicy::EveryFrame, 48));
+        let c = config("[stack]\nkeyframe_travel_m = 0.5\n").unwrap();
+        assert_eq!(
+            c.keyframes,
+            KeyframePolicy::Travel { metres: 0.5, radians: egonav_stack::KEYFRAME_TURN_RAD }
+        );
+        for (text, expected) in [
+            ("[stack]\nbuffer_capacity = 129\n", "stack.buffer_capacity = 129: expected 1 to 128 keyframes"),
+            ("[stack]\nkeyframes = \"every\"\nkeyframe_travel_m = 0.2\n", "stack.keyframe_travel_m = 0.2"),
+            ("[stack]\nkeyframe_turn_rad = -1\n", "stack.keyframes"),
+            ("[stack]\nkeyframes = \"sometimes\"\n", "unknown variant `sometimes`"),
+        ] {
+            let e = config(text).unwrap_err().to_string();
+            assert!(e.contains("drive.toml") && e.contains(expected), "{text}: {e}");
+        }
     }
 }

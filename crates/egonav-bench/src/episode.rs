@@ -425,9 +425,13 @@ pub fn sequence_config(scenario: &Scenario, repeat: u32) -> SequenceConfig {
     cfg
 }
 
-/// The stack's configuration with a scenario's overrides.
-pub fn stack_config(scenario: &Scenario) -> StackConfig {
-    scenario.stack.apply(StackConfig::default())
+/// The stack's configuration with a scenario's overrides (checked when the scenario was read:
+/// [`Scenario::from_value_in`]).
+pub fn stack_config(scenario: &Scenario) -> Result<StackConfig> {
+    scenario
+        .stack
+        .apply(StackConfig::default())
+        .map_err(|e| crate::scenario::stack_error(&scenario.file, &scenario.stack, e))
 }
 
 /// The world, operator and fault runtime of an episode with `observer` watching (started), sensed
@@ -445,7 +449,7 @@ fn new_bench<'o>(
         .map_err(|e| BenchError::Episode { episode: id.label(), message: e.to_string() })?;
     let mount = sim.mount();
     observer.start(scenario, &sim.world);
-    let config = stack_config(scenario);
+    let config = stack_config(scenario)?;
     let thresholds = Thresholds {
         stale_after_s: config.stale_after_s,
         plan_stale_after_s: config.plan_stale_after_s,

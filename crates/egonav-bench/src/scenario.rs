@@ -26,8 +26,7 @@ use std::path::{Path, PathBuf};
 use egonav_core::math::Real;
 use egonav_rhc::RhcParams;
 use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, PedestrianSpec, Scene, SceneSpec};
-use egonav_stack::{KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD, LatencyModel, StackConfig, StackError};
-use egonav_vm::KeyframePolicy;
+use egonav_stack::{KeyframeChoice, LatencyModel, StackConfig, StackError, keyframe_policy};
 use serde::Deserialize;
 
 use crate::faults::FaultSettings;
@@ -274,8 +273,9 @@ pub struct StackOverrides {
 
 impl StackOverrides {
     /// `c` with these overrides applied (the stack's own settings; the sampler's and the
-    /// predictor's go to the predictor factory).
-    pub fn apply(&self, mut c: StackConfig) -> StackConfig {
+    /// predictor's go to the predictor factory). Refused: keyframe distances with
+    /// `keyframes = "every"` ([`egonav_stack::keyframe_policy`]).
+    pub fn apply(&self, mut c: StackConfig) -> std::result::Result<StackConfig, StackError> {
         c.rhc = self.rhc.apply(c.rhc);
         macro_rules! set {
             ($($field:ident),* $(,)?) => {$( if let Some(v) = self.$field { c.$field = v; } )*};
@@ -288,38 +288,10 @@ impl StackOverrides {
             max_pose_yaw_rate,
             buffer_capacity
         );
-        // Keyframes by place, from the default's distances where it keeps them by place.
-        let by_place = |base: KeyframePolicy| {
-            let (metres, radians) = match base {
-                KeyframePolicy::Travel { metres, radians } => (metres, radians),
-                _ => (KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD),
-            };
-            KeyframePolicy::Travel {
-                metres: self.keyframe_travel_m.unwrap_or(metres),
-                radians: self.keyframe_turn_rad.unwrap_or(radians),
-            }
-        };
-        let distances_given = self.keyframe_travel_m.is_some() || self.keyframe_turn_rad.is_some();
-        c.keyframes = match (self.keyframes, c.keyframes) {
-            (Some(KeyframeChoice::Every), _) => KeyframePolicy::EveryFrame,
-            (Some(KeyframeChoice::ByPlace), base) | (None, base @ KeyframePolicy::Travel { .. }) => {
-                by_place(base)
-            }
-            (None, base) if distances_given => by_place(base),
-            (None, base) => base,
-        };
-        c
+        c.keyframes =
+            keyframe_policy(c.keyframes, self.keyframes, self.keyframe_travel_m, self.keyframe_turn_rad)?;
+        Ok(c)
     }
-}
-
-/// `[stack] keyframes`: which frames the visual memory keeps.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum KeyframeChoice {
-    /// Every frame, the paper's rolling buffer.
-    Every,
-    /// A frame once the rig moved or turned far enough since the last keyframe.
-    ByPlace,
 }
 
 #[derive(Debug, Deserialize)]
@@ -650,30 +622,21 @@ fn validate_latency(latency: &LatencySpec, roots: &AllowedRoots, file: &Path) ->
     }
 }
 
+/// A `[stack]` the stack refused, as the bench's error naming the file, the key and the value.
+pub(crate) fn stack_error(file: &Path, s: &StackOverrides, e: StackError) -> BenchError {
+    match e {
+        StackError::Config { field, value, expected } => BenchError::invalid(file, field, value, expected),
+        other => BenchError::invalid(file, "stack.rhc", format!("{:?}", s.rhc), &other.to_string()),
+    }
+}
+
 fn validate_stack(s: &StackOverrides, file: &Path) -> Result<()> {
     let bad = |key: &str, value: String, reason: &str| BenchError::invalid(file, key, value, reason);
     // The sampler's settings as given, with the limits every configuration of them has.
     egonav_core::sampling::check(s.samples, s.ddim_steps, s.ddpm_steps, s.guidance)
         .map_err(|e| bad(&format!("stack.{}", e.field), e.value, e.expected))?;
     // The stack's own settings are checked where the stack defines them, with its limits.
-    s.apply(StackConfig::default()).validate().map_err(|e| match e {
-        StackError::Config { field, value, expected } => bad(field, value, expected),
-        other => bad("stack.rhc", format!("{:?}", s.rhc), &other.to_string()),
-    })?;
-    if s.keyframes == Some(KeyframeChoice::Every) {
-        for (key, value) in [
-            ("stack.keyframe_travel_m", s.keyframe_travel_m),
-            ("stack.keyframe_turn_rad", s.keyframe_turn_rad),
-        ] {
-            if let Some(v) = value {
-                return Err(bad(
-                    key,
-                    v.to_string(),
-                    "only with keyframes = \"by-place\" (every frame is a keyframe with \"every\")",
-                ));
-            }
-        }
-    }
+    s.apply(StackConfig::default()).and_then(|c| c.validate()).map_err(|e| stack_error(file, s, e))?;
     if s.predictor == PredictorKind::ConstantVelocity
         && (s.model.is_some() || s.ddim_steps.is_some() || s.ddpm_steps.is_some() || s.guidance.is_some())
     {
@@ -689,6 +652,9 @@ fn validate_stack(s: &StackOverrides, file: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
+
+    use egonav_stack::{KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD};
+    use egonav_vm::KeyframePolicy;
 
     use super::*;
 
@@ -793,10 +759,10 @@ mod tests {
         let mut tree = read_toml(&path).unwrap();
         set_key(&mut tree, "stack.rhc.paper", parse_value("true"), &path).unwrap();
         let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
-        assert_eq!(crate::episode::stack_config(&s).rhc, RhcParams::paper());
+        assert_eq!(crate::episode::stack_config(&s).unwrap().rhc, RhcParams::paper());
         set_key(&mut tree, "stack.rhc.guard", parse_value("true"), &path).unwrap();
         let s = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap();
-        let rhc = crate::episode::stack_config(&s).rhc;
+        let rhc = crate::episode::stack_config(&s).unwrap().rhc;
         assert!(rhc.guard.enabled && rhc.collision.footprint.is_none() && !rhc.recovery.turn);
     }
 
@@ -808,21 +774,25 @@ mod tests {
         let mut tree = read_toml(&path).unwrap();
         let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
         assert_eq!(
-            crate::episode::stack_config(&s).rhc.collision,
+            crate::episode::stack_config(&s).unwrap().rhc.collision,
             RhcParams::FOOTPRINT_QUERY,
             "the shipped default"
         );
         set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("false"), &path).unwrap();
         let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
-        assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None, "the paper's ball");
+        assert_eq!(
+            crate::episode::stack_config(&s).unwrap().rhc.collision.footprint,
+            None,
+            "the paper's ball"
+        );
         set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("true"), &path).unwrap();
         set_key(&mut tree, "stack.rhc.footprint_top_m", parse_value("0.3"), &path).unwrap();
         let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path)).unwrap();
-        let f = crate::episode::stack_config(&s).rhc.collision.footprint.unwrap();
+        let f = crate::episode::stack_config(&s).unwrap().rhc.collision.footprint.unwrap();
         assert_eq!((f.bottom, f.top), (egonav_vm::Footprint::default().bottom, 0.3));
         set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("false"), &path).unwrap();
         let s = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap();
-        assert_eq!(crate::episode::stack_config(&s).rhc.collision.footprint, None);
+        assert_eq!(crate::episode::stack_config(&s).unwrap().rhc.collision.footprint, None);
     }
 
     /// `keyframes` picks every frame or keyframes by place; the distances tune the latter.
@@ -837,6 +807,7 @@ mod tests {
                 set_key(&mut tree, key, parse_value(value), &path).unwrap();
             }
             crate::episode::stack_config(&Scenario::from_value_in(tree, &path, &roots(&path)).unwrap())
+                .unwrap()
         };
         let default = config(&[]);
         assert_eq!((default.buffer_capacity, default.keyframes), (32, StackConfig::default().keyframes));

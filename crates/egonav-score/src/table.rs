@@ -4,7 +4,8 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-/// The paper's field-trial categories.
+/// The paper's field-trial categories: Table II's columns. A bench scene's own kind
+/// (`egonav_sim::scene::Category`, which adds terrain) is mapped onto these by the bench.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Category {

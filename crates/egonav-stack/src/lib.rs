@@ -32,7 +32,8 @@ pub use self::predictor::{ConstantVelocity, PredictionInput, Predictor, Predicto
 pub use self::robot::{Clock, Robot, RobotError, SensorEvent};
 pub use self::runner::{Execution, JobTimes, PREDICTION_NICE_INCREMENT};
 pub use self::stack::{
-    DeliveredBatch, KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD, MAX_BUFFER_CAPACITY, POSE_JUMP_MARGIN_M,
-    POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause, Tick, depth_coverage, run,
+    DeliveredBatch, KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD, KeyframeChoice, MAX_BUFFER_CAPACITY,
+    POSE_JUMP_MARGIN_M, POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause, Tick,
+    depth_coverage, keyframe_policy, run,
 };
 pub use self::timing::{LatencyModel, PlanTiming};

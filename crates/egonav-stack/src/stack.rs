@@ -97,10 +97,63 @@ pub const KEYFRAME_TURN_RAD: f32 = 0.35;
 /// The most keyframes a buffer may hold (each holds up to a frame's points, about 1 MB at the
 /// D455's 424 × 240; the paper's buffer holds 32).
 pub const MAX_BUFFER_CAPACITY: usize = 128;
+/// [`MAX_BUFFER_CAPACITY`] as an error message's range (a `&'static str`, checked against it in a test).
+const BUFFER_CAPACITY_RANGE: &str = "1 to 128 keyframes";
 
 /// The oldest plan a configuration may let the robot follow, s: a plan's 5 s horizon, less the
 /// time to stop.
 pub const MAX_PLAN_STALE_S: f64 = 4.0;
+
+/// A config file's `keyframes` key (a scenario's `[stack]`, `egonav drive`'s `[stack]`): which
+/// frames the visual memory keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KeyframeChoice {
+    /// Every frame, the paper's rolling buffer.
+    Every,
+    /// A frame once the rig moved or turned far enough since the last keyframe.
+    ByPlace,
+}
+
+/// The keyframe policy a config file's `keyframes`, `keyframe_travel_m` and `keyframe_turn_rad`
+/// ask for, over `base` (what the configuration had): by place, a distance not given is the
+/// base's where it keeps keyframes by place, else the default's ([`KEYFRAME_TRAVEL_M`],
+/// [`KEYFRAME_TURN_RAD`]); a distance alone asks for keyframes by place; none of the three keeps
+/// `base`. A distance with `every` is refused, since it would be ignored. The one place that
+/// turns these keys into a policy; [`StackConfig::validate`] checks the distances.
+pub fn keyframe_policy(
+    base: KeyframePolicy,
+    choice: Option<KeyframeChoice>,
+    travel_m: Option<f32>,
+    turn_rad: Option<f32>,
+) -> Result<KeyframePolicy, StackError> {
+    let by_place = || {
+        let (metres, radians) = match base {
+            KeyframePolicy::Travel { metres, radians } => (metres, radians),
+            _ => (KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD),
+        };
+        KeyframePolicy::Travel { metres: travel_m.unwrap_or(metres), radians: turn_rad.unwrap_or(radians) }
+    };
+    Ok(match choice {
+        Some(KeyframeChoice::Every) => {
+            for (field, value) in
+                [("stack.keyframe_travel_m", travel_m), ("stack.keyframe_turn_rad", turn_rad)]
+            {
+                if let Some(v) = value {
+                    return Err(StackError::Config {
+                        field,
+                        value: v.to_string(),
+                        expected: "only with keyframes = \"by-place\" (every frame is a keyframe with \"every\")",
+                    });
+                }
+            }
+            KeyframePolicy::EveryFrame
+        }
+        Some(KeyframeChoice::ByPlace) => by_place(),
+        None if travel_m.is_some() || turn_rad.is_some() => by_place(),
+        None => base,
+    })
+}
 
 impl StackConfig {
     /// Checks every value, with the one set of limits the stack runs with wherever it is
@@ -138,7 +191,7 @@ impl StackConfig {
             return bad("stack.past_steps", self.past_steps.to_string(), "at least 11 steps");
         }
         if !(1..=MAX_BUFFER_CAPACITY).contains(&self.buffer_capacity) {
-            return bad("stack.buffer_capacity", self.buffer_capacity.to_string(), "1 to 128 keyframes");
+            return bad("stack.buffer_capacity", self.buffer_capacity.to_string(), BUFFER_CAPACITY_RANGE);
         }
         if self.keyframes.validate().is_err() {
             return bad(
@@ -766,4 +819,52 @@ pub fn run(
         clock.wait_until(start + ticks as f64 * period)?;
     }
     Ok(ticks)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_capacity_message_names_the_limit() {
+        assert_eq!(BUFFER_CAPACITY_RANGE, format!("1 to {MAX_BUFFER_CAPACITY} keyframes"));
+        let c = StackConfig { buffer_capacity: MAX_BUFFER_CAPACITY + 1, ..StackConfig::default() };
+        let e = c.validate().unwrap_err().to_string();
+        assert_eq!(e, "stack.buffer_capacity = 129: expected 1 to 128 keyframes");
+        let c = StackConfig { buffer_capacity: MAX_BUFFER_CAPACITY, ..StackConfig::default() };
+        c.validate().unwrap();
+    }
+
+    /// Each combination of the three keys, over each kind of base.
+    #[test]
+    fn the_keyframe_keys_map_to_one_policy() {
+        let every = KeyframePolicy::EveryFrame;
+        let default = KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: KEYFRAME_TURN_RAD };
+        let tuned = KeyframePolicy::Travel { metres: 0.5, radians: 0.2 };
+        let by_place = Some(KeyframeChoice::ByPlace);
+        let policy = |base, choice, m, r| keyframe_policy(base, choice, m, r).unwrap();
+        // Nothing given keeps the base.
+        assert_eq!(policy(every, None, None, None), every);
+        assert_eq!(policy(tuned, None, None, None), tuned);
+        // "every" over anything.
+        assert_eq!(policy(tuned, Some(KeyframeChoice::Every), None, None), every);
+        // "by-place" over every frame takes the default's distances, over a policy by place its own.
+        assert_eq!(policy(every, by_place, None, None), default);
+        assert_eq!(policy(tuned, by_place, None, None), tuned);
+        assert_eq!(
+            policy(tuned, by_place, None, Some(0.4)),
+            KeyframePolicy::Travel { metres: 0.5, radians: 0.4 }
+        );
+        // A distance alone asks for keyframes by place.
+        assert_eq!(
+            policy(every, None, Some(0.6), None),
+            KeyframePolicy::Travel { metres: 0.6, radians: KEYFRAME_TURN_RAD }
+        );
+        // A distance with "every" would be ignored: refused, naming the key.
+        let e = keyframe_policy(default, Some(KeyframeChoice::Every), None, Some(0.2)).unwrap_err();
+        assert!(
+            matches!(e, StackError::Config { field: "stack.keyframe_turn_rad", ref value, .. } if value == "0.2"),
+            "{e}"
+        );
+    }
 }

@@ -9,7 +9,10 @@ use serde::Deserialize;
 
 use crate::{Result, SimError};
 
-/// The paper's field-trial categories (Table II), plus stairs/rough ground.
+/// What kind of place a scene is: the paper's field-trial categories (Table II), plus stairs and
+/// rough ground. The recording's vocabulary (a walk's metadata and `splits.json` name it), which is
+/// why it is not `egonav_score::Category`, Table II's four columns: the bench maps one onto the
+/// other in one function (`egonav_bench::scenario::table_category`; terrain is scored as static).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, PartialOrd, Ord)]
 #[serde(rename_all = "snake_case")]
 pub enum Category {

@@ -11,8 +11,10 @@ use super::vm::Resolution;
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
     /// VM build time: 32 keyframes of the demo room reprojected and rasterised into the
-    /// 180×360×5 panorama, at 424×240 and 848×480, on one thread and on all cores; plus the
-    /// per-frame cost of depth cleaning and lifting as frames arrive.
+    /// 180×360×5 panorama, at 424×240 and 848×480, on one thread and on all cores; the same with
+    /// free-space carving by a newest frame that is no keyframe (the stack's default, preparing
+    /// that frame included); plus the per-frame cost of depth cleaning and lifting as frames
+    /// arrive.
     Vm(VmArgs),
     /// Simulated camera rendering speed (frames/s at 424x240 by default).
     Render(super::bench_render::Args),
@@ -62,6 +64,9 @@ struct VmCase {
     median_ms: f64,
     p90_ms: f64,
     min_ms: f64,
+    /// The same build with free-space carving by a 33rd frame that is no keyframe (the stack's
+    /// default), preparing that frame included, median.
+    carved_median_ms: f64,
     /// Depth cleaning (Canny) and lifting of one frame into the buffer, median over the frames.
     prepare_median_ms_per_frame: f64,
 }
@@ -87,7 +92,10 @@ fn time_case(res: Resolution, threads: usize, pixel_stride: u32, iterations: u32
         let k = PinholeIntrinsics::d455(res.width, res.height);
         let mount = demo_mount();
         let cleaning = DepthCleaning { pixel_stride, ..Default::default() };
-        let mut buffer = FrameBuffer::new(FrameBuffer::PAPER_CAPACITY, KeyframePolicy::EveryFrame, cleaning)?;
+        // Keyframes by place, so that a last frame from where the 32nd was seen is no keyframe:
+        // the one the carving case's panorama prepares and carves with.
+        let by_place = KeyframePolicy::Travel { metres: 0.3, radians: 0.35 };
+        let mut buffer = FrameBuffer::new(FrameBuffer::PAPER_CAPACITY, by_place, cleaning)?;
         let mut prepare_ms = Vec::new();
         for i in 0..FrameBuffer::PAPER_CAPACITY {
             let t = i as f64 * 0.05;
@@ -98,17 +106,30 @@ fn time_case(res: Resolution, threads: usize, pixel_stride: u32, iterations: u32
             prepare_ms.push(start.elapsed().as_secs_f64() * 1e3);
             buffer.push_prepared(prepared);
         }
-        let present = demo_walk((FrameBuffer::PAPER_CAPACITY - 1) as f64 * 0.05);
-        let config = VmConfig::default();
-        let mut vm = VisualMemory::build(&buffer, &present, &config)?; // warm-up
-        let mut ms = Vec::with_capacity(iterations as usize);
-        for _ in 0..iterations {
-            let start = Instant::now();
-            vm.rebuild(&buffer, &present, &config)?;
-            ms.push(start.elapsed().as_secs_f64() * 1e3);
-        }
-        std::hint::black_box(&vm);
-        ms.sort_by(f64::total_cmp);
+        let last_t = (FrameBuffer::PAPER_CAPACITY - 1) as f64 * 0.05;
+        let present = demo_walk(last_t);
+        let paper = VmConfig::default();
+        let carving = VmConfig { carving: Some(egonav_vm::Carving::DEFAULT), ..paper };
+        let mut vm = VisualMemory::build(&buffer, &present, &paper)?; // warm-up
+        let mut time_builds = |buffer: &FrameBuffer, config: &VmConfig| -> anyhow::Result<Vec<f64>> {
+            let mut ms = Vec::with_capacity(iterations as usize);
+            for _ in 0..iterations {
+                let start = Instant::now();
+                vm.rebuild(buffer, &present, config)?;
+                ms.push(start.elapsed().as_secs_f64() * 1e3);
+            }
+            std::hint::black_box(&vm);
+            ms.sort_by(f64::total_cmp);
+            Ok(ms)
+        };
+        let ms = time_builds(&buffer, &paper)?;
+        let mut with_newest = buffer.clone();
+        let newest = room.render(last_t + 0.05, &k, &mount, &present)?;
+        anyhow::ensure!(
+            !with_newest.push(&newest, &present, &mount)?,
+            "the carving case's last frame became a keyframe"
+        );
+        let carved_ms = time_builds(&with_newest, &carving)?;
         prepare_ms.sort_by(f64::total_cmp);
         Ok(VmCase {
             width: res.width,
@@ -121,6 +142,7 @@ fn time_case(res: Resolution, threads: usize, pixel_stride: u32, iterations: u32
             median_ms: percentile(&ms, 0.5),
             p90_ms: percentile(&ms, 0.9),
             min_ms: ms[0],
+            carved_median_ms: percentile(&carved_ms, 0.5),
             prepare_median_ms_per_frame: percentile(&prepare_ms, 0.5),
         })
     })
@@ -161,12 +183,20 @@ fn vm(args: VmArgs) -> anyhow::Result<()> {
             cores
         );
         println!(
-            "{:>9} {:>7} {:>6} {:>9} {:>10} {:>8} {:>8} {:>14}",
-            "size", "threads", "stride", "points", "median ms", "p90 ms", "min ms", "prepare ms/f"
+            "{:>9} {:>7} {:>6} {:>9} {:>10} {:>8} {:>8} {:>11} {:>14}",
+            "size",
+            "threads",
+            "stride",
+            "points",
+            "median ms",
+            "p90 ms",
+            "min ms",
+            "carved ms",
+            "prepare ms/f"
         );
         for c in &report.cases {
             println!(
-                "{:>9} {:>7} {:>6} {:>9} {:>10.2} {:>8.2} {:>8.2} {:>14.2}",
+                "{:>9} {:>7} {:>6} {:>9} {:>10.2} {:>8.2} {:>8.2} {:>11.2} {:>14.2}",
                 format!("{}x{}", c.width, c.height),
                 c.threads,
                 c.pixel_stride,
@@ -174,6 +204,7 @@ fn vm(args: VmArgs) -> anyhow::Result<()> {
                 c.median_ms,
                 c.p90_ms,
                 c.min_ms,
+                c.carved_median_ms,
                 c.prepare_median_ms_per_frame
             );
         }

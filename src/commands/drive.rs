@@ -13,7 +13,7 @@ use egonav_dds::topics::{BENCH_DOMAIN, ROBOT_DOMAIN, Topics};
 use egonav_dds::{DdsRobot, DriveConfig, Network, TimeBase, WallClock, WatchdogConfig};
 use egonav_stack::{
     ConstantVelocity, KeyframeChoice, LatencyModel, PlanTiming, Predictor, PredictorKind, Stack, StackConfig,
-    StackError, keyframe_policy,
+    StackError, free_space_carving, keyframe_policy,
 };
 use serde::Deserialize;
 
@@ -88,6 +88,9 @@ struct StackFile {
     keyframe_travel_m: Option<f32>,
     /// With `"by-place"`: the turn that makes a keyframe, rad.
     keyframe_turn_rad: Option<f32>,
+    /// Whether the newest frame carves free space in the visual memory (default true; false: the
+    /// paper's panorama of the keyframes alone).
+    carve_free_space: Option<bool>,
     /// `[stack.rhc]`: the controller.
     #[serde(default)]
     rhc: RhcFile,
@@ -137,7 +140,9 @@ fn positive(path: &str, field: &str, v: Option<f64>, max: Option<f64>) -> anyhow
 /// The longest `command_duration_s` accepted: a dead stack must stop the robot within 0.2 s.
 const MAX_COMMAND_DURATION_S: f64 = 0.2;
 
-fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
+/// A drive file, checked: the file as read, the robot interface's settings and the stack's
+/// configuration (validated once, here).
+fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig, StackConfig)> {
     let file = match path {
         Some(p) => read_config(p)?,
         None => FileConfig::default(),
@@ -170,8 +175,10 @@ fn settings(path: Option<&Path>) -> anyhow::Result<(FileConfig, DriveConfig)> {
         c.override_key = OverrideKey { bit };
     }
     positive(&name, "stack.latency_s", file.stack.latency_s, None)?;
-    stack_config(&file.stack).and_then(|c| c.validate()).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-    Ok((file, c))
+    let stack = stack_config(&file.stack)
+        .and_then(|s| s.validate().map(|()| s))
+        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    Ok((file, c, stack))
 }
 
 /// The stack's configuration from the file's `[stack]` (checked by `StackConfig::validate`,
@@ -190,6 +197,7 @@ fn stack_config(stack: &StackFile) -> Result<StackConfig, StackError> {
     }
     c.keyframes =
         keyframe_policy(c.keyframes, stack.keyframes, stack.keyframe_travel_m, stack.keyframe_turn_rad)?;
+    c.vm = free_space_carving(c.vm, stack.carve_free_space);
     Ok(c)
 }
 
@@ -225,7 +233,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.domain
         );
     }
-    let (file, config) = settings(args.config.as_deref())?;
+    let (file, config, stack_config) = settings(args.config.as_deref())?;
     if let Some(d) = args.duration_s
         && !(d.is_finite() && d > 0.0)
     {
@@ -233,7 +241,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let rig = egonav_robot::SensorRig::g1().context("the G1's rig (robots/g1/rig.toml)")?;
     let mount = rig.camera_mount;
-    let stack_config = stack_config(&file.stack)?;
     let timing: Box<dyn PlanTiming> = match file.stack.latency_s {
         Some(seconds) => Box::new(LatencyModel::Fixed { seconds }),
         None => Box::new(LatencyModel::Measured),
@@ -338,14 +345,17 @@ fn median_max(values: &mut [f64]) -> Option<(f64, f64)> {
 mod tests {
     use super::*;
 
+    /// Writes `text` as `drive.toml` in `dir`.
+    fn drive_file(dir: &tempfile::TempDir, text: &str) -> std::path::PathBuf {
+        let p = dir.path().join("drive.toml");
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
     #[test]
     fn config_files_are_checked_naming_file_field_and_value() {
         let dir = tempfile::tempdir().unwrap();
-        let write = |text: &str| {
-            let p = dir.path().join("drive.toml");
-            std::fs::write(&p, text).unwrap();
-            p
-        };
+        let write = |text: &str| drive_file(&dir, text);
         let p = write("[watchdog]\ncommand_duration_s = 0.5\n");
         let e = settings(Some(&p)).unwrap_err().to_string();
         assert!(e.contains("drive.toml") && e.contains("watchdog.command_duration_s = 0.5"), "{e}");
@@ -359,7 +369,7 @@ mod tests {
         let e = settings(Some(&p)).unwrap_err().to_string();
         assert!(e.contains("stack.plan_stale_after_s = 6: expected seconds in (0, 4]"), "{e}");
         let p = write("[topics]\nodometry = \"rt/odom2\"\n[sensors]\noverride_key_bit = 9\n");
-        let (_, c) = settings(Some(&p)).unwrap();
+        let (_, c, _) = settings(Some(&p)).unwrap();
         assert_eq!(c.topics.odometry, "rt/odom2");
         assert_eq!(c.topics.low_state, "rt/lowstate", "unnamed topics keep their defaults");
         assert_eq!(c.override_key.bit, 9);
@@ -370,14 +380,12 @@ mod tests {
     fn the_keyframes_are_a_choice_of_the_drive_file() {
         use egonav_vm::KeyframePolicy;
         let dir = tempfile::tempdir().unwrap();
-        let config = |text: &str| {
-            let p = dir.path().join("drive.toml");
-            std::fs::write(&p, text).unwrap();
-            settings(Some(&p)).map(|(file, _)| stack_config(&file.stack).unwrap())
-        };
+        let config = |text: &str| settings(Some(&drive_file(&dir, text))).map(|(_, _, stack)| stack);
         assert_eq!(config("").unwrap().keyframes, StackConfig::default().keyframes);
         let c = config("[stack]\nkeyframes = \"every\"\nbuffer_capacity = 48\n").unwrap();
         assert_eq!((c.keyframes, c.buffer_capacity), (KeyframePolicy::EveryFrame, 48));
+        assert_eq!(config("").unwrap().vm.carving, Some(egonav_vm::Carving::DEFAULT));
+        assert_eq!(config("[stack]\ncarve_free_space = false\n").unwrap().vm.carving, None);
         let c = config("[stack]\nkeyframe_travel_m = 0.5\n").unwrap();
         assert_eq!(
             c.keyframes,

@@ -26,7 +26,9 @@ use std::path::{Path, PathBuf};
 use egonav_core::math::Real;
 use egonav_rhc::RhcParams;
 use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, PedestrianSpec, Scene, SceneSpec};
-use egonav_stack::{KeyframeChoice, LatencyModel, StackConfig, StackError, keyframe_policy};
+use egonav_stack::{
+    KeyframeChoice, LatencyModel, StackConfig, StackError, free_space_carving, keyframe_policy,
+};
 use serde::Deserialize;
 
 use crate::faults::FaultSettings;
@@ -267,6 +269,9 @@ pub struct StackOverrides {
     pub keyframe_travel_m: Option<f32>,
     /// With `by-place`: the turn that makes a keyframe, rad (0.35).
     pub keyframe_turn_rad: Option<f32>,
+    /// Whether the newest frame carves free space in the visual memory (`true`, the stack's
+    /// default; `false`: the paper's panorama of the keyframes alone).
+    pub carve_free_space: Option<bool>,
     /// Controller knobs.
     pub rhc: RhcOverrides,
 }
@@ -290,6 +295,7 @@ impl StackOverrides {
         );
         c.keyframes =
             keyframe_policy(c.keyframes, self.keyframes, self.keyframe_travel_m, self.keyframe_turn_rad)?;
+        c.vm = free_space_carving(c.vm, self.carve_free_space);
         Ok(c)
     }
 }
@@ -821,6 +827,10 @@ mod tests {
         );
         let c = config(&[("stack.keyframes", "by-place"), ("stack.keyframe_turn_rad", "0.5")]);
         assert_eq!(c.keyframes, KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: 0.5 });
+        // Free-space carving is on by default and `carve_free_space = false` is the paper's panorama.
+        assert_eq!(default.vm.carving, Some(egonav_vm::Carving::DEFAULT));
+        assert_eq!(config(&[("stack.carve_free_space", "false")]).vm.carving, None);
+        assert_eq!(config(&[("stack.carve_free_space", "true")]).vm, default.vm);
     }
 
     #[test]

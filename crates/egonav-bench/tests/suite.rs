@@ -205,6 +205,7 @@ fn the_field_trial_subsets_are_the_field_trials_episodes_of_their_category() {
     for (subset, category, count) in [
         ("field-trials-static.toml", egonav_score::Category::Static, 12),
         ("field-trials-glass.toml", egonav_score::Category::Glass, 6),
+        ("field-trials-dynamic.toml", egonav_score::Category::Dynamic, 9),
     ] {
         let expected = shipped("field-trials.toml", |s| s.category == category);
         assert_eq!(expected.len(), count, "{subset}");

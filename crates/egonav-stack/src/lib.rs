@@ -34,6 +34,6 @@ pub use self::runner::{Execution, JobTimes, PREDICTION_NICE_INCREMENT};
 pub use self::stack::{
     DeliveredBatch, KEYFRAME_TRAVEL_M, KEYFRAME_TURN_RAD, KeyframeChoice, MAX_BUFFER_CAPACITY,
     POSE_JUMP_MARGIN_M, POSE_JUMP_MARGIN_RAD, Stack, StackConfig, StackError, StopCause, Tick,
-    depth_coverage, keyframe_policy, run,
+    depth_coverage, free_space_carving, keyframe_policy, run,
 };
 pub use self::timing::{LatencyModel, PlanTiming};

@@ -24,7 +24,7 @@ use egonav_core::{
     CameraMount, EgocentricFrame, PoseTrack, RgbdFrame, StampedPose, Trajectory, VelocityCommand,
 };
 use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason, guard};
-use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig};
+use egonav_vm::{Carving, DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig};
 
 use crate::runner::{Done, Job, JobTimes, Predicted, Runner, Worker, run_job};
 use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, RobotError, SensorEvent};
@@ -34,7 +34,10 @@ use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, Robo
 pub struct StackConfig {
     /// The controller.
     pub rhc: RhcParams,
-    /// The panorama.
+    /// The panorama: the paper's, with free-space carving by the newest frame
+    /// ([`egonav_vm::Carving::DEFAULT`]): with keyframes by place, a robot standing before a
+    /// closed door adds no keyframe, and without carving its memory kept the door closed after it
+    /// opened (`docs/attribution.md`, seventh round).
     pub vm: VmConfig,
     /// Depth cleaning.
     pub cleaning: DepthCleaning,
@@ -71,7 +74,7 @@ impl Default for StackConfig {
     fn default() -> Self {
         Self {
             rhc: RhcParams::default(),
-            vm: VmConfig::default(),
+            vm: VmConfig { carving: Some(Carving::DEFAULT), ..VmConfig::default() },
             cleaning: DepthCleaning::default(),
             buffer_capacity: FrameBuffer::PAPER_CAPACITY,
             keyframes: KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: KEYFRAME_TURN_RAD },
@@ -153,6 +156,18 @@ pub fn keyframe_policy(
         None if travel_m.is_some() || turn_rad.is_some() => by_place(),
         None => base,
     })
+}
+
+/// The panorama a config file's `carve_free_space` asks for, over `base`: `true` carves with
+/// `base`'s margins where it carves, else [`Carving::DEFAULT`]'s; `false` is the paper's panorama
+/// (no carving); unset keeps `base`. The one place that turns the key into a [`VmConfig`].
+pub fn free_space_carving(base: VmConfig, carve: Option<bool>) -> VmConfig {
+    let carving = match carve {
+        Some(true) => Some(base.carving.unwrap_or(Carving::DEFAULT)),
+        Some(false) => None,
+        None => base.carving,
+    };
+    VmConfig { carving, ..base }
 }
 
 impl StackConfig {
@@ -836,6 +851,23 @@ mod tests {
     }
 
     /// Each combination of the three keys, over each kind of base.
+    #[test]
+    fn the_carving_key_maps_to_one_panorama() {
+        let paper = VmConfig::default();
+        let ours = StackConfig::default().vm;
+        assert_eq!((paper.carving, ours.carving), (None, Some(Carving::DEFAULT)));
+        assert_eq!(free_space_carving(ours, None), ours);
+        assert_eq!(free_space_carving(ours, Some(false)), paper);
+        assert_eq!(free_space_carving(paper, Some(true)), ours);
+        let wider = VmConfig { carving: Some(Carving { margin_m: 0.3, margin_fraction: 0.1 }), ..ours };
+        assert_eq!(free_space_carving(wider, Some(true)), wider, "true keeps the base's margins");
+        let bad = StackConfig {
+            vm: VmConfig { carving: Some(Carving { margin_m: -1.0, margin_fraction: 0.0 }), ..ours },
+            ..StackConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("vm.carving"));
+    }
+
     #[test]
     fn the_keyframe_keys_map_to_one_policy() {
         let every = KeyframePolicy::EveryFrame;

@@ -151,7 +151,9 @@ impl PreparedFrame {
     }
 }
 
-/// The last `capacity` keyframes (32 in the paper), oldest first.
+/// The last `capacity` keyframes (32 in the paper), oldest first, and the newest frame offered
+/// when it did not become a keyframe (kept as it came, prepared only when a panorama that carves
+/// free space asks for it: [`crate::Carving`]).
 ///
 /// Keyframes are immutable once prepared and shared between clones, so a clone (a snapshot the
 /// stack hands to its prediction thread) costs a pointer per keyframe, not their points (32
@@ -162,6 +164,16 @@ pub struct FrameBuffer {
     policy: KeyframePolicy,
     cleaning: DepthCleaning,
     frames: VecDeque<Arc<PreparedFrame>>,
+    newest: Option<Arc<NewestFrame>>,
+}
+
+/// The newest frame offered to a buffer that did not become a keyframe, with what preparing it
+/// needs.
+#[derive(Debug)]
+struct NewestFrame {
+    frame: RgbdFrame,
+    world_from_rig: Isometry3,
+    mount: CameraMount,
 }
 
 impl FrameBuffer {
@@ -179,18 +191,27 @@ impl FrameBuffer {
         }
         policy.validate()?;
         cleaning.validate()?;
-        Ok(Self { capacity, policy, cleaning, frames: VecDeque::with_capacity(capacity) })
+        Ok(Self { capacity, policy, cleaning, frames: VecDeque::with_capacity(capacity), newest: None })
     }
 
     /// Offers a frame captured with the rig at `world_from_rig`; returns whether it became a
-    /// keyframe. The oldest keyframe is evicted once the buffer is full.
+    /// keyframe. The oldest keyframe is evicted once the buffer is full. A frame that does not
+    /// become a keyframe is kept as the newest frame until the next one is offered.
     pub fn push(
         &mut self,
         frame: &RgbdFrame,
         world_from_rig: &Isometry3,
         mount: &CameraMount,
     ) -> Result<bool> {
+        if !world_from_rig.to_homogeneous().iter().all(|v| v.is_finite()) {
+            return Err(VmError::NonFinite { what: "rig pose" });
+        }
         if !self.is_keyframe(frame.stamp(), world_from_rig) {
+            self.newest = Some(Arc::new(NewestFrame {
+                frame: frame.clone(),
+                world_from_rig: *world_from_rig,
+                mount: *mount,
+            }));
             return Ok(false);
         }
         let prepared = PreparedFrame::new(frame, world_from_rig, mount, &self.cleaning)?;
@@ -198,12 +219,23 @@ impl FrameBuffer {
         Ok(true)
     }
 
-    /// Adds an already prepared keyframe, bypassing the policy.
+    /// Adds an already prepared keyframe, bypassing the policy; it is the newest frame.
     pub fn push_prepared(&mut self, prepared: PreparedFrame) {
         if self.frames.len() == self.capacity {
             self.frames.pop_front();
         }
         self.frames.push_back(Arc::new(prepared));
+        self.newest = None;
+    }
+
+    /// The newest frame offered that did not become a keyframe, prepared now (cleaned and
+    /// lifted, as a keyframe is); `None` when the newest frame is the last keyframe (or the
+    /// buffer is empty).
+    pub fn newest_non_keyframe(&self) -> Result<Option<PreparedFrame>> {
+        self.newest
+            .as_ref()
+            .map(|n| PreparedFrame::new(&n.frame, &n.world_from_rig, &n.mount, &self.cleaning))
+            .transpose()
     }
 
     /// Whether a frame at `stamp` seen from `world_from_rig` would become a keyframe.
@@ -212,9 +244,10 @@ impl FrameBuffer {
         self.policy.selects(last, stamp, world_from_rig)
     }
 
-    /// Forgets every keyframe (after a relocalisation, say).
+    /// Forgets every keyframe and the newest frame (after a relocalisation, say).
     pub fn clear(&mut self) {
         self.frames.clear();
+        self.newest = None;
     }
 
     /// The keyframes, oldest first.
@@ -300,6 +333,29 @@ mod tests {
             UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
         );
         assert!(by_travel.push(&tiny_frame(9.0), &turned, &mount).unwrap(), "a turn in place is a keyframe");
+    }
+
+    #[test]
+    fn the_newest_frame_is_kept_until_a_keyframe_or_a_clear() {
+        let mount = CameraMount::forward_looking(nalgebra::Vector3::zeros(), 0.0);
+        let policy = KeyframePolicy::Travel { metres: 0.5, radians: 0.5 };
+        let mut buf = FrameBuffer::new(32, policy, no_edges()).unwrap();
+        assert!(buf.newest_non_keyframe().unwrap().is_none());
+        assert!(buf.push(&tiny_frame(0.0), &at(0.0), &mount).unwrap());
+        assert!(buf.newest_non_keyframe().unwrap().is_none(), "the keyframe is the newest");
+        for (t, x) in [(1.0, 0.1), (2.0, 0.2)] {
+            assert!(!buf.push(&tiny_frame(t), &at(x), &mount).unwrap());
+            let newest = buf.newest_non_keyframe().unwrap().unwrap();
+            assert_eq!((newest.stamp, newest.world_from_rig.translation.x, newest.len()), (t, x, 12));
+        }
+        assert_eq!(buf.len(), 1);
+        assert!(buf.push(&tiny_frame(3.0), &at(0.6), &mount).unwrap());
+        assert!(buf.newest_non_keyframe().unwrap().is_none());
+        assert!(!buf.push(&tiny_frame(4.0), &at(0.7), &mount).unwrap());
+        buf.clear();
+        assert!(buf.is_empty() && buf.newest_non_keyframe().unwrap().is_none());
+        let nan = Isometry3::from_parts(Translation3::new(f32::NAN, 0.0, 0.0), UnitQuaternion::identity());
+        assert!(buf.push(&tiny_frame(5.0), &nan, &mount).is_err(), "a non-finite pose is refused");
     }
 
     #[test]

@@ -10,7 +10,8 @@
 //!   rig frame with the world pose they were seen from;
 //! - [`VisualMemory::build`] reprojects them into the egocentric frame at the present and keeps
 //!   the nearest point per panorama pixel (DESIGN.md §4: [`panorama::column_of`],
-//!   [`panorama::row_of`]);
+//!   [`panorama::row_of`]); with [`Carving`], the newest frame enters too and drops the older
+//!   keyframes' points it sees past;
 //! - [`VmPointCloud`] and [`ObstacleIndex`] turn the panorama back into classified points and answer
 //!   the paper's collision query (20 nearest, more than 10 within 16 cm).
 //!
@@ -30,7 +31,7 @@ pub mod synthetic;
 pub use self::buffer::{FrameBuffer, KeyframePolicy, PreparedFrame};
 pub use self::cleaning::DepthCleaning;
 pub use self::cloud::{CollisionQuery, Footprint, ObstacleIndex, VmPointCloud};
-pub use self::panorama::{VisualMemory, VmConfig};
+pub use self::panorama::{Carving, VisualMemory, VmConfig};
 
 /// Errors of the visual memory.
 #[derive(Debug, thiserror::Error)]

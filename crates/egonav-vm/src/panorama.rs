@@ -6,7 +6,10 @@
 //!   right column 270, and the seam (columns 359 | 0) lies straight behind;
 //! - row = ⌊−deg(atan2(z, hypot(x, y)))⌋ + 90: up is toward row 0, the horizon between rows 89
 //!   and 90; straight down is clamped into row 179;
-//! - the nearest point wins each pixel, ties going to the older keyframe.
+//! - the nearest point wins each pixel, ties going to the older keyframe;
+//! - with [`Carving`] (the stack's default; not the paper's), the newest frame clears what it
+//!   sees past: an older keyframe's point is dropped where the newest frame's points lie beyond
+//!   it, so a door that opened or a person who walked on leaves the memory once the robot looks.
 //!
 //! The hot loop evaluates atan2 with a polynomial (Abramowitz & Stegun 4.4.49, error below 1e-7 rad,
 //! i.e. at most 3e-5° after rounding to f32), so it vectorises; [`column_of`] and
@@ -44,11 +47,47 @@ pub struct VmConfig {
     pub max_range: f32,
     /// Semantic value written to pixels no point reached (`7`, unlabeled); their range is 0.
     pub unobserved_class: u8,
+    /// Free-space carving by the newest frame (`None`, the paper's panorama: the nearest point of
+    /// the keyframes wins, and the newest frame counts only once it is a keyframe).
+    pub carving: Option<Carving>,
 }
 
 impl Default for VmConfig {
     fn default() -> Self {
-        Self { max_range: 10.0, unobserved_class: egonav_core::SemanticClass::Unlabeled.index() }
+        Self {
+            max_range: 10.0,
+            unobserved_class: egonav_core::SemanticClass::Unlabeled.index(),
+            carving: None,
+        }
+    }
+}
+
+/// Free-space carving: the newest frame the buffer was offered (a keyframe or not) enters the
+/// panorama, and it clears what it sees past. A point of an older keyframe is dropped when the
+/// newest frame observed every pixel of the 3 × 3 neighbourhood of the point's pixel, each at a
+/// range beyond the point's by more than `margin_m + margin_fraction × range`: along those rays
+/// the space is free now (a door opened, a person walked on). Where the newest frame did not look
+/// (behind the robot, outside its field of view, a hole in its depth) the keyframes stand as
+/// they were. The neighbourhood and the margin keep the depth noise, flying pixels and the
+/// camera's offset from the panorama's origin from carving what is still there: a point survives
+/// wherever the newest frame sees anything at or before it within a degree.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Carving {
+    /// Absolute part of the margin, m (`0.15`).
+    pub margin_m: f32,
+    /// Part of the margin proportional to the point's range (`0.05`; the D455's depth error is
+    /// about 1.5% at 4 m, 4% at 10 m).
+    pub margin_fraction: f32,
+}
+
+impl Carving {
+    /// The stack's carving (see the fields).
+    pub const DEFAULT: Self = Self { margin_m: 0.15, margin_fraction: 0.05 };
+}
+
+impl Default for Carving {
+    fn default() -> Self {
+        Self::DEFAULT
     }
 }
 
@@ -67,6 +106,18 @@ impl VmConfig {
                 field: "vm.unobserved_class",
                 value: self.unobserved_class.to_string(),
                 reason: "a class index below 8",
+            });
+        }
+        if let Some(c) = self.carving
+            && !(c.margin_m.is_finite()
+                && c.margin_m >= 0.0
+                && c.margin_fraction.is_finite()
+                && c.margin_fraction >= 0.0)
+        {
+            return Err(VmError::Config {
+                field: "vm.carving",
+                value: format!("{} m + {} of the range", c.margin_m, c.margin_fraction),
+                reason: "finite, non-negative margins",
             });
         }
         Ok(())
@@ -143,7 +194,8 @@ impl VisualMemory {
 
     /// Builds the panorama of `buffer`'s keyframes in the egocentric frame of a rig at
     /// `world_from_rig` (its yaw only: roll and pitch do not tilt the panorama), on the current
-    /// rayon thread pool.
+    /// rayon thread pool; with [`VmConfig::carving`], with the buffer's newest frame too, which
+    /// carves the older keyframes' points ([`Carving`]).
     pub fn build(buffer: &FrameBuffer, world_from_rig: &Isometry3, config: &VmConfig) -> Result<Self> {
         let mut vm = Self::new();
         vm.rebuild(buffer, world_from_rig, config)?;
@@ -163,7 +215,12 @@ impl VisualMemory {
         }
         let ego = EgocentricFrame::of_rig(world_from_rig);
         let ego_from_world = ego.ego_from_world();
-        let frames: Vec<&PreparedFrame> = buffer.frames().collect();
+        let newest = match config.carving {
+            Some(_) => buffer.newest_non_keyframe()?,
+            None => None,
+        };
+        let mut frames: Vec<&PreparedFrame> = buffer.frames().collect();
+        frames.extend(newest.as_ref());
         let mut offsets = Vec::with_capacity(frames.len() + 1);
         offsets.push(0u32);
         for f in &frames {
@@ -171,17 +228,31 @@ impl VisualMemory {
             offsets.push(last + f.len() as u32);
         }
 
-        // Split the keyframes into one contiguous group per thread, each with its own key buffer.
-        let threads = rayon::current_num_threads().clamp(1, frames.len().max(1));
-        let per_group = frames.len().div_ceil(threads).max(1);
-        let groups: Vec<(usize, &[&PreparedFrame])> =
-            frames.chunks(per_group).enumerate().map(|(g, c)| (g * per_group, c)).collect();
         let max_range = config.max_range;
+        // With carving, the newest frame is rasterised first, on its own: what it sees decides
+        // which older points are dropped.
+        let (older, carved_by) = match (config.carving, frames.split_last()) {
+            (Some(carving), Some((&last, older))) => {
+                let mut keys = vec![EMPTY; PIXELS + 1];
+                let ego_from_rig = ego_from_world * last.world_from_rig;
+                rasterise(last, &ego_from_rig, offsets[older.len()], max_range, None, &mut keys);
+                let below = carving_thresholds(&keys, carving);
+                (older, Some((keys, below)))
+            }
+            _ => (&frames[..], None),
+        };
+        let below = carved_by.as_ref().map(|(_, below)| below.as_slice());
+
+        // Split the keyframes into one contiguous group per thread, each with its own key buffer.
+        let threads = rayon::current_num_threads().clamp(1, older.len().max(1));
+        let per_group = older.len().div_ceil(threads).max(1);
+        let groups: Vec<(usize, &[&PreparedFrame])> =
+            older.chunks(per_group).enumerate().map(|(g, c)| (g * per_group, c)).collect();
         let rasterise_group = |&(first, group): &(usize, &[&PreparedFrame])| {
             let mut keys = vec![EMPTY; PIXELS + 1];
             for (i, frame) in group.iter().enumerate() {
                 let ego_from_rig = ego_from_world * frame.world_from_rig;
-                rasterise(frame, &ego_from_rig, offsets[first + i], max_range, &mut keys);
+                rasterise(frame, &ego_from_rig, offsets[first + i], max_range, below, &mut keys);
             }
             keys
         };
@@ -193,6 +264,10 @@ impl VisualMemory {
                 .map(rasterise_group)
                 .reduce_with(merge_min)
                 .unwrap_or_else(|| vec![EMPTY; PIXELS + 1])
+        };
+        let keys = match carved_by {
+            Some((newest_keys, _)) => merge_min(keys, newest_keys),
+            None => keys,
         };
 
         self.world_from_ego = ego.world_from_ego;
@@ -279,12 +354,21 @@ impl VisualMemory {
 ///
 /// Reprojects one keyframe and keeps, per pixel, the smallest key: the bits of the squared range
 /// (positive f32s order like their bit patterns, and r² like r) above the point's global index.
+/// With `carve_below` (a squared range per pixel, [`carving_thresholds`]), a point nearer than
+/// its pixel's threshold is dropped.
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
     "x86_64+avx2+fma",
     "x86_64+sse4.1"
 ))]
-fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_range: f32, keys: &mut [u64]) {
+fn rasterise(
+    frame: &PreparedFrame,
+    ego_from_rig: &Isometry3,
+    base: u32,
+    max_range: f32,
+    carve_below: Option<&[f32]>,
+    keys: &mut [u64],
+) {
     const CHUNK: usize = 256;
     let r = ego_from_rig.rotation.to_rotation_matrix().into_inner();
     let [r00, r01, r02, r10, r11, r12, r20, r21, r22] =
@@ -320,13 +404,50 @@ fn rasterise(frame: &PreparedFrame, ego_from_rig: &Isometry3, base: u32, max_ran
             *range2_out = r2;
         }
         // Pass 2: scatter, nearest wins.
-        for (k, (&slot, &range2)) in slots[..n].iter().zip(&ranges2[..n]).enumerate() {
-            let key = (u64::from(range2.to_bits()) << 32) | u64::from(base + (start + k) as u32);
-            // Branch-free: whether a point wins is data-dependent and mispredicts often.
-            let slot = &mut keys[(slot as usize).min(PIXELS)];
-            *slot = (*slot).min(key);
+        let points = slots[..n].iter().zip(&ranges2[..n]).enumerate();
+        match carve_below {
+            None => {
+                for (k, (&slot, &range2)) in points {
+                    let key = (u64::from(range2.to_bits()) << 32) | u64::from(base + (start + k) as u32);
+                    // Branch-free: whether a point wins is data-dependent and mispredicts often.
+                    let slot = &mut keys[(slot as usize).min(PIXELS)];
+                    *slot = (*slot).min(key);
+                }
+            }
+            Some(below) => {
+                for (k, (&slot, &range2)) in points {
+                    let key = (u64::from(range2.to_bits()) << 32) | u64::from(base + (start + k) as u32);
+                    let slot = (slot as usize).min(PIXELS);
+                    let key = if range2 < below[slot] { EMPTY } else { key };
+                    keys[slot] = keys[slot].min(key);
+                }
+            }
         }
     }
+}
+
+/// Per pixel (and the dummy slot), the squared range below which an older point is carved, from
+/// the newest frame's keys (0: nothing is carved there; see [`Carving`]).
+fn carving_thresholds(newest: &[u64], carving: Carving) -> Vec<f32> {
+    let mut below = vec![0.0f32; PIXELS + 1];
+    // The top and bottom rows have no full neighbourhood: nothing is carved there.
+    for row in 1..ROWS - 1 {
+        for col in 0..COLS {
+            let mut nearest2 = f32::INFINITY;
+            let covered = (row - 1..=row + 1).all(|r| {
+                [COLS - 1, 0, 1].iter().all(|dc| {
+                    let key = newest[r * COLS + (col + dc) % COLS];
+                    nearest2 = nearest2.min(f32::from_bits((key >> 32) as u32));
+                    key != EMPTY
+                })
+            });
+            let threshold = (nearest2.sqrt() - carving.margin_m) / (1.0 + carving.margin_fraction);
+            if covered && threshold > 0.0 {
+                below[row * COLS + col] = threshold * threshold;
+            }
+        }
+    }
+    below
 }
 
 fn merge_min(mut a: Vec<u64>, b: Vec<u64>) -> Vec<u64> {

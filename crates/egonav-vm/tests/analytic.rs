@@ -5,9 +5,9 @@
 
 use egonav_core::math::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, yaw_rotation};
 use egonav_core::{CameraMount, PinholeIntrinsics, SemanticClass};
-use egonav_vm::panorama::{COLS, ROWS, pixel_direction};
+use egonav_vm::panorama::{COLS, ROWS, column_of, pixel_direction};
 use egonav_vm::synthetic::{BoxRoom, SolidBox};
-use egonav_vm::{DepthCleaning, FrameBuffer, KeyframePolicy, PreparedFrame, VisualMemory, VmConfig};
+use egonav_vm::{Carving, DepthCleaning, FrameBuffer, KeyframePolicy, PreparedFrame, VisualMemory, VmConfig};
 
 const RIG: [f32; 3] = [4.0, 3.0, 1.3];
 
@@ -274,4 +274,96 @@ fn a_pixel_stride_of_two_keeps_the_panorama() {
     assert!(same_class as f32 > 0.995 * both as f32);
     assert!(median < 0.002 && p95 < 0.02, "relative range differences: median {median}, p95 {p95}");
     assert!(DepthCleaning { pixel_stride: 0, ..Default::default() }.validate().is_err());
+}
+
+/// A rig that looked back, then ahead at a closed door 1.5 m away (two keyframes by place), then,
+/// standing, ahead again once the door opened: the third frame is no keyframe.
+fn door_buffer(ahead_after: &BoxRoom) -> FrameBuffer {
+    let k = PinholeIntrinsics::d455(424, 240);
+    let cleaning = DepthCleaning { edge_filter: false, ..Default::default() };
+    let policy = KeyframePolicy::Travel { metres: 0.3, radians: 0.35 };
+    let mut buffer = FrameBuffer::new(32, policy, cleaning).unwrap();
+    let (back, ahead) = (rig_pose(RIG, 180.0, 0.0, 0.0), rig_pose(RIG, 0.0, 0.0, 0.0));
+    let closed = door_room(true);
+    for (i, (room, pose)) in [(&closed, back), (&closed, ahead), (ahead_after, ahead)].into_iter().enumerate()
+    {
+        let frame = room.render(i as f64 * 0.05, &k, &mount(), &pose).unwrap();
+        assert_eq!(buffer.push(&frame, &pose, &mount()).unwrap(), i < 2, "frame {i}");
+    }
+    buffer
+}
+
+/// The room with a post 1.1 m ahead and to the left, and a door leaf across the way 1.5 m ahead
+/// when `closed`.
+fn door_room(closed: bool) -> BoxRoom {
+    let post = SolidBox {
+        min: Point3::new(5.0, 3.4, 0.0),
+        max: Point3::new(5.2, 3.6, 2.0),
+        class: SemanticClass::Obstacle,
+        color: [0, 200, 0],
+    };
+    let leaf = SolidBox {
+        min: Point3::new(5.5, 1.0, 0.0),
+        max: Point3::new(5.6, 3.3, 2.5),
+        class: SemanticClass::Door,
+        color: [120, 80, 40],
+    };
+    let room = room().with_box(post);
+    if closed { room.with_box(leaf) } else { room }
+}
+
+#[test]
+fn the_newest_frame_carves_what_it_sees_past() {
+    let carving = VmConfig { carving: Some(Carving::DEFAULT), ..VmConfig::default() };
+    let here = rig_pose(RIG, 0.0, 0.0, 0.0);
+    let opened = door_buffer(&door_room(false));
+    let paper = VisualMemory::build(&opened, &here, &VmConfig::default()).unwrap();
+    let carved = VisualMemory::build(&opened, &here, &carving).unwrap();
+    // Straight ahead, just above the horizon: the paper's panorama keeps the closed leaf 1.5 m
+    // away (the frame that saw it open is no keyframe); carving sees through to the wall 4 m away.
+    assert!((paper.range(89, 180) - 1.5).abs() < 0.01, "{}", paper.range(89, 180));
+    assert_eq!(paper.class(89, 180), SemanticClass::Door.index());
+    assert!((carved.range(89, 180) - 4.0).abs() < 0.01, "{}", carved.range(89, 180));
+    assert_eq!(carved.class(89, 180), SemanticClass::Wall.index());
+    // The post that is still there stays: toward its near face's middle (1.0 m ahead, 0.5 m left).
+    let col = column_of(&Point3::new(1.0, 0.5, 0.0));
+    for vm in [&paper, &carved] {
+        assert_eq!(vm.class(89, col), SemanticClass::Obstacle.index(), "column {col}");
+        assert!(vm.range(89, col) < 1.2, "{}", vm.range(89, col));
+    }
+    // Behind, where the newest frame did not look, the older keyframe stands.
+    assert!((carved.range(89, 0) - 4.0).abs() < 0.01 && carved.class(89, 0) == SemanticClass::Wall.index());
+    assert_eq!(carved.range(89, 0), paper.range(89, 0));
+
+    // A door that stayed closed is not carved anywhere: where the paper's panorama saw a surface,
+    // the carved one sees it at the same range or nearer (the newest frame enters it too).
+    let still_closed = door_buffer(&door_room(true));
+    let paper = VisualMemory::build(&still_closed, &here, &VmConfig::default()).unwrap();
+    let carved = VisualMemory::build(&still_closed, &here, &carving).unwrap();
+    let mut lost = 0;
+    for row in 0..ROWS {
+        for col in 0..COLS {
+            if paper.observed(row, col)
+                && !(carved.observed(row, col) && carved.range(row, col) <= paper.range(row, col) + 1e-4)
+            {
+                lost += 1;
+            }
+        }
+    }
+    assert_eq!(lost, 0, "pixels carving moved away, of {} observed", paper.observed_count());
+    assert!((carved.range(89, 180) - 1.5).abs() < 0.01);
+}
+
+#[test]
+fn carving_is_checked_and_off_by_default() {
+    assert_eq!(VmConfig::default().carving, None, "the paper's panorama");
+    let bad =
+        VmConfig { carving: Some(Carving { margin_m: -0.1, margin_fraction: 0.05 }), ..VmConfig::default() };
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("vm.carving") && e.contains("-0.1"), "{e}");
+    let nan = VmConfig {
+        carving: Some(Carving { margin_m: 0.1, margin_fraction: f32::NAN }),
+        ..VmConfig::default()
+    };
+    assert!(nan.validate().is_err());
 }

@@ -12,7 +12,7 @@ use super::vm::Resolution;
 pub enum Command {
     /// VM build time: 32 keyframes of the demo room reprojected and rasterised into the
     /// 180×360×5 panorama, at 424×240 and 848×480, on one thread and on all cores; the same with
-    /// free-space carving by a newest frame that is no keyframe (the stack's default, preparing
+    /// free-space carving by a newest frame that is no keyframe (`carve_free_space`, preparing
     /// that frame included); plus the per-frame cost of depth cleaning and lifting as frames
     /// arrive.
     Vm(VmArgs),
@@ -64,8 +64,8 @@ struct VmCase {
     median_ms: f64,
     p90_ms: f64,
     min_ms: f64,
-    /// The same build with free-space carving by a 33rd frame that is no keyframe (the stack's
-    /// default), preparing that frame included, median.
+    /// The same build with free-space carving by a 33rd frame that is no keyframe
+    /// (`carve_free_space = true`), preparing that frame included, median.
     carved_median_ms: f64,
     /// Depth cleaning (Canny) and lifting of one frame into the buffer, median over the frames.
     prepare_median_ms_per_frame: f64,

@@ -88,7 +88,7 @@ struct StackFile {
     keyframe_travel_m: Option<f32>,
     /// With `"by-place"`: the turn that makes a keyframe, rad.
     keyframe_turn_rad: Option<f32>,
-    /// Whether the newest frame carves free space in the visual memory (default true; false: the
+    /// Whether the newest frame carves free space in the visual memory (default false: the
     /// paper's panorama of the keyframes alone).
     carve_free_space: Option<bool>,
     /// `[stack.rhc]`: the controller.
@@ -384,8 +384,11 @@ mod tests {
         assert_eq!(config("").unwrap().keyframes, StackConfig::default().keyframes);
         let c = config("[stack]\nkeyframes = \"every\"\nbuffer_capacity = 48\n").unwrap();
         assert_eq!((c.keyframes, c.buffer_capacity), (KeyframePolicy::EveryFrame, 48));
-        assert_eq!(config("").unwrap().vm.carving, Some(egonav_vm::Carving::DEFAULT));
-        assert_eq!(config("[stack]\ncarve_free_space = false\n").unwrap().vm.carving, None);
+        assert_eq!(config("").unwrap().vm.carving, None);
+        assert_eq!(
+            config("[stack]\ncarve_free_space = true\n").unwrap().vm.carving,
+            Some(egonav_vm::Carving::DEFAULT)
+        );
         let c = config("[stack]\nkeyframe_travel_m = 0.5\n").unwrap();
         assert_eq!(
             c.keyframes,

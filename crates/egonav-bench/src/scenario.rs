@@ -269,8 +269,8 @@ pub struct StackOverrides {
     pub keyframe_travel_m: Option<f32>,
     /// With `by-place`: the turn that makes a keyframe, rad (0.35).
     pub keyframe_turn_rad: Option<f32>,
-    /// Whether the newest frame carves free space in the visual memory (`true`, the stack's
-    /// default; `false`: the paper's panorama of the keyframes alone).
+    /// Whether the newest frame carves free space in the visual memory (`false`, the stack's
+    /// default: the paper's panorama of the keyframes alone; see `StackConfig::vm`).
     pub carve_free_space: Option<bool>,
     /// Controller knobs.
     pub rhc: RhcOverrides,
@@ -827,10 +827,13 @@ mod tests {
         );
         let c = config(&[("stack.keyframes", "by-place"), ("stack.keyframe_turn_rad", "0.5")]);
         assert_eq!(c.keyframes, KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: 0.5 });
-        // Free-space carving is on by default and `carve_free_space = false` is the paper's panorama.
-        assert_eq!(default.vm.carving, Some(egonav_vm::Carving::DEFAULT));
-        assert_eq!(config(&[("stack.carve_free_space", "false")]).vm.carving, None);
-        assert_eq!(config(&[("stack.carve_free_space", "true")]).vm, default.vm);
+        // Free-space carving is off by default (the paper's panorama); `carve_free_space` asks.
+        assert_eq!(default.vm.carving, None);
+        assert_eq!(
+            config(&[("stack.carve_free_space", "true")]).vm.carving,
+            Some(egonav_vm::Carving::DEFAULT)
+        );
+        assert_eq!(config(&[("stack.carve_free_space", "false")]).vm, default.vm);
     }
 
     #[test]

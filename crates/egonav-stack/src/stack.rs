@@ -34,10 +34,13 @@ use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, Robo
 pub struct StackConfig {
     /// The controller.
     pub rhc: RhcParams,
-    /// The panorama: the paper's, with free-space carving by the newest frame
-    /// ([`egonav_vm::Carving::DEFAULT`]): with keyframes by place, a robot standing before a
-    /// closed door adds no keyframe, and without carving its memory kept the door closed after it
-    /// opened (`docs/attribution.md`, seventh round).
+    /// The panorama: the paper's (no free-space carving). Carving by the newest frame
+    /// ([`egonav_vm::Carving`], `carve_free_space = true`) takes the constant-velocity baseline
+    /// on `field-trials.toml` from 0.51 to 0.05 interventions/min, but the shipped model, whose
+    /// training panoramas are not carved, gets worse at glass with it (0.31 → 1.08/min, paired
+    /// +0.77 [+0.15, +1.69]) for little in the dynamic scenes (2.00 → 1.33, not significant), so it
+    /// stays off until a model is trained on carved panoramas (`docs/attribution.md`, seventh
+    /// round).
     pub vm: VmConfig,
     /// Depth cleaning.
     pub cleaning: DepthCleaning,
@@ -74,7 +77,7 @@ impl Default for StackConfig {
     fn default() -> Self {
         Self {
             rhc: RhcParams::default(),
-            vm: VmConfig { carving: Some(Carving::DEFAULT), ..VmConfig::default() },
+            vm: VmConfig::default(),
             cleaning: DepthCleaning::default(),
             buffer_capacity: FrameBuffer::PAPER_CAPACITY,
             keyframes: KeyframePolicy::Travel { metres: KEYFRAME_TRAVEL_M, radians: KEYFRAME_TURN_RAD },
@@ -853,9 +856,10 @@ mod tests {
     /// Each combination of the three keys, over each kind of base.
     #[test]
     fn the_carving_key_maps_to_one_panorama() {
-        let paper = VmConfig::default();
-        let ours = StackConfig::default().vm;
-        assert_eq!((paper.carving, ours.carving), (None, Some(Carving::DEFAULT)));
+        let paper = StackConfig::default().vm;
+        assert_eq!(paper.carving, None, "the shipped stack's panorama is the paper's");
+        let ours = VmConfig { carving: Some(Carving::DEFAULT), ..paper };
+        assert_eq!(free_space_carving(paper, None), paper);
         assert_eq!(free_space_carving(ours, None), ours);
         assert_eq!(free_space_carving(ours, Some(false)), paper);
         assert_eq!(free_space_carving(paper, Some(true)), ours);

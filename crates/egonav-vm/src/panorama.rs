@@ -7,7 +7,7 @@
 //! - row = ⌊−deg(atan2(z, hypot(x, y)))⌋ + 90: up is toward row 0, the horizon between rows 89
 //!   and 90; straight down is clamped into row 179;
 //! - the nearest point wins each pixel, ties going to the older keyframe;
-//! - with [`Carving`] (the stack's default; not the paper's), the newest frame clears what it
+//! - with [`Carving`] (an option; not the paper's), the newest frame clears what it
 //!   sees past: an older keyframe's point is dropped where the newest frame's points lie beyond
 //!   it, so a door that opened or a person who walked on leaves the memory once the robot looks.
 //!

@@ -94,7 +94,10 @@ fn time_case(res: Resolution, threads: usize, pixel_stride: u32, iterations: u32
         let cleaning = DepthCleaning { pixel_stride, ..Default::default() };
         // Keyframes by place, so that a last frame from where the 32nd was seen is no keyframe:
         // the one the carving case's panorama prepares and carves with.
-        let by_place = KeyframePolicy::Travel { metres: 0.3, radians: 0.35 };
+        let by_place = KeyframePolicy::Travel {
+            metres: egonav_stack::KEYFRAME_TRAVEL_M,
+            radians: egonav_stack::KEYFRAME_TURN_RAD,
+        };
         let mut buffer = FrameBuffer::new(FrameBuffer::PAPER_CAPACITY, by_place, cleaning)?;
         let mut prepare_ms = Vec::new();
         for i in 0..FrameBuffer::PAPER_CAPACITY {

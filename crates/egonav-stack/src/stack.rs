@@ -853,7 +853,7 @@ mod tests {
         c.validate().unwrap();
     }
 
-    /// Each combination of the three keys, over each kind of base.
+    /// `carve_free_space` over a base that carves and one that does not; the margins checked.
     #[test]
     fn the_carving_key_maps_to_one_panorama() {
         let paper = StackConfig::default().vm;
@@ -872,6 +872,7 @@ mod tests {
         assert!(bad.validate().unwrap_err().to_string().contains("vm.carving"));
     }
 
+    /// Each combination of the three keys, over each kind of base.
     #[test]
     fn the_keyframe_keys_map_to_one_policy() {
         let every = KeyframePolicy::EveryFrame;

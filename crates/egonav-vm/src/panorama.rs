@@ -81,7 +81,7 @@ pub struct Carving {
 }
 
 impl Carving {
-    /// The stack's carving (see the fields).
+    /// The margins `[stack] carve_free_space = true` carves with (see the fields).
     pub const DEFAULT: Self = Self { margin_m: 0.15, margin_fraction: 0.05 };
 }
 

@@ -129,7 +129,7 @@ fn time_case(res: Resolution, threads: usize, pixel_stride: u32, iterations: u32
         let mut with_newest = buffer.clone();
         let newest = room.render(last_t + 0.05, &k, &mount, &present)?;
         anyhow::ensure!(
-            !with_newest.push(&newest, &present, &mount)?,
+            !with_newest.push(newest, &present, &mount)?,
             "the carving case's last frame became a keyframe"
         );
         let carved_ms = time_builds(&with_newest, &carving)?;

@@ -52,7 +52,7 @@ pub(crate) struct Job {
     pub past: Trajectory,
     /// A snapshot of the keyframe buffer (it shares the keyframes' points with the stack's).
     pub keyframes: FrameBuffer,
-    pub latest_frame: Option<RgbdFrame>,
+    pub latest_frame: Option<Arc<RgbdFrame>>,
     pub vm_config: VmConfig,
     /// The controller's parameters: the obstacle index's and the assessment's.
     pub rhc: RhcParams,
@@ -144,7 +144,7 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
                 world_from_ego: job.world_from_ego,
                 past: &job.past,
                 vm: &vm,
-                latest_frame: job.latest_frame.as_ref(),
+                latest_frame: job.latest_frame.as_deref(),
             };
             let predicting = Instant::now();
             let predicted = predictor.predict(&input);

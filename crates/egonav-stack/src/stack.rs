@@ -385,7 +385,8 @@ pub struct Stack {
     buffer: FrameBuffer,
     poses: VecDeque<StampedPose>,
     waiting_frames: VecDeque<RgbdFrame>,
-    latest_frame: Option<RgbdFrame>,
+    /// The newest frame, shared with the buffer when it is no keyframe.
+    latest_frame: Option<Arc<RgbdFrame>>,
     last_frame_at: Option<f64>,
     started_at: Option<f64>,
     rhc: RecedingHorizonController,
@@ -611,10 +612,11 @@ impl Stack {
                 break;
             };
             let Some(frame) = self.waiting_frames.pop_front() else { break };
+            let frame = Arc::new(frame);
             if let Some(pose) = pose {
                 // A frame the buffer refuses (a non-finite pose) is dropped; the stale check
                 // notices if nothing good follows.
-                self.buffer.push(&frame, &pose, &self.mount).ok();
+                self.buffer.push(Arc::clone(&frame), &pose, &self.mount).ok();
             }
             self.latest_frame = Some(frame);
         }

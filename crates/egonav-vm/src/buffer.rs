@@ -171,7 +171,7 @@ pub struct FrameBuffer {
 /// needs.
 #[derive(Debug)]
 struct NewestFrame {
-    frame: RgbdFrame,
+    frame: Arc<RgbdFrame>,
     world_from_rig: Isometry3,
     mount: CameraMount,
 }
@@ -196,25 +196,27 @@ impl FrameBuffer {
 
     /// Offers a frame captured with the rig at `world_from_rig`; returns whether it became a
     /// keyframe. The oldest keyframe is evicted once the buffer is full. A frame that does not
-    /// become a keyframe is kept as the newest frame until the next one is offered.
+    /// become a keyframe is kept as the newest frame until the next one is offered: shared, not
+    /// copied, when it comes as an `Arc` the caller also keeps (the stack's latest frame).
     pub fn push(
         &mut self,
-        frame: &RgbdFrame,
+        frame: impl Into<Arc<RgbdFrame>>,
         world_from_rig: &Isometry3,
         mount: &CameraMount,
     ) -> Result<bool> {
         if !world_from_rig.to_homogeneous().iter().all(|v| v.is_finite()) {
             return Err(VmError::NonFinite { what: "rig pose" });
         }
+        let frame = frame.into();
         if !self.is_keyframe(frame.stamp(), world_from_rig) {
             self.newest = Some(Arc::new(NewestFrame {
-                frame: frame.clone(),
+                frame,
                 world_from_rig: *world_from_rig,
                 mount: *mount,
             }));
             return Ok(false);
         }
-        let prepared = PreparedFrame::new(frame, world_from_rig, mount, &self.cleaning)?;
+        let prepared = PreparedFrame::new(&frame, world_from_rig, mount, &self.cleaning)?;
         self.push_prepared(prepared);
         Ok(true)
     }
@@ -300,7 +302,7 @@ mod tests {
         let mount = CameraMount::forward_looking(nalgebra::Vector3::zeros(), 0.0);
         let mut buf = FrameBuffer::new(3, KeyframePolicy::EveryFrame, no_edges()).unwrap();
         for i in 0..5 {
-            assert!(buf.push(&tiny_frame(i as f64), &at(0.0), &mount).unwrap());
+            assert!(buf.push(tiny_frame(i as f64), &at(0.0), &mount).unwrap());
         }
         let stamps: Vec<_> = buf.frames().map(|f| f.stamp).collect();
         assert_eq!(stamps, [2.0, 3.0, 4.0]);
@@ -316,7 +318,7 @@ mod tests {
         let mut by_time =
             FrameBuffer::new(32, KeyframePolicy::Interval { seconds: 0.2 }, no_edges()).unwrap();
         let kept: Vec<bool> =
-            (0..6).map(|i| by_time.push(&tiny_frame(i as f64 * 0.1), &at(0.0), &mount).unwrap()).collect();
+            (0..6).map(|i| by_time.push(tiny_frame(i as f64 * 0.1), &at(0.0), &mount).unwrap()).collect();
         assert_eq!(kept, [true, false, true, false, true, false]);
 
         let policy = KeyframePolicy::Travel { metres: 0.5, radians: 0.5 };
@@ -325,14 +327,14 @@ mod tests {
         let kept: Vec<bool> = xs
             .iter()
             .enumerate()
-            .map(|(i, x)| by_travel.push(&tiny_frame(i as f64), &at(*x), &mount).unwrap())
+            .map(|(i, x)| by_travel.push(tiny_frame(i as f64), &at(*x), &mount).unwrap())
             .collect();
         assert_eq!(kept, [true, false, false, true, false, true]);
         let turned = Isometry3::from_parts(
             Translation3::new(1.2, 0.0, 1.2),
             UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
         );
-        assert!(by_travel.push(&tiny_frame(9.0), &turned, &mount).unwrap(), "a turn in place is a keyframe");
+        assert!(by_travel.push(tiny_frame(9.0), &turned, &mount).unwrap(), "a turn in place is a keyframe");
     }
 
     #[test]
@@ -341,21 +343,21 @@ mod tests {
         let policy = KeyframePolicy::Travel { metres: 0.5, radians: 0.5 };
         let mut buf = FrameBuffer::new(32, policy, no_edges()).unwrap();
         assert!(buf.newest_non_keyframe().unwrap().is_none());
-        assert!(buf.push(&tiny_frame(0.0), &at(0.0), &mount).unwrap());
+        assert!(buf.push(tiny_frame(0.0), &at(0.0), &mount).unwrap());
         assert!(buf.newest_non_keyframe().unwrap().is_none(), "the keyframe is the newest");
         for (t, x) in [(1.0, 0.1), (2.0, 0.2)] {
-            assert!(!buf.push(&tiny_frame(t), &at(x), &mount).unwrap());
+            assert!(!buf.push(tiny_frame(t), &at(x), &mount).unwrap());
             let newest = buf.newest_non_keyframe().unwrap().unwrap();
             assert_eq!((newest.stamp, newest.world_from_rig.translation.x, newest.len()), (t, x, 12));
         }
         assert_eq!(buf.len(), 1);
-        assert!(buf.push(&tiny_frame(3.0), &at(0.6), &mount).unwrap());
+        assert!(buf.push(tiny_frame(3.0), &at(0.6), &mount).unwrap());
         assert!(buf.newest_non_keyframe().unwrap().is_none());
-        assert!(!buf.push(&tiny_frame(4.0), &at(0.7), &mount).unwrap());
+        assert!(!buf.push(tiny_frame(4.0), &at(0.7), &mount).unwrap());
         buf.clear();
         assert!(buf.is_empty() && buf.newest_non_keyframe().unwrap().is_none());
         let nan = Isometry3::from_parts(Translation3::new(f32::NAN, 0.0, 0.0), UnitQuaternion::identity());
-        assert!(buf.push(&tiny_frame(5.0), &nan, &mount).is_err(), "a non-finite pose is refused");
+        assert!(buf.push(tiny_frame(5.0), &nan, &mount).is_err(), "a non-finite pose is refused");
     }
 
     #[test]

@@ -47,7 +47,7 @@ fn sweep(room: &BoxRoom, position: [f32; 3], roll_deg: f32, pitch_deg: f32) -> F
     for i in 0..8 {
         let pose = rig_pose(position, i as f32 * 45.0, roll_deg, pitch_deg);
         let frame = room.render(i as f64 * 0.05, &k, &mount(), &pose).unwrap();
-        assert!(buffer.push(&frame, &pose, &mount()).unwrap());
+        assert!(buffer.push(frame, &pose, &mount()).unwrap());
     }
     buffer
 }
@@ -247,7 +247,7 @@ fn a_pixel_stride_of_two_keeps_the_panorama() {
         let mut buffer = FrameBuffer::new(32, KeyframePolicy::EveryFrame, cleaning).unwrap();
         for i in 0..8 {
             let pose = rig_pose(RIG, i as f32 * 45.0, 0.0, 0.0);
-            buffer.push(&room.render(0.0, &k, &mount(), &pose).unwrap(), &pose, &mount()).unwrap();
+            buffer.push(room.render(0.0, &k, &mount(), &pose).unwrap(), &pose, &mount()).unwrap();
         }
         (buffer.point_count(), vm_at(&buffer, RIG, 0.0))
     };
@@ -288,7 +288,7 @@ fn door_buffer(ahead_after: &BoxRoom) -> FrameBuffer {
     for (i, (room, pose)) in [(&closed, back), (&closed, ahead), (ahead_after, ahead)].into_iter().enumerate()
     {
         let frame = room.render(i as f64 * 0.05, &k, &mount(), &pose).unwrap();
-        assert_eq!(buffer.push(&frame, &pose, &mount()).unwrap(), i < 2, "frame {i}");
+        assert_eq!(buffer.push(frame, &pose, &mount()).unwrap(), i < 2, "frame {i}");
     }
     buffer
 }

@@ -204,6 +204,7 @@ fn the_field_trial_subsets_are_the_field_trials_episodes_of_their_category() {
     assert!((minutes - 37.5).abs() < 1e-9, "{minutes} min");
     for (subset, category, count) in [
         ("field-trials-static.toml", egonav_score::Category::Static, 12),
+        ("field-trials-corridor.toml", egonav_score::Category::Corridor, 12),
         ("field-trials-glass.toml", egonav_score::Category::Glass, 6),
         ("field-trials-dynamic.toml", egonav_score::Category::Dynamic, 9),
     ] {

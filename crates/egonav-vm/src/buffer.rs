@@ -209,11 +209,8 @@ impl FrameBuffer {
         }
         let frame = frame.into();
         if !self.is_keyframe(frame.stamp(), world_from_rig) {
-            self.newest = Some(Arc::new(NewestFrame {
-                frame,
-                world_from_rig: *world_from_rig,
-                mount: *mount,
-            }));
+            self.newest =
+                Some(Arc::new(NewestFrame { frame, world_from_rig: *world_from_rig, mount: *mount }));
             return Ok(false);
         }
         let prepared = PreparedFrame::new(&frame, world_from_rig, mount, &self.cleaning)?;

@@ -4,7 +4,8 @@
 //! Per prediction batch ([`RecedingHorizonController::on_prediction`]; steps 1 and 2 need no
 //! controller state and are also a function of their own, [`assess`], which the stack runs on its
 //! prediction thread so that the control loop's tick stays short):
-//! 1. drop candidates that collide with the VM point cloud ([`egonav_vm::ObstacleIndex`]);
+//! 1. drop candidates that collide with the VM point cloud ([`egonav_vm::ObstacleIndex`]) within
+//!    the collision horizon (their first 3 s; the paper's whole 5 s in [`RhcParams::paper`]);
 //! 2. cluster the rest by k-means (k = 3) on their positions at the 2 s horizon ([`kmeans`]);
 //! 3. score each cluster: popularity (its share of the kept candidates) minus the momentum weight
 //!    times the distance of its centre to the previously chosen intention point;

@@ -26,7 +26,14 @@ pub struct RhcParams {
     pub collision: CollisionQuery,
     /// Classes a candidate must not run into (`ClassSet::OBSTACLES`).
     pub collision_classes: ClassSet,
-    /// Future steps checked for collisions, from the first (`100`: the whole 5 s).
+    /// Future steps checked for collisions, from the first (`60`: the first 3 s of the 5 s; the
+    /// paper's whole horizon, `100`, in [`RhcParams::paper`]). A plan is followed for at most the
+    /// stack's `plan_stale_after_s` (1.5 s) after its observation, looking `lookahead_s` (0.6 s)
+    /// ahead, and is replaced every 0.5 s, so 3 s free is what following it needs with a margin;
+    /// a whole-horizon check also refuses every future that walks on toward a closed door or a
+    /// wall 4–5 m ahead, and the robot stood in the corridor until the operator took over
+    /// (`docs/attribution.md`, eighth round). The stack refuses a horizon shorter than the time
+    /// a plan is followed.
     pub collision_steps: usize,
     /// Period of the trajectory steps, s (`0.05`, 20 Hz).
     pub step_dt: f64,
@@ -51,7 +58,7 @@ impl Default for RhcParams {
             momentum_weight: 0.5,
             collision: Self::FOOTPRINT_QUERY,
             collision_classes: ClassSet::OBSTACLES,
-            collision_steps: 100,
+            collision_steps: 60,
             step_dt: 0.05,
             latency: LatencyParams::default(),
             blend_s: 0.5,
@@ -182,12 +189,15 @@ impl RhcParams {
         CollisionQuery { neighbours: 20, radius: 0.3, max_within: 10, footprint: Some(Footprint::DEFAULT) };
 
     /// The controller exactly as the paper describes it: the 16 cm ball query at the rig's
-    /// height, standing still when nothing is free, the plan followed unguarded (the baseline the
-    /// bench's additions are measured against; `stack.rhc.paper = true` in a scenario).
+    /// height over the whole 5 s of every future (the paper names no horizon for its filter; the
+    /// whole prediction is the plain reading), standing still when nothing is free, the plan
+    /// followed unguarded (the baseline the bench's additions are measured against;
+    /// `stack.rhc.paper = true` in a scenario).
     pub fn paper() -> Self {
         let d = Self::default();
         Self {
             collision: CollisionQuery::default(),
+            collision_steps: egonav_core::TRAJECTORY_STEPS,
             recovery: RecoveryParams { turn: false, escape: false, ..d.recovery },
             guard: GuardParams { enabled: false, ..d.guard },
             ..d
@@ -198,6 +208,12 @@ impl RhcParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         check((1..=16).contains(&self.clusters), "rhc.clusters", self.clusters, "1 to 16")?;
         check(self.kmeans_iterations >= 1, "rhc.kmeans_iterations", self.kmeans_iterations, "at least 1")?;
+        check(
+            (1..=egonav_core::TRAJECTORY_STEPS).contains(&self.collision_steps),
+            "rhc.collision_steps",
+            self.collision_steps,
+            "1 to 100 future steps",
+        )?;
         check(
             self.momentum_weight.is_finite() && self.momentum_weight >= 0.0,
             "rhc.momentum_weight",

@@ -218,6 +218,19 @@ impl StackConfig {
                 "finite, non-negative thresholds",
             );
         }
+        // The collision horizon covers every step a plan can be followed to: up to
+        // `plan_stale_after_s` after its observation, looking the follower's lookahead ahead.
+        let horizon_s = self.rhc.collision_steps as f64 * self.rhc.step_dt;
+        if horizon_s + 1e-9 < self.plan_stale_after_s + self.rhc.follower.lookahead_s {
+            return bad(
+                "stack.rhc.collision_steps",
+                format!(
+                    "{} ({horizon_s:.2} s, with plan_stale_after_s = {} and follower.lookahead_s = {})",
+                    self.rhc.collision_steps, self.plan_stale_after_s, self.rhc.follower.lookahead_s
+                ),
+                "a collision horizon at least plan_stale_after_s + follower.lookahead_s long",
+            );
+        }
         Ok(())
     }
 }
@@ -853,6 +866,29 @@ mod tests {
         assert_eq!(e, "stack.buffer_capacity = 129: expected 1 to 128 keyframes");
         let c = StackConfig { buffer_capacity: MAX_BUFFER_CAPACITY, ..StackConfig::default() };
         c.validate().unwrap();
+    }
+
+    /// The collision horizon must reach as far as a plan is followed: 2.1 s with the defaults
+    /// (a plan 1.5 s old, looked 0.6 s ahead into); the shipped 3 s and the paper's 5 s pass.
+    #[test]
+    fn a_collision_horizon_shorter_than_a_followed_plan_is_refused() {
+        let with = |collision_steps, plan_stale_after_s| StackConfig {
+            rhc: RhcParams { collision_steps, ..RhcParams::default() },
+            plan_stale_after_s,
+            ..StackConfig::default()
+        };
+        StackConfig::default().validate().unwrap();
+        StackConfig { rhc: RhcParams::paper(), ..StackConfig::default() }.validate().unwrap();
+        with(42, 1.5).validate().unwrap();
+        let e = with(41, 1.5).validate().unwrap_err().to_string();
+        assert!(
+            e.starts_with("stack.rhc.collision_steps = 41 (2.05 s, with plan_stale_after_s = 1.5"),
+            "{e}"
+        );
+        assert!(with(60, 3.0).validate().is_err(), "a 3 s horizon for a plan followed 3.6 s");
+        with(100, 3.0).validate().unwrap();
+        let e = with(0, 1.5).validate().unwrap_err().to_string();
+        assert!(e.contains("rhc.collision_steps = 0"), "{e}");
     }
 
     /// `carve_free_space` over a base that carves and one that does not; the margins checked.

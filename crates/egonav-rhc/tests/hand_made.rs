@@ -62,6 +62,27 @@ fn candidates_through_a_wall_are_dropped() {
     assert!(sel.chosen_candidate >= 20);
 }
 
+/// A wall 4 m ahead, hit within 16 cm from 3.84 m on: walking at 1 m/s a future reaches it after
+/// 3.8 s, at 1.4 m/s after 2.7 s. The default horizon (60 steps, 3 s) keeps the slow futures and
+/// drops the fast; the paper's whole 5 s drops both, and the robot would stand.
+#[test]
+fn the_collision_horizon_is_the_first_3_s_of_each_future() {
+    let mut candidates: Vec<Trajectory> = (0..10).map(|k| arc(0.0, 1.0, 0.02 * k as f32 - 0.1)).collect();
+    candidates.extend((0..10).map(|k| arc(0.0, 1.4, 0.02 * k as f32 - 0.1)));
+    let batch =
+        PredictionBatch { observed_at: 0.0, world_from_ego: at(0.0, 0.0, 0.0), candidates: &candidates };
+    let wall = wall_ahead(4.0);
+    assert_eq!(RhcParams::default().collision_steps, 60);
+    let mut three_s = RecedingHorizonController::new(RhcParams::default()).unwrap();
+    let sel = three_s.on_prediction(&batch, &wall, 0.5).unwrap();
+    assert_eq!(sel.kept, (0..10).collect::<Vec<_>>(), "the 1 m/s futures are free for 3 s");
+    assert_eq!(RhcParams::paper().collision_steps, 100, "the paper's filter checks the whole 5 s");
+    let mut five_s =
+        RecedingHorizonController::new(RhcParams { collision_steps: 100, ..RhcParams::default() }).unwrap();
+    let err = five_s.on_prediction(&batch, &wall, 0.5).unwrap_err();
+    assert!(matches!(err, StopReason::NoCollisionFreeCandidate { candidates: 20, .. }), "{err:?}");
+}
+
 /// A robot 0.1 m from a wall, within the query's 0.16 m: every future starts inside the radius.
 /// The paper's filter drops them all, whichever way they go, so the robot would stand there for
 /// good; with the escape the futures that back away (never nearer than the robot is) are kept,

@@ -102,6 +102,9 @@ struct RhcFile {
     /// Drive with the paper's controller (`RhcParams::paper`: the 16 cm ball query, standing when
     /// nothing is free, no guard) instead of the shipped one (default false).
     paper: Option<bool>,
+    /// Future steps of each candidate checked for collisions (default 60, 3 s; 100 with
+    /// `paper`): at least as long as a plan is followed, `plan_stale_after_s` + 0.6 s.
+    collision_steps: Option<usize>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -188,6 +191,9 @@ fn stack_config(stack: &StackFile) -> Result<StackConfig, StackError> {
     let mut c = StackConfig::default();
     if stack.rhc.paper == Some(true) {
         c.rhc = egonav_rhc::RhcParams::paper();
+    }
+    if let Some(n) = stack.rhc.collision_steps {
+        c.rhc.collision_steps = n;
     }
     if let Some(s) = stack.plan_stale_after_s {
         c.plan_stale_after_s = s;
@@ -368,6 +374,13 @@ mod tests {
         let p = write("[stack]\nplan_stale_after_s = 6\n");
         let e = settings(Some(&p)).unwrap_err().to_string();
         assert!(e.contains("stack.plan_stale_after_s = 6: expected seconds in (0, 4]"), "{e}");
+        // A plan followed 3.5 s needs a horizon past the shipped 3 s: the key the check names
+        // is the drive file's to set.
+        let p = write("[stack]\nplan_stale_after_s = 3.5\n");
+        let e = settings(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("drive.toml") && e.contains("stack.rhc.collision_steps = 60"), "{e}");
+        let p = write("[stack]\nplan_stale_after_s = 3.5\n[stack.rhc]\ncollision_steps = 100\n");
+        assert_eq!(settings(Some(&p)).unwrap().2.rhc.collision_steps, 100);
         let p = write("[topics]\nodometry = \"rt/odom2\"\n[sensors]\noverride_key_bit = 9\n");
         let (_, c, _) = settings(Some(&p)).unwrap();
         assert_eq!(c.topics.odometry, "rt/odom2");

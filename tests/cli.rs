@@ -529,6 +529,42 @@ fn a_sweep_names_the_best_value_and_those_not_significantly_worse() {
     assert!(err.contains("--resume") && err.contains("max_forward=0.05"), "{err}");
 }
 
+/// A sweep whose episodes fail names no best value: it fails naming the point, the episode and
+/// the cause, writes no sweep.json, and `--resume` runs the failed point again instead of keeping
+/// it. (Here the learned predictor is given a model folder without a model.)
+#[test]
+fn a_sweep_with_failed_episodes_settles_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let room = baseline_scenario(tmp.path(), "room", "office", 1.0);
+    std::fs::create_dir_all(tmp.path().join("no-model")).unwrap();
+    let text = std::fs::read_to_string(&room)
+        .unwrap()
+        .replace("predictor = \"constant-velocity\"", "predictor = \"model\"\nmodel = \"no-model\"");
+    assert!(text.contains("no-model"), "{text}");
+    std::fs::write(&room, text).unwrap();
+    let suite = tmp.path().join("suite.toml");
+    std::fs::write(&suite, "name = \"broken\"\n[[episodes]]\nscenario = \"room.toml\"\nseeds = [0]\n")
+        .unwrap();
+    let out = tmp.path().join("sweep");
+    let (suite, out_s) = (suite.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["sweep", suite, "--param", "stack.rhc.max_forward=0.1,0.5", "--out", out_s, "--quiet"];
+    let err = fails(&args);
+    assert!(
+        err.contains("episode room/seed0/repeat0")
+            && err.contains("sweep point max_forward=0.1: 1 of its 1 episodes failed")
+            && err.contains("model.json")
+            && err.contains("settles nothing"),
+        "{err}"
+    );
+    assert!(!out.join("sweep.json").exists() && !out.join("sweep.md").exists());
+    let report = out.join("max_forward=0.1").join("report.json");
+    let before = std::fs::read_to_string(&report).unwrap();
+    std::fs::write(&report, before.replace("\"failures\"", "\"failures\" ")).unwrap();
+    let err = fails(&[&args[..], &["--resume"]].concat());
+    assert!(err.contains("sweep point max_forward=0.1"), "{err}");
+    assert_eq!(std::fs::read_to_string(&report).unwrap(), before, "the failed point ran again");
+}
+
 #[test]
 fn a_fault_suite_prints_its_fault_table_and_run_lists_the_events() {
     let tmp = tempfile::tempdir().unwrap();

@@ -429,13 +429,17 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
 
 /// The report of a point run before, when `dir` holds a whole run of `suite` with this point's
 /// settings (the same suite identity: its scenarios after every override, and seeds;
-/// `--resume`); `None` when there is none; an error when it is of anything else.
+/// `--resume`); `None` when there is none or some of its episodes failed (the point runs again);
+/// an error when it is of anything else.
 fn resumed(dir: &Path, suite: &Suite) -> anyhow::Result<Option<SuiteReport>> {
     let path = dir.join("report.json");
     if !path.is_file() {
         return Ok(None);
     }
     let report = SuiteReport::read(&path)?;
+    if !report.failures.is_empty() {
+        return Ok(None);
+    }
     anyhow::ensure!(
         report.suite_identity == suite.identity() && report.shard.is_none(),
         "{}: --resume: this report is of another suite or other settings (identity {}, this point's {}{}); \

@@ -336,7 +336,8 @@ impl SweepPoint {
 }
 
 /// A sweep's results: every point on the same episodes, the best point (the lowest objective,
-/// then the most autonomous time) and each other point's objective compared with it.
+/// then the most autonomous time) and each other point's objective compared with it. Every
+/// episode of every point ran: a sweep with a failed episode is refused, not ranked.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepReport {
     /// [`SWEEP_FORMAT`].
@@ -391,6 +392,21 @@ impl SweepReport {
         objective: Objective,
         runs: &[(Point, &SuiteReport)],
     ) -> crate::Result<Self> {
+        if let Some((point, report)) = runs.iter().find(|(_, r)| !r.failures.is_empty()) {
+            let first = &report.failures[0];
+            return Err(crate::BenchError::Episode {
+                episode: first.id.label(),
+                message: format!(
+                    "sweep point {}: {} of its {} episodes failed, the first with: {}. A point with a failed \
+                     episode settles nothing: mend the cause and run the sweep again with --resume (it keeps \
+                     the points that ran whole and runs this one again)",
+                    label(point),
+                    report.failures.len(),
+                    report.failures.len() + report.episodes.len(),
+                    first.error
+                ),
+            });
+        }
         let values: Vec<(f64, f64)> = runs
             .iter()
             .map(|(_, r)| {

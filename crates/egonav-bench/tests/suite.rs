@@ -241,7 +241,9 @@ fn the_new_seed_suite_is_the_field_trials_on_unseen_layouts() {
 /// hall has its three panels across the centre line.
 #[test]
 fn the_tuning_suites_use_their_own_layouts_and_load() {
-    for (name, episodes) in [("tune-momentum.toml", 9), ("tune-latency.toml", 6)] {
+    for (name, episodes) in
+        [("tune-momentum.toml", 9), ("tune-latency.toml", 6), ("tune-latency-normal.toml", 6)]
+    {
         let all = shipped(name, |_| true);
         assert_eq!(all.len(), episodes, "{name}");
         assert!(all.iter().all(|e| (100..1000).contains(&e.1) && e.2 == 30_000), "{name}: {all:?}");

@@ -41,6 +41,15 @@ fn ours(name: &str) -> bool {
 }
 
 fn graph() -> Graph {
+    dependencies(true)
+}
+
+/// The graph without optional dependencies: what a crate needs with none of its features on.
+fn required_graph() -> Graph {
+    dependencies(false)
+}
+
+fn dependencies(with_optional: bool) -> Graph {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let out = Command::new(cargo)
         .args(["metadata", "--format-version", "1", "--no-deps", "--offline", "--manifest-path"])
@@ -59,7 +68,7 @@ fn graph() -> Graph {
             .as_array()
             .unwrap()
             .iter()
-            .filter(|d| d["kind"].is_null())
+            .filter(|d| d["kind"].is_null() && (with_optional || d["optional"] != true))
             .map(|d| d["name"].as_str().unwrap())
             .filter(|d| ours(d))
             .map(str::to_string)
@@ -88,10 +97,22 @@ fn graph_text(graph: &Graph) -> String {
     let mut text = String::new();
     text.push_str(BEGIN);
     text.push_str(
-        "\n\nEach crate and the crates of ours it depends on (normal dependencies, not dev or build):\n\n",
+        "\n\nEach crate and the crates of ours it depends on (normal dependencies, not dev or build; \
+         optional: behind a feature):\n\n",
     );
+    let required = required_graph();
     for (name, deps) in graph {
-        let deps: Vec<String> = deps.iter().map(|d| format!("`{d}`")).collect();
+        let needed = required.get(name);
+        let deps: Vec<String> = deps
+            .iter()
+            .map(|d| {
+                if needed.is_some_and(|n| n.contains(d)) {
+                    format!("`{d}`")
+                } else {
+                    format!("`{d}` (optional)")
+                }
+            })
+            .collect();
         let deps = if deps.is_empty() { "none".to_string() } else { deps.join(", ") };
         text.push_str(&format!("- `{name}`: {deps}\n"));
     }
@@ -126,6 +147,17 @@ fn no_stack_crate_depends_on_the_simulator_the_bench_or_the_figures() {
         }
     }
     assert!(broken.is_empty(), "layering broken (ARCHITECTURE.md):\n{}", broken.join("\n"));
+}
+
+/// The plots and VM figures build without the world: `egonav-viz` needs the bench and the
+/// simulator only for its `bench` feature (episode maps and recorders).
+#[test]
+fn the_figures_need_neither_the_simulator_nor_the_bench() {
+    let needed = reach(&required_graph(), "egonav-viz");
+    for bad in ["egonav-sim", "egonav-bench"] {
+        assert!(!needed.contains(bad), "egonav-viz needs {bad} without its features: {needed:?}");
+    }
+    assert!(reach(&graph(), "egonav-viz").contains("egonav-sim"), "with `bench` it draws the world");
 }
 
 #[test]

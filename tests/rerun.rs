@@ -1,7 +1,7 @@
 //! Rerun recordings read back by rerun's own command-line tool (`rerun rrd verify` and
 //! `rerun rrd print` from the `rerun-sdk` Python package of the crate's version, which `ci/test`
-//! installs): a glass and a dynamic episode of `egonav run --record`, a suite's recordings, a
-//! training walk of `egonav record --record` and an offline evaluation. Each is checked for its
+//! installs): a glass and a dynamic episode of `egonav run --rrd`, a suite's recordings, a
+//! training walk of `egonav record --rrd` and an offline evaluation. Each is checked for its
 //! entity paths and its number of frames. Skipped, with a message, where the tool is absent.
 
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
@@ -154,7 +154,7 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
             &format!("duration_s={seconds}"),
             "--param",
             "stack.predictor=constant-velocity",
-            "--record",
+            "--rrd",
             file.to_str().unwrap(),
             "--json",
         ]);
@@ -170,7 +170,7 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
                 "stack.predictor=constant-velocity",
                 "--json",
             ]);
-            assert_eq!(plain, json, "the same result with and without --record");
+            assert_eq!(plain, json, "the same result with and without --rrd");
         }
         assert!(!Path::new(&format!("{}.partial", file.display())).exists(), "written whole");
         check_episode(&tool, &file, &result, seconds);
@@ -195,7 +195,7 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
         "stack.predictor=constant-velocity",
         "--out",
         tmp.path().join("suite").to_str().unwrap(),
-        "--record",
+        "--rrd",
         rrd.to_str().unwrap(),
         "--jobs",
         "2",
@@ -233,7 +233,7 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
         "--no-sync",
         "--quiet",
         "--json",
-        "--record",
+        "--rrd",
         rrd.to_str().unwrap(),
     ]);
     let walks: Vec<_> = std::fs::read_dir(&rrd).unwrap().map(|e| e.unwrap().path()).collect();
@@ -256,7 +256,7 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
     let args = ["eval", "offline", "--data", rec.to_str().unwrap(), "--model", &model, "--samples", "3"];
     let json = ok(&[
         &args[..],
-        &["--max-windows", "2", "--every", "5", "--quiet", "--json", "--record", file.to_str().unwrap()],
+        &["--max-windows", "2", "--every", "5", "--quiet", "--json", "--rrd", file.to_str().unwrap()],
     ]
     .concat());
     let table: serde_json::Value = serde_json::from_str(&json).unwrap();

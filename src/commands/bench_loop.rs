@@ -23,7 +23,7 @@ pub struct Args {
     paths: PathArgs,
     /// Also measure the cost of a rerun recording: run the episode a second time recording it to
     /// this file, and print both wall times and the recording's share.
-    #[arg(long, value_name = "FILE.rrd")]
+    #[arg(long = "rrd", alias = "record", value_name = "FILE.rrd")]
     record: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]

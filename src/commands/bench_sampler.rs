@@ -44,7 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             args.repeats
         };
-        let r = egonav_model::bench::bench_sampler(&cfg, args.samples, hybrid, guidance, repeats)?;
+        let r = egonav_model::measure::bench_sampler(&cfg, args.samples, hybrid, guidance, repeats)?;
         if !args.json {
             println!(
                 "{:<8} unet {:>6.2}M  {} samples, {}+{} steps, batch {}/step: {:>8.1} ms/call (best {:.1}), {:>7.1} trajectories/s, {:>6.1} GFLOP/s",

@@ -51,7 +51,7 @@ pub struct Args {
     quiet: bool,
     /// Write a rerun recording of the evaluated windows (VM, past, true future, each row's
     /// futures) to this file, a step of the `window` timeline per window.
-    #[arg(long, value_name = "FILE.rrd")]
+    #[arg(long = "rrd", alias = "record", value_name = "FILE.rrd")]
     record: Option<PathBuf>,
 }
 

@@ -216,7 +216,7 @@ fn info_dir(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
 #[expect(clippy::print_stdout, reason = "CLI output")]
 fn info(args: InfoArgs) -> anyhow::Result<()> {
     let cfg = resolve_config(&args.config)?;
-    let parts = egonav_model::bench::param_counts(&cfg)?;
+    let parts = egonav_model::measure::param_counts(&cfg)?;
     let total: usize = parts.iter().map(|p| p.params).sum();
     if args.json {
         let mut map = serde_json::Map::new();

@@ -61,11 +61,11 @@ pub struct Args {
     /// Write a rerun recording of every walk recorded by this run into this folder
     /// (`<split>-<scene>-s<seed>.rrd`: the scene, the people and doors, the walker's path and
     /// camera, and the frames this run rendered; walks already complete are skipped).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long = "rrd", alias = "record", value_name = "DIR")]
     record: Option<PathBuf>,
 }
 
-/// `--record DIR`: a rerun recording of every walk this run records (`<split>-<scene>-s<seed>.rrd`).
+/// `--rrd DIR`: a rerun recording of every walk this run records (`<split>-<scene>-s<seed>.rrd`).
 struct RerunWalks {
     dir: PathBuf,
     current: Option<egonav_viz::episode::Recorder>,

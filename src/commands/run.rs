@@ -20,7 +20,7 @@ pub struct Args {
     map: Option<PathBuf>,
     /// Write a rerun recording of the episode (scene, robot, camera images, visual memory, the
     /// 64 futures by cluster, commands, interventions) to this file, for `rerun FILE.rrd`.
-    #[arg(long, value_name = "FILE.rrd")]
+    #[arg(long = "rrd", alias = "record", value_name = "FILE.rrd")]
     record: Option<PathBuf>,
     /// Print one JSON object (the episode's result) instead of text.
     #[arg(long)]
@@ -112,7 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let (result, timing) = run_episode_observed(&scenario, id, &Factory::default(), observer.as_mut())?;
     if let Some(file) = &args.map {
-        let img = egonav_viz::figures::episode_map(&scenario.scene(result.id.seed)?, &result);
+        let img = egonav_viz::maps::episode_map(&scenario.scene(result.id.seed)?, &result);
         egonav_viz::figures::save_png_atomic(&img, file)?;
     }
     print_episode(&result, &timing, args.json)

@@ -40,8 +40,8 @@ pub struct SuiteArgs {
     #[command(flatten)]
     paths: PathArgs,
     /// Write a rerun recording of every episode into this folder
-    /// (`NNN-SCENARIO-seedS-rR.rrd`; see `egonav run --record`).
-    #[arg(long, value_name = "DIR")]
+    /// (`NNN-SCENARIO-seedS-rR.rrd`; see `egonav run --rrd`).
+    #[arg(long = "rrd", alias = "record", value_name = "DIR")]
     record: Option<PathBuf>,
 }
 
@@ -151,7 +151,7 @@ fn write_compare(out: &Path, comparison: &Comparison, links: &MapLinks) -> anyho
     Ok(())
 }
 
-/// Draws each episode's map (`egonav_viz::figures::episode_map`) into `out/maps/`; the captions and
+/// Draws each episode's map (`egonav_viz::maps::episode_map`) into `out/maps/`; the captions and
 /// paths (relative to `out`) for `report.md`.
 fn write_maps(out: &Path, suite: &Suite, report: &SuiteReport) -> anyhow::Result<Vec<(String, String)>> {
     let entry_of: std::collections::BTreeMap<usize, usize> =
@@ -164,7 +164,7 @@ fn write_maps(out: &Path, suite: &Suite, report: &SuiteReport) -> anyhow::Result
             continue;
         };
         let scene = entry.scenario.scene(episode.id.seed)?;
-        let img = egonav_viz::figures::episode_map(&scene, episode);
+        let img = egonav_viz::maps::episode_map(&scene, episode);
         let file = episode.id.map_file();
         egonav_viz::figures::save_png_atomic(&img, &out.join(&file))?;
         figures.push((episode.id.label(), file));

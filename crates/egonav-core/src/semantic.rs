@@ -70,6 +70,22 @@ impl SemanticClass {
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|c| c.name() == name)
     }
+
+    /// The class's colour in every picture of labels: the rendered semantic images, the scene
+    /// and episode maps, the VM figure and the rerun recordings (one palette; maps draw glass in
+    /// their own cyan).
+    pub const fn color(self) -> [u8; 3] {
+        match self {
+            Self::Ground => [235, 235, 230],
+            Self::Stair => [240, 150, 40],
+            Self::Door => [150, 90, 40],
+            Self::Wall => [70, 70, 75],
+            Self::Obstacle => [70, 110, 200],
+            Self::Movable => [220, 40, 40],
+            Self::RoughGround => [120, 170, 80],
+            Self::Unlabeled => [160, 160, 160],
+        }
+    }
 }
 
 impl fmt::Display for SemanticClass {

@@ -14,10 +14,10 @@
 #![forbid(unsafe_code)]
 
 pub mod adapter;
-pub mod bench;
 pub mod bundle;
 pub mod checkpoint;
 pub mod init;
+pub mod measure;
 pub mod model;
 pub mod nn;
 pub mod pedestrians;

@@ -123,7 +123,7 @@ fn bad_scene_files_name_file_field_and_value() {
 
 #[test]
 fn maps_show_what_the_scene_holds() {
-    use egonav_sim::scene::{MapStyle, class_color, render_map};
+    use egonav_sim::scene::{MapStyle, render_map};
     use egonav_sim::world::{World, WorldConfig};
     let count = |img: &image::RgbImage, c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
     let glass = Scene::load(&scenes_dir().join("glass_atrium.toml"), 0).unwrap();
@@ -134,12 +134,12 @@ fn maps_show_what_the_scene_holds() {
         (((x1 - x0 + 1.0) * 25.0).ceil() as u32, ((y1 - y0 + 1.0) * 25.0).ceil() as u32)
     );
     assert!(count(&img, [60, 200, 230]) > 500, "glass drawn in cyan");
-    assert!(count(&img, class_color(SemanticClass::Wall)) > 1000, "walls drawn");
+    assert!(count(&img, SemanticClass::Wall.color()) > 1000, "walls drawn");
     let crowd = Scene::load(&scenes_dir().join("dynamic_crowd.toml"), 0).unwrap();
     let world = World::new(crowd.clone(), WorldConfig::default(), 0).unwrap();
     let people = world.dynamic_solids();
     let with = render_map(&crowd, &MapStyle::default(), &[], &people, &[]);
     let without = render_map(&crowd, &MapStyle::default(), &[], &[], &[]);
-    let red = class_color(SemanticClass::Movable);
+    let red = SemanticClass::Movable.color();
     assert!(count(&with, red) > 40 * 100 && count(&without, red) == 0, "40 people drawn");
 }

@@ -6,14 +6,16 @@ use std::path::{Path, PathBuf};
 
 use egonav_bench::{EpisodeId, EpisodeObserver, EpisodeResult, ObserverFactory, Scenario};
 use egonav_core::RgbdFrame;
-use egonav_core::math::{Isometry3, Real};
+use egonav_core::math::{Isometry3, Real, yaw_rotation};
 use egonav_score::Takeover;
+use egonav_sim::geometry::{ShapeKind, Solid};
 use egonav_sim::world::World;
 use egonav_stack::{Stack, Tick};
-use re_sdk_types::archetypes::{LineStrips3D, Points3D, Scalars, TextLog};
+use re_sdk_types::archetypes::{Boxes3D, Cylinders3D, LineStrips3D, Points3D, Scalars, TextLog};
+use re_sdk_types::components::FillMode;
 
 use crate::entity;
-use crate::rrd::{self, RrdFile, SIM_TIME, color};
+use crate::rrd::{self, FUTURE_Z, GLASS_ALPHA, RrdFile, SIM_TIME, color, quaternion};
 
 /// Colours of the clusters of collision-free candidates (the controller makes three).
 pub const CLUSTER_COLORS: [[u8; 3]; 6] =
@@ -23,8 +25,6 @@ pub const CHOSEN_COLOR: [u8; 3] = [255, 127, 14];
 /// Colour (and opacity) of candidates dropped as colliding.
 pub const COLLIDING_COLOR: [u8; 3] = [150, 150, 150];
 const COLLIDING_ALPHA: u8 = 60;
-/// Height at which futures are drawn above the floor, m.
-pub const FUTURE_Z: Real = 0.05;
 
 /// How often an episode's recording keeps a camera frame by default, Hz. The bench renders 20
 /// frames a second at 424 × 240; all of them would make 16 MB a simulated second.
@@ -96,7 +96,7 @@ impl Recorder {
         let model = world.robot_model();
         self.joints = model.joints.iter().map(|j| (j.parent, j.child)).collect();
         let scene = world.scene();
-        let (boxes, cylinders) = rrd::solids(&scene.solids);
+        let (boxes, cylinders) = solids(&scene.solids);
         let [x0, y0, x1, y1] = area;
         let area = LineStrips3D::new([[
             [x0, y0, 0.02],
@@ -144,7 +144,7 @@ impl Recorder {
 
     fn moving(&mut self, world: &World, links: Option<Vec<[f32; 3]>>, camera: Isometry3, [x, y]: [Real; 2]) {
         let t = world.time();
-        let (boxes, cylinders) = rrd::solids(&world.dynamic_solids());
+        let (boxes, cylinders) = solids(&world.dynamic_solids());
         let robot = links.map(|origins| {
             let skeleton: Vec<[[f32; 3]; 2]> =
                 self.joints.iter().filter_map(|&(a, b)| Some([*origins.get(a)?, *origins.get(b)?])).collect();
@@ -331,6 +331,47 @@ impl ObserverFactory for EpisodeRecordings {
     }
 }
 
+/// A solid's colour: its class's, or the glass's own tint, translucent.
+pub fn solid_rgba(s: &Solid) -> [u8; 4] {
+    let ([r, g, b], a) =
+        if s.material.glass { (s.material.color, GLASS_ALPHA) } else { (s.class.color(), 255) };
+    [r, g, b, a]
+}
+
+/// Solids as rerun boxes and cylinders, coloured by class, glass translucent.
+pub fn solids(solids: &[Solid]) -> (Boxes3D, Cylinders3D) {
+    let (mut box_centers, mut halves, mut box_rot, mut box_colors) = (vec![], vec![], vec![], vec![]);
+    let (mut cyl_centers, mut radii, mut lengths, mut cyl_colors) = (vec![], vec![], vec![], vec![]);
+    for s in solids {
+        let [r, g, b, a] = solid_rgba(s);
+        let colour = color([r, g, b], a);
+        let c = [s.center.x, s.center.y, s.center.z];
+        match s.shape {
+            ShapeKind::Box { half } => {
+                box_centers.push(c);
+                halves.push([half.x, half.y, half.z]);
+                box_rot.push(quaternion(&yaw_rotation(s.yaw)));
+                box_colors.push(colour);
+            }
+            ShapeKind::Cylinder { radius, half_height } => {
+                cyl_centers.push(c);
+                radii.push(radius);
+                lengths.push(2.0 * half_height);
+                cyl_colors.push(colour);
+            }
+        }
+    }
+    let boxes = Boxes3D::from_centers_and_half_sizes(box_centers, halves)
+        .with_quaternions(box_rot)
+        .with_colors(box_colors)
+        .with_fill_mode(FillMode::Solid);
+    let cylinders = Cylinders3D::from_lengths_and_radii(lengths, radii)
+        .with_centers(cyl_centers)
+        .with_colors(cyl_colors)
+        .with_fill_mode(FillMode::Solid);
+    (boxes, cylinders)
+}
+
 #[cfg(test)]
 mod tests {
     use egonav_core::PinholeIntrinsics;
@@ -370,5 +411,26 @@ mod tests {
         let r = EpisodeRecordings::new(Path::new("out"));
         let id = EpisodeId { index: 7, scenario: "glass_corridor".into(), seed: 3, repeat: 1 };
         assert_eq!(r.path(&id), Path::new("out/007-glass_corridor-seed3-r1.rrd"));
+    }
+
+    #[test]
+    fn glass_is_translucent_and_yaw_turns_about_z() {
+        use egonav_core::SemanticClass;
+        use egonav_core::math::{Point3, Vector3};
+        use egonav_sim::geometry::Material;
+        let wall = Solid {
+            center: Point3::new(1.0, 2.0, 1.0),
+            yaw: std::f32::consts::FRAC_PI_2,
+            shape: ShapeKind::Box { half: Vector3::new(2.0, 0.1, 1.0) },
+            class: SemanticClass::Wall,
+            material: Material::plain([1, 2, 3]),
+        };
+        let glass = Solid { material: Material::GLASS, ..wall };
+        assert_eq!(solid_rgba(&wall)[3], 255);
+        assert_eq!(solid_rgba(&glass), [150, 200, 205, GLASS_ALPHA]);
+        const { assert!(GLASS_ALPHA < 128, "see-through") };
+        let q = quaternion(&yaw_rotation(wall.yaw));
+        let [x, y, z, w] = q.0;
+        assert!(x.abs() < 1e-6 && y.abs() < 1e-6 && (z - w).abs() < 1e-6, "90° about z: {:?}", q.0);
     }
 }

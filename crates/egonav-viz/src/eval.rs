@@ -1,4 +1,4 @@
-//! The rerun recording of an offline evaluation (`egonav eval offline --record FILE.rrd`): one
+//! The rerun recording of an offline evaluation (`egonav eval offline --rrd FILE.rrd`): one
 //! step of the `window` timeline per evaluated window, with the window's visual memory, its past,
 //! its true future and each row's predicted futures, all in the recording's odometry frame.
 
@@ -8,8 +8,7 @@ use egonav_core::Trajectory;
 use egonav_vm::VisualMemory;
 use re_sdk_types::archetypes::{LineStrips3D, TextLog};
 
-use crate::episode::FUTURE_Z;
-use crate::rrd::{self, RrdFile, color};
+use crate::rrd::{self, FUTURE_Z, RrdFile, color};
 use crate::{Result, entity};
 
 /// The timeline of evaluation recordings: the window's number.

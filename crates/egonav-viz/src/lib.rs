@@ -19,11 +19,13 @@
 use std::path::PathBuf;
 
 pub mod entity;
-#[cfg(feature = "rerun")]
+#[cfg(all(feature = "rerun", feature = "bench"))]
 pub mod episode;
 #[cfg(feature = "rerun")]
 pub mod eval;
 pub mod figures;
+#[cfg(feature = "bench")]
+pub mod maps;
 #[cfg(feature = "rerun")]
 pub mod rrd;
 

@@ -1,20 +1,17 @@
 //! Writing `.rrd` files: one rerun recording stream per file, written whole or not at all, and
-//! the conversions every recording shares (poses, colours, camera images, the scene).
+//! the conversions every recording shares (poses, colours, camera images, the VM, paths).
 
 use std::path::{Path, PathBuf};
 
-use egonav_core::math::{Isometry3, Real, UnitQuaternion, yaw_rotation};
+use egonav_core::math::{Isometry3, Real, UnitQuaternion};
 use egonav_core::{PinholeIntrinsics, RgbdFrame, SemanticClass, Trajectory};
-use egonav_sim::geometry::{ShapeKind, Solid};
-use egonav_sim::scene::class_color;
 use egonav_vm::VisualMemory;
 use egonav_vm::panorama::{CHANNEL_RANGE, CHANNEL_RGB, CHANNEL_SEMANTIC, COLS, ROWS};
 use re_sdk::{RecordingStream, RecordingStreamBuilder};
 use re_sdk_types::archetypes::{
-    AnnotationContext, Boxes3D, Cylinders3D, DepthImage, Image, Pinhole, SegmentationImage, Transform3D,
-    ViewCoordinates,
+    AnnotationContext, DepthImage, Image, Pinhole, SegmentationImage, Transform3D, ViewCoordinates,
 };
-use re_sdk_types::components::{Color, FillMode};
+use re_sdk_types::components::Color;
 use re_sdk_types::datatypes::{ChannelDatatype, ImageFormat, Quaternion};
 
 use crate::{Result, VizError, entity};
@@ -25,6 +22,8 @@ pub const APPLICATION_ID: &str = "egonav";
 pub const SIM_TIME: &str = "sim_time";
 /// Opacity of glass in the scene, of 255.
 pub const GLASS_ALPHA: u8 = 70;
+/// Height at which futures are drawn above the floor, m.
+pub const FUTURE_Z: Real = 0.05;
 
 /// An `.rrd` file being written: the stream writes to `FILE.rrd.partial`, and
 /// [`RrdFile::finish`] flushes it and renames it into place, so a run that dies leaves no
@@ -116,51 +115,10 @@ pub fn transform(iso: &Isometry3) -> Transform3D {
 /// The semantic classes with their map colours, for segmentation images and class ids.
 pub fn class_annotations() -> AnnotationContext {
     AnnotationContext::new(
-        SemanticClass::ALL.iter().map(|&c| {
-            (u16::from(c.index()), c.name(), re_sdk_types::datatypes::Rgba32::from(class_color(c)))
-        }),
+        SemanticClass::ALL
+            .iter()
+            .map(|&c| (u16::from(c.index()), c.name(), re_sdk_types::datatypes::Rgba32::from(c.color()))),
     )
-}
-
-/// A solid's colour: its class's, or the glass's own tint, translucent.
-pub fn solid_rgba(s: &Solid) -> [u8; 4] {
-    let ([r, g, b], a) =
-        if s.material.glass { (s.material.color, GLASS_ALPHA) } else { (class_color(s.class), 255) };
-    [r, g, b, a]
-}
-
-/// Solids as rerun boxes and cylinders, coloured by class, glass translucent.
-pub fn solids(solids: &[Solid]) -> (Boxes3D, Cylinders3D) {
-    let (mut box_centers, mut halves, mut box_rot, mut box_colors) = (vec![], vec![], vec![], vec![]);
-    let (mut cyl_centers, mut radii, mut lengths, mut cyl_colors) = (vec![], vec![], vec![], vec![]);
-    for s in solids {
-        let [r, g, b, a] = solid_rgba(s);
-        let colour = color([r, g, b], a);
-        let c = [s.center.x, s.center.y, s.center.z];
-        match s.shape {
-            ShapeKind::Box { half } => {
-                box_centers.push(c);
-                halves.push([half.x, half.y, half.z]);
-                box_rot.push(quaternion(&yaw_rotation(s.yaw)));
-                box_colors.push(colour);
-            }
-            ShapeKind::Cylinder { radius, half_height } => {
-                cyl_centers.push(c);
-                radii.push(radius);
-                lengths.push(2.0 * half_height);
-                cyl_colors.push(colour);
-            }
-        }
-    }
-    let boxes = Boxes3D::from_centers_and_half_sizes(box_centers, halves)
-        .with_quaternions(box_rot)
-        .with_colors(box_colors)
-        .with_fill_mode(FillMode::Solid);
-    let cylinders = Cylinders3D::from_lengths_and_radii(lengths, radii)
-        .with_centers(cyl_centers)
-        .with_colors(cyl_colors)
-        .with_fill_mode(FillMode::Solid);
-    (boxes, cylinders)
 }
 
 /// The pinhole of a camera's intrinsics (optical frame: x right, y down, z forward).
@@ -259,25 +217,5 @@ mod tests {
         file.stream().log("world/p", &re_sdk_types::archetypes::Points3D::new([[1.0, 2.0, 3.0]])).unwrap();
         drop(file);
         assert!(!dropped.exists() && !partial(&dropped).exists(), "an unfinished recording leaves nothing");
-    }
-
-    #[test]
-    fn glass_is_translucent_and_yaw_turns_about_z() {
-        use egonav_core::math::{Point3, Vector3};
-        use egonav_sim::geometry::Material;
-        let wall = Solid {
-            center: Point3::new(1.0, 2.0, 1.0),
-            yaw: std::f32::consts::FRAC_PI_2,
-            shape: ShapeKind::Box { half: Vector3::new(2.0, 0.1, 1.0) },
-            class: SemanticClass::Wall,
-            material: Material::plain([1, 2, 3]),
-        };
-        let glass = Solid { material: Material::GLASS, ..wall };
-        assert_eq!(solid_rgba(&wall)[3], 255);
-        assert_eq!(solid_rgba(&glass), [150, 200, 205, GLASS_ALPHA]);
-        const { assert!(GLASS_ALPHA < 128, "see-through") };
-        let q = quaternion(&yaw_rotation(wall.yaw));
-        let [x, y, z, w] = q.0;
-        assert!(x.abs() < 1e-6 && y.abs() < 1e-6 && (z - w).abs() < 1e-6, "90° about z: {:?}", q.0);
     }
 }

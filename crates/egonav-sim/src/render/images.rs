@@ -1,9 +1,7 @@
-//! Frames as images for looking at: RGB as is, depth colour-mapped, semantics in the map palette.
+//! Frames as images for looking at: RGB as is, depth colour-mapped, semantics in the class colours (`SemanticClass::color`).
 
 use egonav_core::{RgbdFrame, SemanticClass};
 use image::RgbImage;
-
-use crate::scene::class_color;
 
 /// The RGB image.
 pub fn rgb_image(frame: &RgbdFrame) -> RgbImage {
@@ -36,12 +34,12 @@ pub fn depth_image(frame: &RgbdFrame, max_range: f32) -> RgbImage {
     })
 }
 
-/// Semantic classes in the map palette.
+/// Semantic classes in their colours (`SemanticClass::color`).
 pub fn semantic_image(frame: &RgbdFrame) -> RgbImage {
     let k = frame.intrinsics();
     RgbImage::from_fn(k.width, k.height, |u, v| {
         let c = frame.semantic()[(v * k.width + u) as usize];
-        image::Rgb(class_color(SemanticClass::from_index(c).unwrap_or(SemanticClass::Unlabeled)))
+        image::Rgb(SemanticClass::from_index(c).unwrap_or(SemanticClass::Unlabeled).color())
     })
 }
 

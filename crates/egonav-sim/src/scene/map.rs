@@ -1,6 +1,5 @@
 //! Top-down maps of a scene, as PNG-ready RGB images.
 
-use egonav_core::SemanticClass;
 use egonav_core::math::Real;
 use image::RgbImage;
 
@@ -19,20 +18,6 @@ pub struct MapStyle {
 impl Default for MapStyle {
     fn default() -> Self {
         Self { pixels_per_metre: 25.0, margin: 0.5 }
-    }
-}
-
-/// Map colour of a class (glass gets its own cyan).
-pub fn class_color(class: SemanticClass) -> [u8; 3] {
-    match class {
-        SemanticClass::Ground => [235, 235, 230],
-        SemanticClass::Stair => [240, 150, 40],
-        SemanticClass::Door => [150, 90, 40],
-        SemanticClass::Wall => [70, 70, 75],
-        SemanticClass::Obstacle => [70, 110, 200],
-        SemanticClass::Movable => [220, 40, 40],
-        SemanticClass::RoughGround => [120, 170, 80],
-        SemanticClass::Unlabeled => [160, 160, 160],
     }
 }
 
@@ -63,7 +48,7 @@ pub fn render_map(
         .map(|(i, d)| d.leaf(door_openness.get(i).copied().unwrap_or(0.0)))
         .collect();
     for solid in layers.into_iter().chain(&doors).chain(dynamic) {
-        let color = if solid.material.glass { [60, 200, 230] } else { class_color(solid.class) };
+        let color = if solid.material.glass { [60, 200, 230] } else { solid.class.color() };
         fill_solid(&mut img, solid, &to_px, ppm, color);
     }
     for p in path {

@@ -10,7 +10,7 @@ use egonav_core::SemanticClass;
 use egonav_core::math::Real;
 
 pub use self::generate::generate;
-pub use self::map::{MapStyle, class_color, render_map};
+pub use self::map::{MapStyle, render_map};
 pub use self::spec::{
     AtriumSpec, CartSpec, Category, CorridorShape, CorridorSpec, DoorKind, DoorMode, DoorSpec, GlassSpec,
     HallSpec, PedestrianMode, PedestrianSpec, RoomSpec, RoomStyle, SceneSpec, WallSpec,

@@ -170,6 +170,14 @@ mod tests {
     use super::*;
 
     #[test]
+    fn every_class_has_its_own_colour() {
+        let mut colours: Vec<[u8; 3]> = SemanticClass::ALL.iter().map(|c| c.color()).collect();
+        colours.sort_unstable();
+        colours.dedup();
+        assert_eq!(colours.len(), SemanticClass::COUNT, "a legend must tell every class apart");
+    }
+
+    #[test]
     fn order_is_the_papers() {
         let names: Vec<_> = SemanticClass::ALL.iter().map(|c| c.name()).collect();
         assert_eq!(

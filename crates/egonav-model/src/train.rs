@@ -32,6 +32,11 @@ pub const VM_SHAPE: [usize; 3] = [5, 180, 360];
 /// RGB shape: channels, rows, columns.
 pub const RGB_SHAPE: [usize; 3] = [3, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH];
 
+/// A tensor shape as the messages write it (`3×240×432`).
+fn shape(dims: &[usize]) -> String {
+    dims.iter().map(usize::to_string).collect::<Vec<_>>().join("×")
+}
+
 /// One training sample, in the egocentric frame at its time t (DESIGN §4).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
@@ -59,12 +64,12 @@ impl Sample {
         if let Some(vm) = &self.vm
             && vm.len() != VM_SHAPE.iter().product::<usize>()
         {
-            return Err(format!("VM must be 5×180×360, got {} values", vm.len()));
+            return Err(format!("VM must be {}, got {} values", shape(&VM_SHAPE), vm.len()));
         }
         if let Some(rgb) = &self.rgb
             && rgb.len() != RGB_SHAPE.iter().product::<usize>()
         {
-            return Err(format!("RGB must be 3×240×432, got {} values", rgb.len()));
+            return Err(format!("RGB must be {}, got {} values", shape(&RGB_SHAPE), rgb.len()));
         }
         Ok(())
     }

@@ -103,7 +103,10 @@ impl VideoBackbone for ConvBackbone {
     fn tokens(&self, rgb: &Tensor) -> Result<Tensor> {
         let (_, c, h, w) = rgb.dims4()?;
         if (c, h, w) != (3, VIDEO_FRAME_HEIGHT, VIDEO_FRAME_WIDTH) {
-            candle_core::bail!("conv backbone: expected [B, 3, 240, 432], got {:?}", rgb.dims());
+            candle_core::bail!(
+                "conv backbone: expected [B, 3, {VIDEO_FRAME_HEIGHT}, {VIDEO_FRAME_WIDTH}], got {:?}",
+                rgb.dims()
+            );
         }
         let x = nn::mish_act(&self.stem.forward(&(rgb - 0.5)?)?)?;
         let x = nn::mish_act(&self.merge1.forward(&x)?)?;

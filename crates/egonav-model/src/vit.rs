@@ -76,8 +76,12 @@ impl DinoConfig {
             return Err((
                 "patch_size",
                 format!(
-                    "{}, but the video branch needs patch {grid} (240 × 432 pixels → 15 × 27 tokens)",
-                    self.patch_size
+                    "{}, but the video branch needs patch {grid} ({} × {} pixels → {} × {} tokens)",
+                    self.patch_size,
+                    egonav_core::VIDEO_FRAME_HEIGHT,
+                    egonav_core::VIDEO_FRAME_WIDTH,
+                    crate::video::GRID_ROWS,
+                    crate::video::GRID_COLS
                 ),
             ));
         }

@@ -301,7 +301,17 @@ pub fn line_plot(title: &str, x_label: &str, series: &[Series]) -> RgbImage {
     let (left, right, top) = (70i64, 20i64, 40i64);
     let bottom = 44 + 12 * series.len() as i64;
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    draw_text(&mut img, left as u32, 12, title, 2, PLOT_INK);
+    // The title at double size where it fits, from the plot's left edge or the image's; else at
+    // single size: never cut off at the right.
+    let fits = |x: u32, scale: u32| x + title.chars().count() as u32 * 8 * scale + 8 <= w;
+    let (tx, ty, scale) = if fits(left as u32, 2) {
+        (left as u32, 12, 2)
+    } else if fits(8, 2) {
+        (8, 12, 2)
+    } else {
+        (8, 16, 1)
+    };
+    draw_text(&mut img, tx, ty, title, scale, PLOT_INK);
     // The bars' ends count toward the y range.
     let bar_ends = series.iter().flat_map(|s| {
         s.points.iter().zip(&s.intervals).filter_map(|(p, i)| i.map(|[a, b]| [(p.0, a), (p.0, b)])).flatten()
@@ -479,6 +489,27 @@ mod tests {
         with_bars[1].intervals = vec![None, Some([0.0, 3.0])];
         let barred = line_plot("t", "x", &with_bars);
         assert!(count_at_x1(&barred, SERIES_COLORS[1]) > bare + 50, "{bare} px without the bar");
+    }
+
+    #[test]
+    fn a_long_title_is_drawn_whole() {
+        let ink = |img: &RgbImage, rows: std::ops::Range<u32>| {
+            rows.flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+                .filter(|&(x, y)| img.get_pixel(x, y).0 == PLOT_INK.0)
+                .count()
+        };
+        let series =
+            [Series { name: "a".into(), points: vec![(0.0, 1.0), (1.0, 2.0)], intervals: Vec::new() }];
+        for title in [
+            "Off the plan's path at 0.5 s (m), 95%",
+            "Off the plan's path at 0.5 s (m), 95% intervals, paired",
+        ] {
+            let img = line_plot(title, "x", &series);
+            let mut alone = RgbImage::from_pixel(2000, 40, Rgb([255, 255, 255]));
+            let scale = if title.len() * 16 + 16 <= 640 { 2 } else { 1 };
+            draw_text(&mut alone, 8, 12, title, scale, PLOT_INK);
+            assert_eq!(ink(&img, 0..36), ink(&alone, 0..40), "{title}: every glyph inside the image");
+        }
     }
 
     #[test]

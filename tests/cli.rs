@@ -85,6 +85,22 @@ fn demo_recording_to_vm_png() {
     assert!(e.contains("depth/000003.png"), "{e}");
 }
 
+/// `bench sampler --json` names the machine: its CPU, the instruction sets and the GEMM path
+/// the model's kernels take on it, with the figures.
+#[test]
+fn bench_sampler_names_the_cpu_and_the_kernel_path() {
+    let out = ok(&["bench", "sampler", "--configs", "bench", "--samples", "2", "--repeats", "1", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(!v["cpu"].as_str().unwrap().is_empty(), "{v}");
+    let k = &v["kernels"];
+    let gemm = k["gemm"].as_str().unwrap();
+    assert!(["avx512f", "fma", "scalar", "other"].contains(&gemm), "{k}");
+    assert_eq!(gemm == "avx512f", k["avx512f"] == true, "{k}");
+    let r = &v["results"][0];
+    assert_eq!((r["config"].as_str(), r["samples"].as_u64()), (Some("bench"), Some(2)), "{r}");
+    assert!(r["ms_per_call"].as_f64().unwrap() > 0.0);
+}
+
 #[test]
 fn bench_vm_prints_one_json_object() {
     let out = ok(&["bench", "vm", "--json", "--iterations", "2"]);

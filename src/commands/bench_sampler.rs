@@ -36,6 +36,16 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let hybrid = HybridConfig::steps(args.ddim, args.ddpm);
     let guidance = (!args.no_cfg).then_some(args.guidance);
+    let kernels = egonav_model::measure::kernel_path();
+    let cpu = super::bench::cpu_model();
+    if !args.json {
+        println!(
+            "{cpu}: AVX2 {}, AVX-512 {}; GEMM path {} (chosen at run time)",
+            yes_no(kernels.avx2),
+            yes_no(kernels.avx512f),
+            kernels.gemm
+        );
+    }
     let mut results = Vec::new();
     for name in &args.configs {
         let cfg = super::model::resolve_config(name)?;
@@ -66,8 +76,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let threads = rayon::current_num_threads();
         println!(
             "{}",
-            serde_json::to_string_pretty(&serde_json::json!({ "threads": threads, "results": results }))?
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "cpu": cpu, "kernels": kernels, "threads": threads, "results": results })
+            )?
         );
     }
     Ok(())
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b { "yes" } else { "no" }
 }

@@ -10,6 +10,47 @@ use crate::init::{ParamStore, frozen_var_builder, seeded_normal};
 use crate::model::{Conditions, ModelConfig, TrajectoryModel};
 use crate::sampler::{HybridConfig, SamplerState};
 
+/// What the model's kernels can use on this CPU, and the path its matrix multiplies take: the
+/// `gemm` crate chooses at run time, its AVX-512 kernels where `avx512f` is present (the
+/// workspace enables them: `gemm`'s `x86-v4` feature), else FMA (AVX2 machines), else scalar.
+/// Results of the learned stack are bit-identical only between runs on the same path (and the
+/// same cache sizes: `docs/statistics.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct KernelPath {
+    /// The CPU has AVX2.
+    pub avx2: bool,
+    /// The CPU has FMA.
+    pub fma: bool,
+    /// The CPU has AVX-512 F.
+    pub avx512f: bool,
+    /// The GEMM path taken: `avx512f`, `fma`, `scalar`, or `other` off x86.
+    pub gemm: &'static str,
+}
+
+/// The [`KernelPath`] of this CPU.
+pub fn kernel_path() -> KernelPath {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let (avx2, fma, avx512f) = (
+            std::arch::is_x86_feature_detected!("avx2"),
+            std::arch::is_x86_feature_detected!("fma"),
+            std::arch::is_x86_feature_detected!("avx512f"),
+        );
+        let gemm = if avx512f {
+            "avx512f"
+        } else if fma {
+            "fma"
+        } else {
+            "scalar"
+        };
+        KernelPath { avx2, fma, avx512f, gemm }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        KernelPath { avx2: false, fma: false, avx512f: false, gemm: "other" }
+    }
+}
+
 /// Parameter count of one part of the model.
 #[derive(Debug, Clone, Serialize)]
 pub struct PartParams {

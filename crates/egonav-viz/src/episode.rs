@@ -15,7 +15,7 @@ use re_sdk_types::archetypes::{Boxes3D, Cylinders3D, LineStrips3D, Points3D, Sca
 use re_sdk_types::components::FillMode;
 
 use crate::entity;
-use crate::rrd::{self, FUTURE_Z, GLASS_ALPHA, RrdFile, SIM_TIME, color, quaternion};
+use crate::rrd::{self, FUTURE_Z, RrdFile, SIM_TIME, color, quaternion};
 
 /// Colours of the clusters of collision-free candidates (the controller makes three).
 pub const CLUSTER_COLORS: [[u8; 3]; 6] =
@@ -25,6 +25,8 @@ pub const CHOSEN_COLOR: [u8; 3] = [255, 127, 14];
 /// Colour (and opacity) of candidates dropped as colliding.
 pub const COLLIDING_COLOR: [u8; 3] = [150, 150, 150];
 const COLLIDING_ALPHA: u8 = 60;
+/// Opacity of glass in the scene, of 255.
+pub const GLASS_ALPHA: u8 = 70;
 
 /// How often an episode's recording keeps a camera frame by default, Hz. The bench renders 20
 /// frames a second at 424 × 240; all of them would make 16 MB a simulated second.

@@ -20,8 +20,6 @@ use crate::{Result, VizError, entity};
 pub const APPLICATION_ID: &str = "egonav";
 /// The timeline of bench and walk recordings: simulated (or recorded) time, s.
 pub const SIM_TIME: &str = "sim_time";
-/// Opacity of glass in the scene, of 255.
-pub const GLASS_ALPHA: u8 = 70;
 /// Height at which futures are drawn above the floor, m.
 pub const FUTURE_Z: Real = 0.05;
 

@@ -11,8 +11,9 @@ use crate::model::{Conditions, ModelConfig, TrajectoryModel};
 use crate::sampler::{HybridConfig, SamplerState};
 
 /// What the model's kernels can use on this CPU, and the path its matrix multiplies take: the
-/// `gemm` crate chooses at run time, its AVX-512 kernels where `avx512f` is present (the
-/// workspace enables them: `gemm`'s `x86-v4` feature), else FMA (AVX2 machines), else scalar.
+/// `gemm` crate chooses at run time, its AVX-512 kernels where `avx512f` is present and this
+/// crate's `avx512-gemm` feature (on by default) built them in, else FMA (AVX2 machines), else
+/// scalar.
 /// Results of the learned stack are bit-identical only between runs on the same path (and the
 /// same cache sizes: `docs/statistics.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -36,7 +37,7 @@ pub fn kernel_path() -> KernelPath {
             std::arch::is_x86_feature_detected!("fma"),
             std::arch::is_x86_feature_detected!("avx512f"),
         );
-        let gemm = if avx512f {
+        let gemm = if avx512f && cfg!(feature = "avx512-gemm") {
             "avx512f"
         } else if fma {
             "fma"

@@ -40,7 +40,7 @@ use egonav_model::external::candle_core::{self, DType, Device, Tensor};
 use egonav_model::init::{ParamStore, frozen_var_builder, seeded_normal};
 use egonav_model::model::ModelFileConfig;
 use egonav_model::sampler::NoisePredictor as _;
-use egonav_model::{Conditions, HybridConfig, ModelConfig, SamplerState, TrajectoryModel};
+use egonav_model::{HybridConfig, ModelConfig, SamplerState, TrajectoryModel};
 
 /// What the model is built from.
 enum Source {
@@ -132,19 +132,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     // Seeded inputs: one set of conditions, a noisy batch of 2 conditions × n samples.
     let n = 4;
-    let conditions = Conditions {
-        past: seeded_normal(&[1, cfg.condition.past_steps, width], 101, &dev)?,
-        vm_latent: cfg
-            .vm_adapter
-            .as_ref()
-            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], 102, &dev))
-            .transpose()?,
-        video_tokens: cfg
-            .video_adapter
-            .as_ref()
-            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], 103, &dev))
-            .transpose()?,
-    };
+    let conditions = egonav_model::measure::seeded_conditions(&cfg, 101, &dev)?;
     let x = seeded_normal(&[2 * n, horizon, width], 104, &dev)?;
     let t = Tensor::new(&[37f32, 812.0], &dev)?;
 

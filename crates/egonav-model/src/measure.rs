@@ -123,6 +123,24 @@ pub struct SamplerBench {
     pub gflop_per_s: f64,
 }
 
+/// Random conditions of one observation for `cfg` (the past, and the VM latent and video tokens
+/// where the model has those branches), drawn from seeds `seed`, `seed + 1` and `seed + 2`.
+pub fn seeded_conditions(cfg: &ModelConfig, seed: u64, dev: &Device) -> Result<Conditions> {
+    Ok(Conditions {
+        past: seeded_normal(&[1, cfg.condition.past_steps, cfg.unet.traj_dim], seed, dev)?,
+        vm_latent: cfg
+            .vm_adapter
+            .as_ref()
+            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], seed + 1, dev))
+            .transpose()?,
+        video_tokens: cfg
+            .video_adapter
+            .as_ref()
+            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], seed + 2, dev))
+            .transpose()?,
+    })
+}
+
 /// Times `repeats` sampler calls (after one warm-up) of `samples` trajectories with guidance
 /// `guidance` (batched CFG) for `cfg`, random weights, random conditions.
 pub fn bench_sampler(
@@ -139,19 +157,7 @@ pub fn bench_sampler(
     let model = TrajectoryModel::new(cfg, frozen_var_builder(store.snapshot()?, &dev))?;
     drop(store);
     let sampler = model.sampler(hybrid)?;
-    let conditions = Conditions {
-        past: seeded_normal(&[1, cfg.condition.past_steps, cfg.unet.traj_dim], 1, &dev)?,
-        vm_latent: cfg
-            .vm_adapter
-            .as_ref()
-            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], 2, &dev))
-            .transpose()?,
-        video_tokens: cfg
-            .video_adapter
-            .as_ref()
-            .map(|a| seeded_normal(&[1, a.rows, a.cols, a.in_dim], 3, &dev))
-            .transpose()?,
-    };
+    let conditions = seeded_conditions(cfg, 1, &dev)?;
     let _ = model.sample(&conditions, samples, guidance, &sampler, &mut SamplerState::new(0))?;
     let mut times = Vec::with_capacity(repeats.max(1));
     for r in 0..repeats.max(1) {

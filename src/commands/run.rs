@@ -125,8 +125,13 @@ pub fn print_episode(result: &EpisodeResult, timing: &EpisodeTiming, json: bool)
         println!("{}", serde_json::to_string(result)?);
         return Ok(());
     }
+    let body = if result.backend.is_kinematic() {
+        String::new()
+    } else {
+        format!(", robot body {}", result.backend.name())
+    };
     println!(
-        "episode     {} ({}), predictor {}, {:.1} s simulated in {:.1} s (real-time factor {:.2})",
+        "episode     {} ({}), predictor {}{body}, {:.1} s simulated in {:.1} s (real-time factor {:.2})",
         result.id.label(),
         result.score.category.name(),
         result.predictor,

@@ -15,6 +15,7 @@ use egonav_core::math::Real;
 use egonav_core::{CameraMount, RgbdFrame, Trajectory, VelocityCommand};
 use egonav_score::{Category, EpisodeScore, Takeover};
 use egonav_sim::sequence::{SequenceConfig, Simulation};
+use egonav_sim::world::RobotBackend;
 use egonav_sim::world::World;
 use egonav_stack::{
     Clock, PredictionInput, Predictor, PredictorError, Robot, RobotError, SensorEvent, Stack, StackConfig,
@@ -158,6 +159,10 @@ pub struct EpisodeResult {
     pub id: EpisodeId,
     /// The predictor's name.
     pub predictor: String,
+    /// What moved the robot's body (absent for the kinematic baseline, so older reports and
+    /// theirs read alike).
+    #[serde(default, skip_serializing_if = "RobotBackend::is_kinematic")]
+    pub backend: RobotBackend,
     /// Duration, distance and takeovers (with time, cause, what was hit, where).
     pub score: EpisodeScore,
     /// Control ticks.
@@ -197,6 +202,7 @@ impl EpisodeResult {
         Self {
             id,
             predictor: predictor.into(),
+            backend: RobotBackend::Kinematic,
             score,
             ticks: 0,
             batches: 0,
@@ -422,6 +428,7 @@ pub fn sequence_config(scenario: &Scenario, repeat: u32) -> SequenceConfig {
     cfg.odometry.enabled = scenario.sensors.odometry_drift;
     cfg.world.locomotion.noise = scenario.sensors.tracking_noise;
     cfg.world.locomotion.gait_motion = scenario.sensors.gait_motion;
+    cfg.world.backend = scenario.robot.backend;
     cfg
 }
 
@@ -506,6 +513,7 @@ fn episode_result(
     let category: Category = scenario.category;
     EpisodeResult {
         predictor: stack.predictor,
+        backend: scenario.robot.backend,
         score: EpisodeScore { category, duration_s, distance_m: bench.distance_m, takeovers },
         ticks: stack.ticks,
         batches: stack.batches,

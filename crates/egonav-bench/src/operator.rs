@@ -222,6 +222,9 @@ impl SafetyOperator {
         let [x, y, yaw] = world.robot_planar();
         let p = [x, y];
         let r = world.config().robot_radius;
+        if world.robot_fallen() {
+            return Some(("fall", None, None));
+        }
         let contacts = world.contacts();
         if let Some(c) = contacts.iter().find(|c| c.glass).or_else(|| contacts.first()) {
             let cause = if c.class == SemanticClass::Stair { "stairs" } else { "contact" };
@@ -237,7 +240,7 @@ impl SafetyOperator {
             return Some(("stairs", Some(Body::Static(i)), Some("stair".into())));
         }
         // Imminent contact: the disc moved by the current velocity for the horizon.
-        let [vx, vy, _] = world.locomotion().velocity();
+        let [vx, vy, _] = world.robot_velocity();
         let (s, c) = yaw.sin_cos();
         let v = [c * vx - s * vy, s * vx + c * vy];
         let speed = f64::from(v[0].hypot(v[1]));

@@ -13,6 +13,7 @@
 //! # allowed_area = [x0, y0, x1, y1]  # leaving it is an intervention; the scene's bounds by default
 //! [pedestrians]  # enabled, speed_scale, oblivious, [[pedestrians.add]] (scene-file syntax)
 //! [doors]        # mode = "open" | "closed" | …, closed_until_s, [[doors.add]] (scene-file syntax)
+//! [robot]        # backend = "kinematic" (the lag-and-noise disc, default) | "mujoco" (the G1 in MuJoCo)
 //! [sensors]      # depth_noise, odometry_drift, tracking_noise, gait_motion, glass_label
 //! [latency]      # model = "fixed" (seconds) | "normal" (mean, std, min, max) | "replay" (file) | "budgeted"
 //! [operator]     # see `OperatorParams`
@@ -26,6 +27,7 @@ use std::path::{Path, PathBuf};
 use egonav_core::math::Real;
 use egonav_rhc::RhcParams;
 use egonav_sim::scene::{Category as SceneCategory, DoorMode, DoorSpec, PedestrianSpec, Scene, SceneSpec};
+use egonav_sim::world::RobotBackend;
 use egonav_stack::{
     KeyframeChoice, LatencyModel, StackConfig, StackError, free_space_carving, keyframe_policy,
 };
@@ -68,6 +70,14 @@ pub struct DoorOverrides {
     pub closed_until_s: Option<Real>,
     /// Extra doors, in the scene file's syntax.
     pub add: Vec<DoorSpec>,
+}
+
+/// `[robot]`: what moves the robot's body.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotSettings {
+    /// The kinematic baseline body, or the G1's MJCF in MuJoCo walked by Unitree's policy.
+    pub backend: RobotBackend,
 }
 
 /// `[sensors]`: which noise sources are on (all by default) and how glass is labelled.
@@ -319,6 +329,8 @@ struct ScenarioFile {
     #[serde(default)]
     doors: DoorOverrides,
     #[serde(default)]
+    robot: RobotSettings,
+    #[serde(default)]
     sensors: SensorSettings,
     #[serde(default)]
     latency: LatencySpec,
@@ -351,6 +363,8 @@ pub struct Scenario {
     pub start: Option<[Real; 3]>,
     /// Allowed area override.
     pub allowed_area: Option<[Real; 4]>,
+    /// What moves the robot's body.
+    pub robot: RobotSettings,
     /// Sensor settings.
     pub sensors: SensorSettings,
     /// Latency.
@@ -501,6 +515,7 @@ impl Scenario {
             category,
             start: raw.start,
             allowed_area: raw.allowed_area,
+            robot: raw.robot,
             sensors: raw.sensors,
             latency: raw.latency,
             replay_timings,

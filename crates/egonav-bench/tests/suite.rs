@@ -242,7 +242,7 @@ fn the_new_seed_suite_is_the_field_trials_on_unseen_layouts() {
 #[test]
 fn the_tuning_suites_use_their_own_layouts_and_load() {
     for (name, episodes) in
-        [("tune-momentum.toml", 9), ("tune-latency.toml", 6), ("tune-latency-normal.toml", 6)]
+        [("tune-momentum.toml", 30), ("tune-latency.toml", 6), ("tune-latency-normal.toml", 6)]
     {
         let all = shipped(name, |_| true);
         assert_eq!(all.len(), episodes, "{name}");

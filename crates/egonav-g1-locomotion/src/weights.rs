@@ -81,6 +81,7 @@ pub struct PolicyWeights {
 
 /// Where the repository keeps Unitree's weights, relative to its root.
 pub const SHIPPED_WEIGHTS: &str = "robots/g1/locomotion/motion.safetensors";
+static SHIPPED_BYTES: &[u8] = include_bytes!("../../../robots/g1/locomotion/motion.safetensors");
 
 impl PolicyWeights {
     /// Reads and checks a weights file.
@@ -90,10 +91,10 @@ impl PolicyWeights {
         Self::from_bytes(&bytes, path)
     }
 
-    /// The weights shipped in the repository (`robots/g1/locomotion/motion.safetensors`, found
-    /// from this crate's source folder, so tests and tools run from any directory).
+    /// The weights shipped in the repository (`robots/g1/locomotion/motion.safetensors`, built
+    /// into the binary, so it runs from anywhere).
     pub fn shipped() -> Result<Self, WeightsError> {
-        Self::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(SHIPPED_WEIGHTS))
+        Self::from_bytes(SHIPPED_BYTES, Path::new(SHIPPED_WEIGHTS))
     }
 
     /// Parses the bytes of a safetensors file; `origin` names it in errors.

@@ -101,7 +101,7 @@ fn yaw_of(q: [f64; 4]) -> f64 {
 }
 
 impl MujocoG1 {
-    /// The robot standing at `start` (x, y, m; yaw, rad) in a world of `world`'s boxes and movers.
+    /// The robot standing at `start` (x, y, m; yaw, rad) in a world of `world`'s static solids and movers.
     pub fn new(
         robot: &RobotMjcf,
         world: &WorldSpec,
@@ -238,6 +238,11 @@ impl MujocoG1 {
         Some((self.data.xpos()[id], self.data.xquat()[id]))
     }
 
+    /// The leg joints' positions, rad, in `egonav_g1_locomotion::JOINT_NAMES` order.
+    pub fn joint_positions(&self) -> [f64; JOINTS] {
+        self.joints().q
+    }
+
     /// The pelvis's heading: x, y, m, and yaw, rad.
     pub fn planar_pose(&self) -> [f64; 3] {
         let (p, q) = self.pelvis_pose();
@@ -291,12 +296,11 @@ impl MujocoG1 {
         out
     }
 
-    /// Moves a mover (by its index in the world's list) to x, y, m, and yaw, rad; MuJoCo moves
-    /// mocap bodies at the next step.
-    pub fn set_mover(&mut self, index: usize, pose: [f64; 3]) {
+    /// Moves a mover (by its index in the world's list) to `centre`, m, turned by `yaw`, rad;
+    /// MuJoCo moves mocap bodies at the next step.
+    pub fn set_mover(&mut self, index: usize, centre: [f64; 3], yaw: f64) {
         let m = self.at.movers[index];
-        let [x, y, yaw] = pose;
-        self.data.mocap_pos_mut()[m] = [x, y, 0.0];
+        self.data.mocap_pos_mut()[m] = centre;
         self.data.mocap_quat_mut()[m] = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
     }
 }

@@ -1,9 +1,9 @@
 //! The G1's real body on the bench: a MuJoCo world holding the G1's MJCF, the floor, the scene's
-//! static boxes and kinematic movers, in which Unitree's own walking policy
+//! static solids and kinematic movers, in which Unitree's own walking policy
 //! (`egonav-g1-locomotion`) follows the velocity commands the stack sends, at Unitree's rates
 //! (PD torques every 2 ms, the policy at 50 Hz).
 //!
-//! - [`world`]: the world as data ([`WorldSpec`]: [`StaticBox`]es, [`Mover`]s) and the one MJCF
+//! - [`world`]: the world as data ([`WorldSpec`]: static [`WorldSolid`]s and movers) and the one MJCF
 //!   document it becomes with the robot's ([`RobotMjcf`]; the bench's G1 is
 //!   `robots/g1/g1_12dof.xml`, Unitree's 12-DoF model with boxes for meshes and no self-collision).
 //! - [`MujocoG1`]: the robot in that world: command in, state out (pose, heading-frame velocity,
@@ -21,7 +21,7 @@ mod body;
 pub mod world;
 
 pub use body::{Contact, FALL_HEIGHT_M, FALL_TILT_RAD, FEET, Fall, MujocoG1, PELVIS};
-pub use world::{Mover, MoverShape, RobotMjcf, StaticBox, WorldSpec, world_mjcf};
+pub use world::{RobotMjcf, Shape, WorldSolid, WorldSpec, world_mjcf};
 
 use std::path::PathBuf;
 

@@ -1,4 +1,4 @@
-//! The MuJoCo world as data: the robot's MJCF, the floor, the scene's static boxes and the
+//! The MuJoCo world as data: the robot's MJCF, the floor, the scene's static solids and the
 //! kinematic movers (people, doors, carts), assembled into one MJCF document.
 
 use std::fmt::Write as _;
@@ -9,46 +9,44 @@ use crate::MujocoError;
 /// Physics step, s: Unitree's deploy loop's (`egonav_g1_locomotion::PHYSICS_DT`).
 pub const TIMESTEP_S: f64 = egonav_g1_locomotion::PHYSICS_DT;
 
-/// A static box of the scene (wall, furniture, glass pane), standing in the world frame.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StaticBox {
-    /// Its name in the MuJoCo model, reported with a contact (letters, digits, `_`, `-`, `.`).
-    pub name: String,
-    /// Centre, m.
-    pub centre: [f64; 3],
-    /// Half extents along the box's own axes, m.
-    pub half_extents: [f64; 3],
-    /// Rotation about the vertical, rad.
-    pub yaw: f64,
-}
-
-/// The shape of a mover.
+/// A shape, centred on its body's origin, upright (its axis along the world's z).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum MoverShape {
-    /// An upright capsule standing on the floor (a person): radius and total height, m.
-    Capsule {
-        /// Radius, m.
-        radius: f64,
-        /// Height from the floor to the top, m.
-        height: f64,
-    },
-    /// A box (a door leaf, a cart): half extents, m; its pose's z is the centre's height.
+pub enum Shape {
+    /// A box: half extents along its own axes, m.
     Box {
         /// Half extents, m.
         half_extents: [f64; 3],
     },
+    /// An upright cylinder.
+    Cylinder {
+        /// Radius, m.
+        radius: f64,
+        /// Half height, m.
+        half_height: f64,
+    },
+    /// An upright capsule (a person): its cylinder part's half length, and the radius of it and
+    /// of its hemispherical ends.
+    Capsule {
+        /// Radius, m.
+        radius: f64,
+        /// Half length of the cylinder between the ends, m.
+        half_length: f64,
+    },
 }
 
-/// A kinematic body moved by the bench (a MuJoCo mocap body): it pushes the robot and is not
-/// pushed back, and passes through static boxes.
+/// A solid of the world: a static one of the scene (wall, furniture, glass pane), or a mover
+/// the bench moves (a MuJoCo mocap body: a person, a door leaf, a cart), which pushes the robot,
+/// is not pushed back and passes through static solids.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Mover {
-    /// Its name in the MuJoCo model.
+pub struct WorldSolid {
+    /// Its name in the MuJoCo model, reported with a contact (letters, digits, `_`, `-`, `.`).
     pub name: String,
     /// Its shape.
-    pub shape: MoverShape,
-    /// Where it starts: x, y, m, and yaw, rad.
-    pub start: [f64; 3],
+    pub shape: Shape,
+    /// Centre in the world, m (a mover's starting place).
+    pub centre: [f64; 3],
+    /// Rotation about the vertical, rad.
+    pub yaw: f64,
 }
 
 /// The robot's MJCF document.
@@ -61,6 +59,7 @@ pub struct RobotMjcf {
 /// The bench's own G1, relative to the repository root: Unitree's 12-DoF model with boxes for
 /// meshes (`robots/g1/mjcf.py`).
 pub const SHIPPED_ROBOT: &str = "robots/g1/g1_12dof.xml";
+const SHIPPED_ROBOT_XML: &str = include_str!("../../../robots/g1/g1_12dof.xml");
 
 impl RobotMjcf {
     /// Reads an MJCF file. Its mesh and include paths resolve as MuJoCo resolves those of an
@@ -71,9 +70,9 @@ impl RobotMjcf {
         Self::from_xml(xml, path)
     }
 
-    /// The bench's G1 (`robots/g1/g1_12dof.xml`, found from this crate's source folder).
+    /// The bench's G1 (`robots/g1/g1_12dof.xml`, built into the binary).
     pub fn shipped() -> Result<Self, MujocoError> {
-        Self::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(SHIPPED_ROBOT))
+        Self::from_xml(SHIPPED_ROBOT_XML.to_owned(), Path::new(SHIPPED_ROBOT))
     }
 
     /// A document already in memory; `origin` names it in errors.
@@ -96,10 +95,10 @@ impl RobotMjcf {
 /// Everything the world holds besides the robot.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct WorldSpec {
-    /// Static boxes.
-    pub boxes: Vec<StaticBox>,
-    /// Kinematic movers.
-    pub movers: Vec<Mover>,
+    /// Static solids.
+    pub statics: Vec<WorldSolid>,
+    /// Movers, in the order [`crate::MujocoG1::set_mover`] indexes them.
+    pub movers: Vec<WorldSolid>,
 }
 
 /// The name of the floor's geom.
@@ -119,21 +118,36 @@ fn check_name(name: &str, what: &str, origin: &Path) -> Result<(), MujocoError> 
     }
 }
 
-fn check_finite(
-    values: &[f64],
-    positive: usize,
-    what: &str,
-    name: &str,
-    origin: &Path,
-) -> Result<(), MujocoError> {
-    let bad = values.iter().any(|v| !v.is_finite()) || values[..positive].iter().any(|&v| v <= 0.0);
-    if bad {
+/// The solid's `<geom>` element, after checking its name and numbers.
+fn geom(solid: &WorldSolid, what: &str, origin: &Path) -> Result<String, MujocoError> {
+    check_name(&solid.name, what, origin)?;
+    let (kind, size) = match solid.shape {
+        Shape::Box { half_extents: [x, y, z] } => ("box", vec![x, y, z]),
+        Shape::Cylinder { radius, half_height } => ("cylinder", vec![radius, half_height]),
+        Shape::Capsule { radius, half_length } => ("capsule", vec![radius, half_length]),
+    };
+    let numbers = size.iter().chain(&solid.centre).chain([&solid.yaw]);
+    if numbers.clone().any(|v| !v.is_finite()) || size.iter().any(|&v| v <= 0.0) {
         return Err(MujocoError::Mjcf {
             path: origin.to_path_buf(),
-            reason: format!("{what} {name:?}: sizes must be positive and every value finite, got {values:?}"),
+            reason: format!(
+                "{what} {:?}: sizes must be positive and every value finite, got {:?} at {:?} yaw {}",
+                solid.name, solid.shape, solid.centre, solid.yaw
+            ),
         });
     }
-    Ok(())
+    let size = size.iter().map(f64::to_string).collect::<Vec<_>>().join(" ");
+    Ok(format!("<geom name=\"{}\" type=\"{kind}\" size=\"{size}\"/>", solid.name))
+}
+
+fn body(solid: &WorldSolid, geom: &str, mocap: bool) -> String {
+    let [x, y, z] = solid.centre;
+    let mocap = if mocap { " mocap=\"true\"" } else { "" };
+    format!(
+        "    <body name=\"{}\"{mocap} pos=\"{x} {y} {z}\" quat=\"{}\">{geom}</body>\n",
+        solid.name,
+        yaw_quat(solid.yaw)
+    )
 }
 
 /// A rotation about the vertical as MJCF's `quat` (w x y z), whatever the file's angle unit.
@@ -142,8 +156,8 @@ fn yaw_quat(yaw: f64) -> String {
 }
 
 /// The whole world as one MJCF document: the robot's, with the physics step, the floor, the
-/// boxes (each in a static body of its own, which MuJoCo collides faster than boxes of the world
-/// body) and the movers (mocap bodies) added to its world body.
+/// static solids (each in a static body of its own, which MuJoCo collides faster than geoms of
+/// the world body) and the movers (mocap bodies) added to its world body.
 pub fn world_mjcf(robot: &RobotMjcf, world: &WorldSpec) -> Result<String, MujocoError> {
     let origin = robot.origin();
     let mut bodies = String::new();
@@ -151,55 +165,11 @@ pub fn world_mjcf(robot: &RobotMjcf, world: &WorldSpec) -> Result<String, Mujoco
         bodies,
         "    <geom name=\"{FLOOR}\" type=\"plane\" size=\"0 0 0.05\" rgba=\"0.5 0.5 0.5 1\"/>"
     );
-    for b in &world.boxes {
-        check_name(&b.name, "box", origin)?;
-        let values = [
-            b.half_extents[0],
-            b.half_extents[1],
-            b.half_extents[2],
-            b.centre[0],
-            b.centre[1],
-            b.centre[2],
-            b.yaw,
-        ];
-        check_finite(&values, 3, "box", &b.name, origin)?;
-        let [cx, cy, cz] = b.centre;
-        let [hx, hy, hz] = b.half_extents;
-        let _ = writeln!(
-            bodies,
-            "    <body name=\"{n}\" pos=\"{cx} {cy} {cz}\" quat=\"{q}\"><geom name=\"{n}\" type=\"box\" size=\"{hx} {hy} {hz}\"/></body>",
-            n = b.name,
-            q = yaw_quat(b.yaw)
-        );
+    for solid in &world.statics {
+        bodies.push_str(&body(solid, &geom(solid, "static solid", origin)?, false));
     }
-    for m in &world.movers {
-        check_name(&m.name, "mover", origin)?;
-        let [x, y, yaw] = m.start;
-        let geom = match m.shape {
-            MoverShape::Capsule { radius, height } => {
-                check_finite(&[radius, height - 2.0 * radius, x, y, yaw], 2, "mover", &m.name, origin)?;
-                // From the floor to `height`, hemispherical ends included.
-                format!(
-                    "<geom name=\"{n}\" type=\"capsule\" fromto=\"0 0 {z0} 0 0 {z1}\" size=\"{radius}\"/>",
-                    n = m.name,
-                    z0 = radius,
-                    z1 = height - radius
-                )
-            }
-            MoverShape::Box { half_extents: [hx, hy, hz] } => {
-                check_finite(&[hx, hy, hz, x, y, yaw], 3, "mover", &m.name, origin)?;
-                format!(
-                    "<geom name=\"{n}\" type=\"box\" pos=\"0 0 {hz}\" size=\"{hx} {hy} {hz}\"/>",
-                    n = m.name
-                )
-            }
-        };
-        let _ = writeln!(
-            bodies,
-            "    <body name=\"{n}\" mocap=\"true\" pos=\"{x} {y} 0\" quat=\"{q}\">{geom}</body>",
-            n = m.name,
-            q = yaw_quat(yaw)
-        );
+    for solid in &world.movers {
+        bodies.push_str(&body(solid, &geom(solid, "mover", origin)?, true));
     }
     let option = format!("  <option timestep=\"{TIMESTEP_S}\"/>\n");
     let xml = robot.xml.replacen("<worldbody>", &format!("<worldbody>\n{bodies}"), 1);

@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use egonav_core::VelocityCommand;
 use egonav_g1_locomotion::PolicyWeights;
-use egonav_mujoco::{Mover, MoverShape, MujocoError, MujocoG1, RobotMjcf, StaticBox, WorldSpec};
+use egonav_mujoco::{MujocoError, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
 
 fn weights() -> Arc<PolicyWeights> {
     Arc::new(PolicyWeights::shipped().unwrap())
@@ -128,9 +128,13 @@ fn the_bench_mjcf_walks_as_unitrees_own_within_ten_percent() {
 
 #[test]
 fn walking_into_a_wall_is_a_contact_of_a_link_with_the_wall_and_no_fall() {
-    let wall =
-        StaticBox { name: "wall".into(), centre: [1.2, 0.0, 1.0], half_extents: [0.05, 2.0, 1.0], yaw: 0.0 };
-    let mut g1 = bench_g1(&WorldSpec { boxes: vec![wall], movers: Vec::new() });
+    let wall = WorldSolid {
+        name: "wall".into(),
+        shape: Shape::Box { half_extents: [0.05, 2.0, 1.0] },
+        centre: [1.2, 0.0, 1.0],
+        yaw: 0.0,
+    };
+    let mut g1 = bench_g1(&WorldSpec { statics: vec![wall], movers: Vec::new() });
     g1.set_command(VelocityCommand::new(0.6, 0.0, 0.0));
     let mut touched = Vec::new();
     for _ in 0..300 {
@@ -146,16 +150,17 @@ fn walking_into_a_wall_is_a_contact_of_a_link_with_the_wall_and_no_fall() {
 
 #[test]
 fn a_mover_walking_into_the_robot_is_reported_by_name() {
-    let person = Mover {
+    let person = WorldSolid {
         name: "person_0".into(),
-        shape: MoverShape::Capsule { radius: 0.25, height: 1.7 },
-        start: [3.0, 0.0, 0.0],
+        shape: Shape::Capsule { radius: 0.25, half_length: 0.6 },
+        centre: [3.0, 0.0, 0.85],
+        yaw: 0.0,
     };
-    let mut g1 = bench_g1(&WorldSpec { boxes: Vec::new(), movers: vec![person] });
+    let mut g1 = bench_g1(&WorldSpec { statics: Vec::new(), movers: vec![person] });
     let mut hit = false;
     for k in 0..150 {
         // 1 m/s toward the standing robot.
-        g1.set_mover(0, [3.0 - 0.02 * f64::from(k), 0.0, 0.0]);
+        g1.set_mover(0, [3.0 - 0.02 * f64::from(k), 0.0, 0.85], 0.0);
         g1.advance(0.02);
         hit |= g1.contacts().iter().any(|c| c.other == "person_0");
     }
@@ -181,29 +186,19 @@ fn put_back_standing_keeps_the_clock_and_stands() {
 #[test]
 fn bad_worlds_are_refused_naming_the_file_and_the_value() {
     let robot = RobotMjcf::shipped().unwrap();
-    let bad_name = WorldSpec {
-        boxes: vec![StaticBox {
-            name: "a wall".into(),
-            centre: [1.0, 0.0, 1.0],
-            half_extents: [0.1, 1.0, 1.0],
-            yaw: 0.0,
-        }],
-        movers: Vec::new(),
+    let solid = |name: &str, half_extents| WorldSolid {
+        name: name.into(),
+        shape: Shape::Box { half_extents },
+        centre: [1.0, 0.0, 1.0],
+        yaw: 0.0,
     };
+    let bad_name = WorldSpec { statics: vec![solid("a wall", [0.1, 1.0, 1.0])], movers: Vec::new() };
     let err = MujocoG1::new(&robot, &bad_name, weights(), [0.0; 3]).unwrap_err().to_string();
     assert!(err.contains("g1_12dof.xml") && err.contains("\"a wall\""), "{err}");
 
-    let flat = WorldSpec {
-        boxes: vec![StaticBox {
-            name: "slab".into(),
-            centre: [1.0, 0.0, 1.0],
-            half_extents: [0.1, 0.0, 1.0],
-            yaw: 0.0,
-        }],
-        movers: Vec::new(),
-    };
+    let flat = WorldSpec { statics: Vec::new(), movers: vec![solid("slab", [0.1, 0.0, 1.0])] };
     let err = MujocoG1::new(&robot, &flat, weights(), [0.0; 3]).unwrap_err().to_string();
-    assert!(err.contains("\"slab\"") && err.contains("positive"), "{err}");
+    assert!(err.contains("mover \"slab\"") && err.contains("positive"), "{err}");
 
     let err = RobotMjcf::from_xml("<mujoco/>".into(), Path::new("empty.xml")).unwrap_err().to_string();
     assert_eq!(err, "empty.xml: the robot's MJCF needs exactly one <worldbody> element");

@@ -44,6 +44,12 @@ pub enum SimError {
         /// The encoder's message.
         message: String,
     },
+    /// The MuJoCo world could not be made (`egonav-mujoco`).
+    #[error(transparent)]
+    Mujoco(#[from] egonav_mujoco::MujocoError),
+    /// Unitree's walking policy's weights were refused (`egonav-g1-locomotion`).
+    #[error(transparent)]
+    LocomotionWeights(#[from] egonav_g1_locomotion::WeightsError),
     /// A core type refused a value.
     #[error(transparent)]
     Core(#[from] egonav_core::CoreError),

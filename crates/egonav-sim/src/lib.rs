@@ -33,6 +33,7 @@
 pub mod agents;
 pub mod geometry;
 pub mod locomotion;
+mod mujoco;
 pub mod odometry;
 pub mod record;
 pub mod render;

@@ -20,9 +20,38 @@ use crate::Result;
 use crate::agents::{Crowd, SocialForceParams};
 use crate::geometry::{Material, ShapeKind, Solid};
 use crate::locomotion::{Locomotion, LocomotionParams, VelocityCommand};
+use crate::mujoco::{MoverPlace, MujocoBody, PARKED_Z};
 use crate::rng::rng_for;
 use crate::scene::{DoorMode, Scene};
 use egonav_robot::{JointPositions, RobotModel, RobotModelError, SensorRig, gait_joint_positions};
+
+/// What moves the robot's body (`[robot] backend` in scenario files).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RobotBackend {
+    /// The kinematic disc of [`crate::locomotion`]: a first-order lag with tracking noise and a
+    /// scripted gait (the baseline).
+    #[default]
+    Kinematic,
+    /// The G1's MJCF in MuJoCo, walked by Unitree's locomotion policy (`egonav-mujoco`): real
+    /// tracking lag, steps, sway, contacts by link and falls.
+    Mujoco,
+}
+
+impl RobotBackend {
+    /// Whether it is the kinematic baseline body.
+    pub fn is_kinematic(&self) -> bool {
+        *self == Self::Kinematic
+    }
+
+    /// Its name in scenario files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Kinematic => "kinematic",
+            Self::Mujoco => "mujoco",
+        }
+    }
+}
 
 /// World settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +74,8 @@ pub struct WorldConfig {
     pub pedestrians: SocialForceParams,
     /// Episode number (feeds the RNG streams with the seed).
     pub episode: u64,
+    /// What moves the robot's body (kinematic).
+    pub backend: RobotBackend,
 }
 
 impl Default for WorldConfig {
@@ -58,6 +89,7 @@ impl Default for WorldConfig {
             locomotion: LocomotionParams::default(),
             pedestrians: SocialForceParams::default(),
             episode: 0,
+            backend: RobotBackend::Kinematic,
         }
     }
 }
@@ -183,6 +215,8 @@ pub struct World {
     rig: SensorRig,
     pelvis_from_rig: Isometry3,
     on_rough: bool,
+    /// The robot's body in MuJoCo, with [`RobotBackend::Mujoco`].
+    mujoco: Option<MujocoBody>,
 }
 
 impl World {
@@ -277,6 +311,21 @@ impl World {
         })?;
         let pelvis_from_rig = torso * rig.link_from_rig;
         let locomotion = Locomotion::new(config.locomotion, rng_for(&scope, seed, "locomotion"));
+        let mujoco = match config.backend {
+            RobotBackend::Kinematic => None,
+            RobotBackend::Mujoco => {
+                let statics =
+                    scene.solids.iter().enumerate().filter(|(i, _)| robot_blocking[*i]).map(|(i, s)| (i, *s));
+                let movers = mover_places(&scene, &doors, &crowd, &carts, config.pedestrians.height);
+                Some(MujocoBody::new(
+                    statics,
+                    movers,
+                    config.pedestrians.radius,
+                    config.pedestrians.height,
+                    scene.start,
+                )?)
+            }
+        };
         Ok(Self {
             physics,
             robot_xy_yaw: scene.start,
@@ -297,6 +346,7 @@ impl World {
             rig,
             pelvis_from_rig,
             on_rough: false,
+            mujoco,
         })
     }
 
@@ -345,9 +395,29 @@ impl World {
         self.robot_xy_yaw
     }
 
-    /// The locomotion state.
+    /// The locomotion state of the kinematic body (at rest with [`RobotBackend::Mujoco`]: use
+    /// [`Self::robot_velocity`]).
     pub fn locomotion(&self) -> &Locomotion {
         &self.locomotion
+    }
+
+    /// The robot's velocity in its heading frame `(vx, vy, wz)` after the last step, from
+    /// whichever body moves it.
+    pub fn robot_velocity(&self) -> [Real; 3] {
+        match &self.mujoco {
+            Some(body) => body.velocity(),
+            None => self.locomotion.velocity(),
+        }
+    }
+
+    /// Whether the robot is down (only MuJoCo's body can fall).
+    pub fn robot_fallen(&self) -> bool {
+        self.mujoco.as_ref().is_some_and(MujocoBody::fallen)
+    }
+
+    /// What moves the robot's body.
+    pub fn backend(&self) -> RobotBackend {
+        self.config.backend
     }
 
     /// What the robot touched during the last step (sorted, deduplicated).
@@ -400,13 +470,20 @@ impl World {
     /// free spot.
     pub fn teleport_robot(&mut self, x: Real, y: Real, yaw: Real) {
         self.robot_xy_yaw = [x, y, yaw];
+        if let Some(body) = &mut self.mujoco {
+            body.reset_standing([x, y, yaw]);
+            self.robot_xy_yaw = body.planar();
+        }
         let params = self.locomotion.params;
         let scope = format!("{}/episode{}/reset{}", self.scene.name, self.config.episode, self.steps);
         self.locomotion = Locomotion::new(params, rng_for(&scope, self.scene.seed, "locomotion"));
     }
 
-    /// `world_from_pelvis`, with the gait's bob and sway.
+    /// `world_from_pelvis`, with the gait's bob and sway (MuJoCo's pelvis with that backend).
     pub fn pelvis_pose(&self) -> Isometry3 {
+        if let Some(body) = &self.mujoco {
+            return body.pelvis_pose();
+        }
         let [x, y, yaw] = self.robot_xy_yaw;
         Isometry3::from_parts(Translation3::new(x, y, self.config.pelvis_height), yaw_rotation(yaw))
             * self.locomotion.gait_offset()
@@ -422,9 +499,13 @@ impl World {
         self.rig_pose() * self.rig.camera_mount.rig_from_optical
     }
 
-    /// `world_from_link` of every robot link, with the legs in the procedural gait pose.
+    /// `world_from_link` of every robot link, with the legs in the procedural gait pose (in
+    /// MuJoCo's joint angles with that backend).
     pub fn link_poses(&self) -> Vec<Isometry3> {
-        let q = gait_joint_positions(&self.locomotion.gait());
+        let q = match &self.mujoco {
+            Some(body) => body.joint_positions(),
+            None => gait_joint_positions(&self.locomotion.gait()),
+        };
         let pelvis = self.pelvis_pose();
         self.model.forward_kinematics(&q).into_iter().map(|p| pelvis * p).collect()
     }
@@ -561,6 +642,11 @@ impl World {
             }
         }
         self.physics.step();
+        if self.mujoco.is_some() {
+            self.step_mujoco(cmd);
+            self.steps += 1;
+            return;
+        }
         // Robot.
         let v = self.locomotion.step(cmd, dt, self.on_rough);
         let [x, y, yaw] = self.robot_xy_yaw;
@@ -601,6 +687,55 @@ impl World {
             self.scene.solids.iter().any(|s| s.class == SemanticClass::RoughGround && s.distance_2d(p) < 0.0);
         self.steps += 1;
     }
+}
+
+impl World {
+    /// The robot's step in MuJoCo: the movers to where the rapier world has them, then the
+    /// walking policy for `dt`; contacts are what MuJoCo's links touched.
+    fn step_mujoco(&mut self, cmd: VelocityCommand) {
+        let places =
+            mover_places(&self.scene, &self.doors, &self.crowd, &self.carts, self.config.pedestrians.height);
+        let Some(body) = &mut self.mujoco else { return };
+        body.place_movers(places.into_iter().map(|(_, p)| p));
+        let touched = body.step(cmd, self.config.dt);
+        self.robot_xy_yaw = body.planar();
+        let mut contacts: Vec<Contact> = touched
+            .into_iter()
+            .map(|b| {
+                let (class, glass) = self.class_of(b);
+                Contact { body: b, class, glass }
+            })
+            .collect();
+        contacts.sort_by_key(|c| c.body.encode());
+        self.contacts = contacts;
+    }
+}
+
+/// The movers of the MuJoCo world and where they are now: door leaves, carts, then people
+/// (parked below the floor while not in the world; last, so people added later take the next
+/// spare slots), each with the body it is.
+fn mover_places(
+    scene: &Scene,
+    doors: &[DoorState],
+    crowd: &Crowd,
+    carts: &[CartState],
+    person_height: Real,
+) -> Vec<(Body, MoverPlace)> {
+    let mut out: Vec<(Body, MoverPlace)> = scene
+        .doors
+        .iter()
+        .zip(doors)
+        .enumerate()
+        .map(|(i, (d, s))| (Body::Door(i), MoverPlace::Solid(d.leaf(s.openness))))
+        .collect();
+    for (i, (c, s)) in scene.carts.iter().zip(carts).enumerate() {
+        out.push((Body::Cart(i), MoverPlace::Solid(cart_solid(c, s.along))));
+    }
+    for (i, p) in crowd.pedestrians.iter().enumerate() {
+        let z = if p.active { person_height / 2.0 } else { PARKED_Z };
+        out.push((Body::Pedestrian(i), MoverPlace::Person([p.pos[0], p.pos[1], z])));
+    }
+    out
 }
 
 /// A cart's solid at `along` metres from its start.

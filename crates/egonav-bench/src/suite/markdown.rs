@@ -27,6 +27,11 @@ pub fn markdown(
         report.predictors(),
         report.suite_identity
     );
+    // The kinematic baseline body goes unsaid, so reports made before there was a choice read
+    // alike.
+    if report.episodes.iter().any(|e| !e.backend.is_kinematic()) {
+        let _ = writeln!(md, "Robot body: {} (`[robot] backend`).\n", report.backends());
+    }
     let _ = writeln!(md, "## Table II\n\n{}", report.table.to_markdown());
     if report.table.rows.iter().any(|r| r.interventions_per_min_ci.is_some()) {
         let _ = writeln!(

@@ -161,6 +161,14 @@ impl SuiteReport {
         names.join(", ")
     }
 
+    /// The robot bodies its episodes ran on, sorted (`kinematic`, `mujoco`).
+    pub fn backends(&self) -> String {
+        let mut names: Vec<&str> = self.episodes.iter().map(|e| e.backend.name()).collect();
+        names.sort_unstable();
+        names.dedup();
+        names.join(", ")
+    }
+
     /// Whether every safe stop due (faulted data) came within the deadline.
     pub fn safe_stops_in_time(&self) -> bool {
         all_stops_in_time(&self.faults)

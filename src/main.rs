@@ -17,6 +17,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use clap::Parser as _;
 
 fn main() -> std::process::ExitCode {
+    quiet_broken_pipe();
     no_transparent_huge_pages();
     default_candle_threads();
     init_logging();
@@ -28,6 +29,26 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// `egonav … | head`: once the reader has gone, `println!` fails with EPIPE and panics (Rust
+/// ignores SIGPIPE). That is no error of ours: end quietly, with the status a shell gives a
+/// process killed by SIGPIPE (128 + 13), and leave every other panic to the default hook.
+fn quiet_broken_pipe() {
+    const SIGPIPE_STATUS: i32 = 141;
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if message.starts_with("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(SIGPIPE_STATUS);
+        }
+        default(info);
+    }));
 }
 
 /// candle runs large element-wise ops on its own spin-waiting pool beside rayon's; on a 2-core

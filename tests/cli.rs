@@ -52,6 +52,24 @@ fn every_subcommand_has_help() {
     assert!(ok(&["model", "pack", "--help"]).contains("--copy-weights"));
 }
 
+/// `egonav … | head`: a reader that has gone away ends the output quietly (the status of a
+/// process killed by SIGPIPE, no panic message), as other command-line tools end.
+#[test]
+fn a_closed_pipe_ends_the_output_quietly() {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    // (clap's own --help output ignores a closed pipe; our printing did not.)
+    let urdf = format!("{}/robots/g1/g1_29dof.urdf", env!("CARGO_MANIFEST_DIR"));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_egonav"))
+        .args(["robot", "info", &urdf])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
 #[test]
 fn demo_recording_to_vm_png() {
     let tmp = tempfile::tempdir().unwrap();
@@ -342,6 +360,40 @@ fn a_suite_writes_its_reports_and_checks_the_baseline() {
     // A shorter episode changes the suite: still comparable row by row, and a bad shard is refused.
     let e = fails(&["suite", suite, "--out", tmp.path().join("x").to_str().unwrap(), "--shard", "2/2"]);
     assert!(e.contains("shard 2/2"), "{e}");
+}
+
+/// `scenarios/ci-mujoco.toml`, short and with the constant-velocity baseline: ci.toml's five
+/// episodes on the G1's MuJoCo body, walked by Unitree's policy; every episode says so in
+/// report.json and report.md, and walks.
+#[test]
+fn the_ci_suite_runs_on_the_mujoco_body() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ci-mujoco");
+    let suite = format!("{}/scenarios/ci-mujoco.toml", env!("CARGO_MANIFEST_DIR"));
+    ok(&[
+        "suite",
+        &suite,
+        "--param",
+        "duration_s=6",
+        "--param",
+        "stack.predictor=constant-velocity",
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--quiet",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let episodes = report["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), 5);
+    for e in episodes {
+        assert_eq!(e["backend"], "mujoco", "{}", e["id"]);
+        let walked = e["score"]["distance_m"].as_f64().unwrap();
+        assert!(walked > 0.5, "{}: walked {walked} m in 6 s", e["id"]);
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("Robot body: mujoco"), "{md}");
 }
 
 /// A report of one-minute episodes of `suite` with these intervention counts: `room` (static)

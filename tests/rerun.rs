@@ -1,6 +1,7 @@
 //! Rerun recordings read back by rerun's own command-line tool (`rerun rrd verify` and
 //! `rerun rrd print` from the `rerun-sdk` Python package of the crate's version, which `ci/test`
-//! installs): a glass and a dynamic episode of `egonav run --rrd`, a suite's recordings, a
+//! installs): a glass and a dynamic episode of `egonav run --rrd`, one on the G1's MuJoCo body, a
+//! suite's recordings, a
 //! training walk of `egonav record --rrd` and an offline evaluation. Each is checked for its
 //! entity paths and its number of frames. Skipped, with a message, where the tool is absent.
 
@@ -183,6 +184,26 @@ fn episodes_walks_and_evaluations_open_in_rerun() {
             assert!(text.contains("/world/scene/boxes"), "the scene");
         }
     }
+
+    // The G1's MuJoCo body (`[robot] backend = "mujoco"`): its links are MuJoCo's, walking.
+    let file = tmp.path().join("office-mujoco.rrd");
+    let seconds = 6.0;
+    let json = ok(&[
+        "run",
+        &format!("{root}/scenarios/office.toml"),
+        "--param",
+        &format!("duration_s={seconds}"),
+        "--param",
+        "stack.predictor=constant-velocity",
+        "--param",
+        "robot.backend=mujoco",
+        "--rrd",
+        file.to_str().unwrap(),
+        "--json",
+    ]);
+    let result: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(result["backend"], "mujoco");
+    check_episode(&tool, &file, &result, seconds);
 
     // A suite: one recording per episode, named by index, scenario, seed and repeat.
     let rrd = tmp.path().join("suite-rrd");

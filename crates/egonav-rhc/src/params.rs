@@ -172,6 +172,10 @@ impl Default for FollowerParams {
     }
 }
 
+// The ranges above name the horizon in words ("1 to 100 future steps", "0 to 99"): `reason` is a
+// static string. Should the horizon change, this stops the build until they are mended.
+const _: () = assert!(egonav_core::TRAJECTORY_STEPS == 100);
+
 fn check(
     ok: bool,
     field: &'static str,
@@ -207,6 +211,12 @@ impl RhcParams {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), ParamError> {
         check((1..=16).contains(&self.clusters), "rhc.clusters", self.clusters, "1 to 16")?;
+        check(
+            self.cluster_step < egonav_core::TRAJECTORY_STEPS,
+            "rhc.cluster_step",
+            self.cluster_step,
+            "a future step, 0 to 99",
+        )?;
         check(self.kmeans_iterations >= 1, "rhc.kmeans_iterations", self.kmeans_iterations, "at least 1")?;
         check(
             (1..=egonav_core::TRAJECTORY_STEPS).contains(&self.collision_steps),

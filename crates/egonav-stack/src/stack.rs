@@ -891,6 +891,18 @@ mod tests {
         assert!(e.contains("rhc.collision_steps = 0"), "{e}");
     }
 
+    /// The clustered step must be one of the 100 future steps.
+    #[test]
+    fn a_cluster_step_past_the_horizon_is_refused() {
+        let with = |cluster_step| StackConfig {
+            rhc: RhcParams { cluster_step, ..RhcParams::default() },
+            ..StackConfig::default()
+        };
+        with(99).validate().unwrap();
+        let e = with(100).validate().unwrap_err().to_string();
+        assert!(e.contains("rhc.cluster_step = 100") && e.contains("0 to 99"), "{e}");
+    }
+
     /// `carve_free_space` over a base that carves and one that does not; the margins checked.
     #[test]
     fn the_carving_key_maps_to_one_panorama() {

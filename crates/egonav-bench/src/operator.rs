@@ -228,7 +228,12 @@ impl SafetyOperator {
         let contacts = world.contacts();
         if let Some(c) = contacts.iter().find(|c| c.glass).or_else(|| contacts.first()) {
             let cause = if c.class == SemanticClass::Stair { "stairs" } else { "contact" };
-            return Some((cause, Some(c.body), Some(body_name(world, c.body))));
+            // The MuJoCo body says which of its links touched.
+            let name = match c.link {
+                Some(link) => format!("{} (by the {link})", body_name(world, c.body)),
+                None => body_name(world, c.body),
+            };
+            return Some((cause, Some(c.body), Some(name)));
         }
         let [ax0, ay0, ax1, ay1] = self.area;
         if !(ax0..=ax1).contains(&x) || !(ay0..=ay1).contains(&y) {

@@ -21,6 +21,24 @@ pub const PELVIS: &str = "pelvis";
 /// The bodies whose geoms are the feet: their contacts with the floor are walking, not contacts.
 pub const FEET: [&str; 2] = ["left_ankle_roll_link", "right_ankle_roll_link"];
 
+/// The G1's bodies (links) in the bench's MJCF and Unitree's: the pelvis (with the rigid upper
+/// body) and the twelve leg links.
+pub const G1_BODIES: [&str; 13] = [
+    "pelvis",
+    "left_hip_pitch_link",
+    "left_hip_roll_link",
+    "left_hip_yaw_link",
+    "left_knee_link",
+    "left_ankle_pitch_link",
+    "left_ankle_roll_link",
+    "right_hip_pitch_link",
+    "right_hip_roll_link",
+    "right_hip_yaw_link",
+    "right_knee_link",
+    "right_ankle_pitch_link",
+    "right_ankle_roll_link",
+];
+
 /// A contact of the robot with something other than the floor under its feet.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Contact {

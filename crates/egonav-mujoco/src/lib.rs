@@ -20,7 +20,7 @@
 mod body;
 pub mod world;
 
-pub use body::{Contact, FALL_HEIGHT_M, FALL_TILT_RAD, FEET, Fall, MujocoG1, PELVIS};
+pub use body::{Contact, FALL_HEIGHT_M, FALL_TILT_RAD, FEET, Fall, G1_BODIES, MujocoG1, PELVIS};
 pub use world::{RobotMjcf, Shape, WorldSolid, WorldSpec, world_mjcf};
 
 use std::path::PathBuf;

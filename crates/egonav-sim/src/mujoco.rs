@@ -9,7 +9,7 @@ use std::sync::Arc;
 use egonav_core::VelocityCommand;
 use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion};
 use egonav_g1_locomotion::{JOINT_NAMES, PolicyWeights};
-use egonav_mujoco::{MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
+use egonav_mujoco::{G1_BODIES, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
 use egonav_robot::JointPositions;
 
 use crate::geometry::{ShapeKind, Solid};
@@ -153,17 +153,21 @@ impl MujocoBody {
     }
 
     /// Walks for `dt` under `cmd`; returns the bodies the robot touched (not the floor under its
-    /// feet), sorted and deduplicated.
-    pub(crate) fn step(&mut self, cmd: VelocityCommand, dt: Real) -> Vec<Body> {
+    /// feet), each with the robot's link that touched it first, sorted and deduplicated.
+    pub(crate) fn step(&mut self, cmd: VelocityCommand, dt: Real) -> Vec<(Body, Option<&'static str>)> {
         self.g1.set_command(cmd);
         let steps = (f64::from(dt) / egonav_mujoco::world::TIMESTEP_S).round() as u32;
-        let mut touched = Vec::new();
+        let mut touched: Vec<(Body, Option<&'static str>)> = Vec::new();
         for _ in 0..steps {
             self.g1.step();
-            touched.extend(self.g1.contacts().iter().filter_map(|c| body_of(&c.other)));
+            for c in self.g1.contacts() {
+                let Some(body) = body_of(&c.other) else { continue };
+                if touched.iter().all(|(b, _)| *b != body) {
+                    touched.push((body, G1_BODIES.iter().copied().find(|l| *l == c.robot_body)));
+                }
+            }
         }
-        touched.sort_by_key(|b| geom_name(*b));
-        touched.dedup();
+        touched.sort_by_key(|(b, _)| geom_name(*b));
         touched
     }
 

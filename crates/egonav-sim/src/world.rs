@@ -139,6 +139,9 @@ pub struct Contact {
     pub class: SemanticClass,
     /// Whether it is glass.
     pub glass: bool,
+    /// The robot's link that touched it first (MuJoCo's body only; the kinematic body is one
+    /// cylinder).
+    pub link: Option<&'static str>,
 }
 
 /// A ray hit from [`World::cast_ray`].
@@ -676,7 +679,7 @@ impl World {
             .filter_map(|h| self.physics.colliders.get(*h).and_then(|c| Body::decode(c.user_data)))
             .map(|body| {
                 let (class, glass) = self.class_of(body);
-                Contact { body, class, glass }
+                Contact { body, class, glass, link: None }
             })
             .collect();
         contacts.sort_by_key(|c| c.body.encode());
@@ -701,9 +704,9 @@ impl World {
         self.robot_xy_yaw = body.planar();
         let mut contacts: Vec<Contact> = touched
             .into_iter()
-            .map(|b| {
+            .map(|(b, link)| {
                 let (class, glass) = self.class_of(b);
-                Contact { body: b, class, glass }
+                Contact { body: b, class, glass, link }
             })
             .collect();
         contacts.sort_by_key(|c| c.body.encode());

@@ -81,6 +81,8 @@ fn a_wall_is_a_contact_of_the_scene_solid_and_the_operator_puts_the_robot_back_s
     }
     let wall = touched.iter().find(|c| matches!(c.body, Body::Static(_))).expect("never touched the wall");
     assert_eq!(wall.class, SemanticClass::Wall, "{wall:?}");
+    // Which of its links met the wall: one of the G1's, by name.
+    assert!(wall.link.is_some_and(|l| egonav_mujoco::G1_BODIES.contains(&l)), "{wall:?}");
     assert!(world.robot_planar()[0] < 8.0, "through the wall: {:?}", world.robot_planar());
     world.teleport_robot(4.0, 3.0, 3.1);
     let [x, y, yaw] = world.robot_planar();

@@ -26,11 +26,29 @@ fn shared_file(name: &str) -> Option<PathBuf> {
     }
 }
 
-fn tensor(file: &SafeTensors<'_>, name: &str) -> (Vec<f32>, usize) {
-    let view = file.tensor(name).unwrap();
-    let cols = *view.shape().last().unwrap();
-    let values = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    (values, cols)
+/// The rollout's tensors, flat: observations, actions, and the LSTM state after each call.
+struct Rollout {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    hidden: Vec<f32>,
+    cell: Vec<f32>,
+}
+
+fn rollout() -> Option<Rollout> {
+    let path = shared_file("motion_reference_rollout.safetensors")?;
+    let bytes = std::fs::read(&path).unwrap();
+    let file = SafeTensors::deserialize(&bytes).unwrap();
+    let tensor = |name: &str, width: usize| -> Vec<f32> {
+        let view = file.tensor(name).unwrap();
+        assert_eq!(view.shape(), [400, width], "{name}");
+        view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+    };
+    Some(Rollout {
+        obs: tensor("obs", OBSERVATION_DIM),
+        actions: tensor("action", JOINTS),
+        hidden: tensor("hidden_after", 64),
+        cell: tensor("cell_after", 64),
+    })
 }
 
 /// The rollout's command schedule (SOURCE.md): (0.5, 0, 0) for 0–2 s, (0, 0, 0.6) 2–4 s,
@@ -46,16 +64,8 @@ fn command_at(t: f64) -> VelocityCommand {
 
 #[test]
 fn the_rust_policy_reproduces_the_torchscript_rollout() {
-    let Some(path) = shared_file("motion_reference_rollout.safetensors") else { return };
-    let bytes = std::fs::read(&path).unwrap();
-    let file = SafeTensors::deserialize(&bytes).unwrap();
-    let (obs, obs_dim) = tensor(&file, "obs");
-    let (actions, _) = tensor(&file, "action");
-    let (hidden, _) = tensor(&file, "hidden_after");
-    let (cell, _) = tensor(&file, "cell_after");
-    assert_eq!(obs_dim, OBSERVATION_DIM);
+    let Some(Rollout { obs, actions, hidden, cell }) = rollout() else { return };
     let calls = obs.len() / OBSERVATION_DIM;
-    assert_eq!(calls, 400);
 
     // The weights that ship in the repository, not the ones beside the rollout: this is the check
     // that they are Unitree's.
@@ -85,11 +95,7 @@ fn the_rust_policy_reproduces_the_torchscript_rollout() {
 /// values (joint positions are offsets from the default pose; gravity is a unit vector).
 #[test]
 fn the_observation_is_laid_out_as_unitrees_deploy_loop_lays_it_out() {
-    let Some(path) = shared_file("motion_reference_rollout.safetensors") else { return };
-    let bytes = std::fs::read(&path).unwrap();
-    let file = SafeTensors::deserialize(&bytes).unwrap();
-    let (obs, _) = tensor(&file, "obs");
-    let (actions, _) = tensor(&file, "action");
+    let Some(Rollout { obs, actions, .. }) = rollout() else { return };
     for k in 0..400 {
         let rec = &obs[k * OBSERVATION_DIM..(k + 1) * OBSERVATION_DIM];
         // The k-th call comes after 10 (k + 1) physics steps of 2 ms.

@@ -8,7 +8,7 @@ use egonav_g1_locomotion::{BaseState, JOINT_NAMES, JOINTS, JointState, PolicyWei
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
 
 use crate::MujocoError;
-use crate::world::{FLOOR, RobotMjcf, TIMESTEP_S, WorldSpec, world_mjcf};
+use crate::world::{FLOOR, RobotMjcf, TIMESTEP_S, WorldSpec, world_mjcf, yaw_quat};
 
 /// The pelvis below this height is a fall, m (standing 0.79 m; walking, Unitree's policy keeps it
 /// above 0.74 m).
@@ -189,10 +189,7 @@ impl MujocoG1 {
         let qpos = self.data.qpos_mut();
         qpos[0] = x;
         qpos[1] = y;
-        qpos[3] = (yaw / 2.0).cos();
-        qpos[4] = 0.0;
-        qpos[5] = 0.0;
-        qpos[6] = (yaw / 2.0).sin();
+        qpos[3..7].copy_from_slice(&yaw_quat(yaw));
         self.data.set_time(time);
         self.data.forward();
         self.controller.reset();
@@ -319,7 +316,7 @@ impl MujocoG1 {
     pub fn set_mover(&mut self, index: usize, centre: [f64; 3], yaw: f64) {
         let m = self.at.movers[index];
         self.data.mocap_pos_mut()[m] = centre;
-        self.data.mocap_quat_mut()[m] = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
+        self.data.mocap_quat_mut()[m] = yaw_quat(yaw);
     }
 }
 

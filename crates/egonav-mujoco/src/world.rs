@@ -142,17 +142,18 @@ fn geom(solid: &WorldSolid, what: &str, origin: &Path) -> Result<String, MujocoE
 
 fn body(solid: &WorldSolid, geom: &str, mocap: bool) -> String {
     let [x, y, z] = solid.centre;
+    // MJCF's `quat` rather than `euler`: right whatever the file's angle unit.
+    let [qw, qx, qy, qz] = yaw_quat(solid.yaw);
     let mocap = if mocap { " mocap=\"true\"" } else { "" };
     format!(
-        "    <body name=\"{}\"{mocap} pos=\"{x} {y} {z}\" quat=\"{}\">{geom}</body>\n",
-        solid.name,
-        yaw_quat(solid.yaw)
+        "    <body name=\"{}\"{mocap} pos=\"{x} {y} {z}\" quat=\"{qw} {qx} {qy} {qz}\">{geom}</body>\n",
+        solid.name
     )
 }
 
-/// A rotation about the vertical as MJCF's `quat` (w x y z), whatever the file's angle unit.
-fn yaw_quat(yaw: f64) -> String {
-    format!("{} 0 0 {}", (yaw / 2.0).cos(), (yaw / 2.0).sin())
+/// A rotation about the vertical as a unit quaternion (w, x, y, z), MuJoCo's order.
+pub(crate) fn yaw_quat(yaw: f64) -> [f64; 4] {
+    [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
 }
 
 /// The whole world as one MJCF document: the robot's, with the physics step, the floor, the

@@ -38,6 +38,11 @@ pub(crate) fn body_of(name: &str) -> Option<Body> {
     }
 }
 
+/// A solid's centre and yaw in MuJoCo's f64.
+fn solid_pose(s: &Solid) -> ([f64; 3], f64) {
+    ([f64::from(s.center.x), f64::from(s.center.y), f64::from(s.center.z)], f64::from(s.yaw))
+}
+
 fn world_solid(body: Body, s: &Solid) -> WorldSolid {
     let shape = match s.shape {
         ShapeKind::Box { half } => {
@@ -47,12 +52,8 @@ fn world_solid(body: Body, s: &Solid) -> WorldSolid {
             Shape::Cylinder { radius: f64::from(radius), half_height: f64::from(half_height) }
         }
     };
-    WorldSolid {
-        name: geom_name(body),
-        shape,
-        centre: [f64::from(s.center.x), f64::from(s.center.y), f64::from(s.center.z)],
-        yaw: f64::from(s.yaw),
-    }
+    let (centre, yaw) = solid_pose(s);
+    WorldSolid { name: geom_name(body), shape, centre, yaw }
 }
 
 /// Where a mover is now: a solid, or a person's capsule (centre), or nowhere (a person not yet
@@ -141,19 +142,17 @@ impl MujocoBody {
                 }
                 break;
             }
-            match place {
-                MoverPlace::Solid(s) => self.g1.set_mover(
-                    i,
-                    [f64::from(s.center.x), f64::from(s.center.y), f64::from(s.center.z)],
-                    f64::from(s.yaw),
-                ),
-                MoverPlace::Person(c) => self.g1.set_mover(i, c.map(f64::from), 0.0),
-            }
+            let (centre, yaw) = match place {
+                MoverPlace::Solid(s) => solid_pose(&s),
+                MoverPlace::Person(c) => (c.map(f64::from), 0.0),
+            };
+            self.g1.set_mover(i, centre, yaw);
         }
     }
 
     /// Walks for `dt` under `cmd`; returns the bodies the robot touched (not the floor under its
-    /// feet), each with the robot's link that touched it first, sorted and deduplicated.
+    /// feet), each once, with the robot's link that touched it first, in the order first touched
+    /// (the world sorts them as it sorts the kinematic body's).
     pub(crate) fn step(&mut self, cmd: VelocityCommand, dt: Real) -> Vec<(Body, Option<&'static str>)> {
         self.g1.set_command(cmd);
         let steps = (f64::from(dt) / egonav_mujoco::world::TIMESTEP_S).round() as u32;
@@ -167,7 +166,6 @@ impl MujocoBody {
                 }
             }
         }
-        touched.sort_by_key(|(b, _)| geom_name(*b));
         touched
     }
 

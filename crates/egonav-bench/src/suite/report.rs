@@ -155,18 +155,12 @@ impl SuiteReport {
 
     /// The predictors' names, sorted, joined by commas.
     pub fn predictors(&self) -> String {
-        let mut names: Vec<&str> = self.episodes.iter().map(|e| e.predictor.as_str()).collect();
-        names.sort_unstable();
-        names.dedup();
-        names.join(", ")
+        distinct(self.episodes.iter().map(|e| e.predictor.as_str()))
     }
 
     /// The robot bodies its episodes ran on, sorted (`kinematic`, `mujoco`).
     pub fn backends(&self) -> String {
-        let mut names: Vec<&str> = self.episodes.iter().map(|e| e.backend.name()).collect();
-        names.sort_unstable();
-        names.dedup();
-        names.join(", ")
+        distinct(self.episodes.iter().map(|e| e.backend.name()))
     }
 
     /// Whether every safe stop due (faulted data) came within the deadline.
@@ -374,4 +368,12 @@ impl SuiteReport {
             failures,
         ))
     }
+}
+
+/// Each name once, sorted, joined by ", ".
+fn distinct<'a>(names: impl Iterator<Item = &'a str>) -> String {
+    let mut names: Vec<&str> = names.collect();
+    names.sort_unstable();
+    names.dedup();
+    names.join(", ")
 }

@@ -429,6 +429,7 @@ pub fn sequence_config(scenario: &Scenario, repeat: u32) -> SequenceConfig {
     cfg.world.locomotion.noise = scenario.sensors.tracking_noise;
     cfg.world.locomotion.gait_motion = scenario.sensors.gait_motion;
     cfg.world.backend = scenario.robot.backend;
+    cfg.world.heading_loop = scenario.robot.heading_loop;
     cfg
 }
 

@@ -23,8 +23,10 @@ use crate::{BenchError, Result};
 pub struct OperatorParams {
     /// How long each takeover holds the robot, s (`3.0`, the figure Table II's arithmetic implies).
     pub takeover_s: f64,
-    /// Look-ahead of the imminent-contact check: the robot's disc, moved by its current velocity
-    /// for this long (people by theirs), must not overlap anything, s (`0.3`).
+    /// Look-ahead of the imminent-contact check: the robot's disc, moved by its walking velocity
+    /// for this long (people by theirs), must not overlap anything, s (`0.3`). The walking
+    /// velocity is the kinematic body's own, and the MuJoCo body's mean over its last gait period
+    /// (`World::robot_walking_velocity`: its pelvis sways from step to step).
     pub imminent_horizon_s: f64,
     /// Speed below which no contact is called imminent, m/s (`0.05`).
     pub imminent_min_speed: f64,
@@ -244,8 +246,9 @@ impl SafetyOperator {
         {
             return Some(("stairs", Some(Body::Static(i)), Some("stair".into())));
         }
-        // Imminent contact: the disc moved by the current velocity for the horizon.
-        let [vx, vy, _] = world.robot_velocity();
+        // Imminent contact: the disc moved by the walking velocity for the horizon (a legged body's
+        // mean over its gait period: `World::robot_walking_velocity`).
+        let [vx, vy, _] = world.robot_walking_velocity();
         let (s, c) = yaw.sin_cos();
         let v = [c * vx - s * vy, s * vx + c * vy];
         let speed = f64::from(v[0].hypot(v[1]));

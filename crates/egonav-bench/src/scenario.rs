@@ -78,6 +78,10 @@ pub struct DoorOverrides {
 pub struct RobotSettings {
     /// The kinematic baseline body, or the G1's MJCF in MuJoCo walked by Unitree's policy.
     pub backend: RobotBackend,
+    /// Whether the MuJoCo body's locomotion service holds the commanded heading
+    /// (`egonav_mujoco::HeadingLoop`; `false`: the policy alone, which drifts to its right walking
+    /// straight, as the stack's follower corrects). `docs/mujoco.md` has both measured.
+    pub heading_loop: bool,
 }
 
 /// `[sensors]`: which noise sources are on (all by default) and how glass is labelled.

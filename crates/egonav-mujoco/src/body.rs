@@ -8,6 +8,7 @@ use egonav_g1_locomotion::{BaseState, JOINT_NAMES, JOINTS, JointState, PolicyWei
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
 
 use crate::MujocoError;
+use crate::heading::{HeadingHold, HeadingLoop};
 use crate::world::{FLOOR, RobotMjcf, TIMESTEP_S, WorldSpec, world_mjcf, yaw_quat};
 
 /// The pelvis below this height is a fall, m (standing 0.79 m; walking, Unitree's policy keeps it
@@ -92,6 +93,7 @@ pub struct MujocoG1 {
     at: Addresses,
     controller: WalkController,
     command: VelocityCommand,
+    heading: Option<HeadingHold>,
 }
 
 impl std::fmt::Debug for MujocoG1 {
@@ -168,6 +170,7 @@ impl MujocoG1 {
             at,
             controller: WalkController::new(weights),
             command: VelocityCommand::STOP,
+            heading: None,
         };
         g1.reset_standing(start);
         Ok(g1)
@@ -193,6 +196,17 @@ impl MujocoG1 {
         self.data.set_time(time);
         self.data.forward();
         self.controller.reset();
+        if let Some(h) = &mut self.heading {
+            h.reset(yaw);
+        }
+    }
+
+    /// Puts the locomotion service's outer heading loop between the command and the policy
+    /// ([`HeadingLoop`]), holding the heading the robot has now; `None` (as made): the policy
+    /// follows the command open loop, as Unitree's deploy script runs it.
+    pub fn set_heading_loop(&mut self, heading_loop: Option<HeadingLoop>) {
+        let yaw = self.planar_pose()[2];
+        self.heading = heading_loop.map(|settings| HeadingHold::new(settings, yaw));
     }
 
     /// The velocity command the policy follows from now on (clamped to its trained range).
@@ -200,8 +214,8 @@ impl MujocoG1 {
         self.command = command;
     }
 
-    /// One physics step of [`TIMESTEP_S`]: PD torques, MuJoCo's step, and every tenth step the
-    /// policy.
+    /// One physics step of [`TIMESTEP_S`]: PD torques, MuJoCo's step, the heading loop if set, and
+    /// every tenth step the policy.
     pub fn step(&mut self) {
         let tau = self.controller.pd_torques(&self.joints());
         let ctrl = self.data.ctrl_mut();
@@ -210,7 +224,14 @@ impl MujocoG1 {
         }
         self.data.step();
         let (base, joints) = (self.base(), self.joints());
-        self.controller.after_physics_step(&base, &joints, self.command);
+        let command = match &mut self.heading {
+            Some(h) => {
+                let wz = h.rate(f64::from(self.command.wz), yaw_of(base.quat_wxyz), TIMESTEP_S);
+                VelocityCommand::new(self.command.vx, self.command.vy, wz as f32)
+            }
+            None => self.command,
+        };
+        self.controller.after_physics_step(&base, &joints, command);
     }
 
     /// Physics steps covering `seconds` (rounded to whole steps).

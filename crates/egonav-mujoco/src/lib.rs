@@ -8,6 +8,8 @@
 //!   `robots/g1/g1_12dof.xml`, Unitree's 12-DoF model with boxes for meshes and no self-collision).
 //! - [`MujocoG1`]: the robot in that world: command in, state out (pose, heading-frame velocity,
 //!   any link's pose for the camera mount), contacts by link, falls, put back standing.
+//! - [`HeadingLoop`]: the locomotion service's outer heading loop, which a caller may put between
+//!   the command and the policy (the policy alone drifts to its right walking straight).
 //!
 //! MuJoCo is MuJoCo 3.17.0's C library from the PyPI wheel, linked through `mujoco-rs`
 //! (`ci/mujoco-install` fetches it; `.cargo/config.toml` points the build at it).
@@ -18,9 +20,11 @@
 #![forbid(unsafe_code)]
 
 mod body;
+mod heading;
 pub mod world;
 
 pub use body::{Contact, FALL_HEIGHT_M, FALL_TILT_RAD, FEET, Fall, G1_BODIES, MujocoG1, PELVIS};
+pub use heading::HeadingLoop;
 pub use world::{RobotMjcf, Shape, WorldSolid, WorldSpec, world_mjcf};
 
 use std::path::PathBuf;

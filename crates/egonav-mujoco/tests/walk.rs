@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use egonav_core::VelocityCommand;
 use egonav_g1_locomotion::PolicyWeights;
-use egonav_mujoco::{MujocoError, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
+use egonav_mujoco::{HeadingLoop, MujocoError, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
 
 fn weights() -> Arc<PolicyWeights> {
     Arc::new(PolicyWeights::shipped().unwrap())
@@ -90,6 +90,37 @@ fn the_reference_rollouts_command_sequence_walks_without_a_fall_and_replays_exac
     assert!(v_end[0].abs() < 0.2 && v_end[2].abs() < 0.3, "still moving: {v_end:?}");
     // The same commands give the same motion, bit for bit.
     assert_eq!(run().0, path);
+}
+
+/// Heading and sideways offset after 10 s at (0.5, 0, 0) from standing, and the mean yaw rate
+/// over the last 6 of 12 s at (0, 0, 0.6).
+fn drift_and_turn(heading_loop: Option<HeadingLoop>) -> (f64, f64, f64) {
+    let mut g1 = bench_g1(&WorldSpec::default());
+    g1.set_heading_loop(heading_loop);
+    g1.set_command(VelocityCommand::new(0.5, 0.0, 0.0));
+    g1.advance(10.0);
+    let [_, y, yaw] = g1.planar_pose();
+    let mut g1 = bench_g1(&WorldSpec::default());
+    g1.set_heading_loop(heading_loop);
+    let (v, _) = track(&mut g1, VelocityCommand::new(0.0, 0.0, 0.6), 12.0, 6.0);
+    (yaw, y, v[2])
+}
+
+#[test]
+fn the_heading_loop_holds_the_commanded_heading_that_the_policy_alone_drifts_from() {
+    let (yaw, y, wz) = drift_and_turn(None);
+    eprintln!(
+        "the policy alone: heading {yaw:+.3} rad, sideways {y:+.3} m after 10 s; turning {wz:.3} rad/s"
+    );
+    // Unitree's policy drifts to its right walking straight (its probe: 3.6 m over 17.5 m at
+    // 1 m/s) and turns a little under the commanded rate.
+    assert!(yaw < -0.1 && y < -0.2, "no drift to hold: heading {yaw}, sideways {y}");
+    let (yaw, y, wz) = drift_and_turn(Some(HeadingLoop::default()));
+    eprintln!(
+        "with the heading loop: heading {yaw:+.3} rad, sideways {y:+.3} m after 10 s; turning {wz:.3} rad/s"
+    );
+    assert!(yaw.abs() < 0.05 && y.abs() < 0.15, "heading {yaw}, sideways {y}");
+    assert!((wz - 0.6).abs() < 0.02, "turning at {wz} rad/s");
 }
 
 /// Unitree's own `g1_12dof.xml`, with the mesh folder made absolute and the torso mesh that is

@@ -4,12 +4,13 @@
 //! policy (`egonav-mujoco`). One source of truth for the geometry: the same `Solid`s feed
 //! rapier's colliders, the renderer, the operator and MuJoCo.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use egonav_core::VelocityCommand;
 use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion};
-use egonav_g1_locomotion::{JOINT_NAMES, PolicyWeights};
-use egonav_mujoco::{G1_BODIES, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
+use egonav_g1_locomotion::{GAIT_PERIOD_S, JOINT_NAMES, PolicyWeights};
+use egonav_mujoco::{G1_BODIES, HeadingLoop, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
 use egonav_robot::JointPositions;
 
 use crate::geometry::{ShapeKind, Solid};
@@ -79,6 +80,9 @@ pub(crate) struct MujocoBody {
     g1: MujocoG1,
     movers: usize,
     warned_full: bool,
+    /// `(t, x, y, yaw)` of the pelvis after each step over the last gait period, oldest first
+    /// (emptied when the robot is put back).
+    recent: VecDeque<[f64; 4]>,
 }
 
 impl std::fmt::Debug for MujocoBody {
@@ -91,13 +95,15 @@ impl MujocoBody {
     /// The G1 standing at `start` among `statics` (the solids the robot collides with, by their
     /// index in the scene) and `movers` (each body with its place now, people last), with
     /// [`SPARE_PEOPLE`] more people parked; people are capsules of `person_radius` and
-    /// `person_height`.
+    /// `person_height`. With `heading_loop` the locomotion service holds the commanded heading
+    /// ([`HeadingLoop`]'s defaults).
     pub(crate) fn new(
         statics: impl Iterator<Item = (usize, Solid)>,
         movers: Vec<(Body, MoverPlace)>,
         person_radius: Real,
         person_height: Real,
         start: [Real; 3],
+        heading_loop: bool,
     ) -> crate::Result<Self> {
         let statics = statics.map(|(i, s)| world_solid(Body::Static(i), &s)).collect();
         let capsule = Shape::Capsule {
@@ -124,8 +130,9 @@ impl MujocoBody {
         let count = mover_solids.len();
         let spec = WorldSpec { statics, movers: mover_solids };
         let weights = Arc::new(PolicyWeights::shipped()?);
-        let g1 = MujocoG1::new(&RobotMjcf::shipped()?, &spec, weights, start.map(f64::from))?;
-        Ok(Self { g1, movers: count, warned_full: false })
+        let mut g1 = MujocoG1::new(&RobotMjcf::shipped()?, &spec, weights, start.map(f64::from))?;
+        g1.set_heading_loop(heading_loop.then(HeadingLoop::default));
+        Ok(Self { g1, movers: count, warned_full: false, recent: VecDeque::new() })
     }
 
     /// Moves the movers to their places now (in the order given at [`MujocoBody::new`], people
@@ -166,12 +173,18 @@ impl MujocoBody {
                 }
             }
         }
+        let [x, y, yaw] = self.g1.planar_pose();
+        self.recent.push_back([self.g1.time(), x, y, yaw]);
+        while self.recent.front().is_some_and(|p| self.g1.time() - p[0] > GAIT_PERIOD_S + 1e-9) {
+            self.recent.pop_front();
+        }
         touched
     }
 
     /// Puts the robot back standing at `(x, y, yaw)`.
     pub(crate) fn reset_standing(&mut self, pose: [Real; 3]) {
         self.g1.reset_standing(pose.map(f64::from));
+        self.recent.clear();
     }
 
     /// `(x, y, yaw)` of the pelvis.
@@ -182,6 +195,24 @@ impl MujocoBody {
     /// Heading-frame velocity `(vx, vy, wz)`.
     pub(crate) fn velocity(&self) -> [Real; 3] {
         self.g1.heading_velocity().map(|v| v as Real)
+    }
+
+    /// The walking velocity: the pelvis's displacement over the last gait period (0.8 s; less
+    /// since the robot was put back) per second, in the heading frame now `(vx, vy, wz)`. A
+    /// legged body's pelvis sways from step to step (standing, Unitree's policy steps in place and
+    /// its pelvis peaks at 0.15 m/s while going nowhere): a whole gait period's mean holds the
+    /// walk and not the sway.
+    pub(crate) fn walking_velocity(&self) -> [Real; 3] {
+        let (Some(a), Some(b)) = (self.recent.front(), self.recent.back()) else { return [0.0; 3] };
+        let span = b[0] - a[0];
+        if span <= 0.0 {
+            return [0.0; 3];
+        }
+        let (vx, vy) = ((b[1] - a[1]) / span, (b[2] - a[2]) / span);
+        let turned =
+            (b[3] - a[3] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let (s, c) = b[3].sin_cos();
+        [(c * vx + s * vy) as Real, (-s * vx + c * vy) as Real, (turned / span) as Real]
     }
 
     /// `world_from_pelvis`, as MuJoCo has it (the real step's bob, sway and tilt).

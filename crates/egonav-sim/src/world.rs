@@ -76,6 +76,12 @@ pub struct WorldConfig {
     pub episode: u64,
     /// What moves the robot's body (kinematic).
     pub backend: RobotBackend,
+    /// Whether the MuJoCo body's locomotion service holds the commanded heading
+    /// (`egonav_mujoco::HeadingLoop`); `false` (the default): Unitree's policy follows the yaw rate
+    /// open loop and drifts, and the stack's follower, which closes the heading at 20 Hz, corrects
+    /// it (with both loops closed the commanded yaw rate reversed more often and no intervention
+    /// rate improved: `docs/mujoco.md`). The kinematic body has no drift to hold.
+    pub heading_loop: bool,
 }
 
 impl Default for WorldConfig {
@@ -90,6 +96,7 @@ impl Default for WorldConfig {
             pedestrians: SocialForceParams::default(),
             episode: 0,
             backend: RobotBackend::Kinematic,
+            heading_loop: false,
         }
     }
 }
@@ -326,6 +333,7 @@ impl World {
                     config.pedestrians.radius,
                     config.pedestrians.height,
                     scene.start,
+                    config.heading_loop,
                 )?)
             }
         };
@@ -409,6 +417,17 @@ impl World {
     pub fn robot_velocity(&self) -> [Real; 3] {
         match &self.mujoco {
             Some(body) => body.velocity(),
+            None => self.locomotion.velocity(),
+        }
+    }
+
+    /// The robot's walking velocity in its heading frame `(vx, vy, wz)`: the MuJoCo body's mean over
+    /// its last gait period (its pelvis sways from step to step, and stepping in place goes
+    /// nowhere), the kinematic body's own (it has no sway in its velocity). What the safety
+    /// operator predicts the robot's motion with.
+    pub fn robot_walking_velocity(&self) -> [Real; 3] {
+        match &self.mujoco {
+            Some(body) => body.walking_velocity(),
             None => self.locomotion.velocity(),
         }
     }

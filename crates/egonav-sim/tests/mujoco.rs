@@ -29,6 +29,30 @@ fn drive(world: &mut World, cmd: VelocityCommand, seconds: f32) {
 }
 
 #[test]
+fn stepping_in_place_sways_the_pelvis_but_is_no_walking_velocity() {
+    let mut world = World::new(hall([2.0, 3.0, 0.0]), mujoco(), 0).unwrap();
+    drive(&mut world, VelocityCommand::STOP, 3.0);
+    let planar = |v: [f32; 3]| v[0].hypot(v[1]);
+    let (mut sway, mut walking) = (0.0f32, 0.0f32);
+    for _ in 0..200 {
+        world.step(VelocityCommand::STOP);
+        sway = sway.max(planar(world.robot_velocity()));
+        walking = walking.max(planar(world.robot_walking_velocity()));
+    }
+    eprintln!("standing: pelvis up to {sway:.3} m/s, walking velocity up to {walking:.3} m/s");
+    // Unitree's policy steps in place: the pelvis moves faster than the operator's 0.05 m/s
+    // threshold for an imminent contact while the robot goes nowhere.
+    assert!(sway > 0.08, "pelvis at most {sway} m/s");
+    assert!(walking < 0.05, "walking velocity {walking} m/s standing");
+    drive(&mut world, VelocityCommand::new(0.5, 0.0, 0.0), 3.0);
+    let v = world.robot_walking_velocity();
+    assert!((v[0] - 0.476).abs() < 0.04 && v[1].abs() < 0.05, "walking velocity {v:?} at 0.5 m/s");
+    // Put back standing, it has not walked since.
+    world.teleport_robot(2.0, 3.0, 0.0);
+    assert_eq!(world.robot_walking_velocity(), [0.0; 3]);
+}
+
+#[test]
 fn the_mujoco_g1_walks_where_it_is_told_and_its_chest_sways_with_its_steps() {
     let mut world = World::new(hall([2.0, 3.0, 0.0]), mujoco(), 0).unwrap();
     assert_eq!(world.backend(), RobotBackend::Mujoco);

@@ -138,12 +138,18 @@ fn serve(duration_s: &str, log: &Path) -> Child {
 }
 
 fn serve_scenario(scenario: &Path, duration_s: &str, log: &Path) -> Child {
-    spawn(&[
+    serve_with(scenario, duration_s, log, &[])
+}
+
+/// `egonav sim serve` with more `--param KEY=VALUE`s.
+fn serve_with(scenario: &Path, duration_s: &str, log: &Path, params: &[&str]) -> Child {
+    let duration = format!("duration_s={duration_s}");
+    let mut args = vec![
         "sim",
         "serve",
         scenario.to_str().unwrap(),
         "--param",
-        &format!("duration_s={duration_s}"),
+        &duration,
         "--param",
         "stack.predictor=constant-velocity",
         "--domain",
@@ -151,7 +157,11 @@ fn serve_scenario(scenario: &Path, duration_s: &str, log: &Path) -> Child {
         "--log",
         log.to_str().unwrap(),
         "--json",
-    ])
+    ];
+    for p in params {
+        args.extend(["--param", p]);
+    }
+    spawn(&args)
 }
 
 fn log_lines(log: &Path) -> Vec<serde_json::Value> {
@@ -187,21 +197,41 @@ fn drive_refuses_the_robot_domain_without_the_supervision_flag() {
 /// recovery's 3 m and 6 m probes, so the controller's change is not it).
 #[test]
 fn drive_against_serve_matches_the_in_process_run() {
+    drive_against_serve_matches_the_in_process_run_with(&[]);
+}
+
+/// The same on the G1's MuJoCo body: Unitree's loco API over a physically simulated G1 (stop 32,
+/// by hand: served 10.92 m, in process 11.21 m, no takeover on either).
+#[test]
+fn drive_against_serve_matches_the_in_process_run_on_the_mujoco_body() {
+    drive_against_serve_matches_the_in_process_run_with(&["robot.backend=mujoco"]);
+}
+
+/// `egonav drive` against `egonav sim serve` for 15 s of the corridor walks within 25% of the
+/// distance and ±1 intervention of the same episode run in process, with `params` on both.
+fn drive_against_serve_matches_the_in_process_run_with(params: &[&str]) {
     let _one = DDS.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
-    let local = common::ok(&[
+    let file = scenario();
+    let mut args = vec![
         "run",
-        scenario().to_str().unwrap(),
+        file.to_str().unwrap(),
         "--param",
         "duration_s=15",
         "--param",
         "stack.predictor=constant-velocity",
-        "--json",
-    ]);
-    let local: serde_json::Value = serde_json::from_str(&local).unwrap();
+    ];
+    for p in params {
+        args.extend(["--param", p]);
+    }
+    args.push("--json");
+    let local: serde_json::Value = serde_json::from_str(&common::ok(&args)).unwrap();
+    if let Some(backend) = params.iter().find_map(|p| p.strip_prefix("robot.backend=")) {
+        assert_eq!(local["backend"], backend);
+    }
 
     let log = tmp.path().join("serve.jsonl");
-    let served = serve("15", &log);
+    let served = serve_with(&file, "15", &log, params);
     let driver = drive(&drive_config(tmp.path()), &["--duration-s", "120"]);
     let (status, out, err) = wait(served, Duration::from_secs(240), "egonav sim serve");
     assert!(status.success(), "serve failed:\n{err}");
@@ -213,6 +243,7 @@ fn drive_against_serve_matches_the_in_process_run() {
     assert!(dstatus.success(), "drive failed:\n{derr}");
     assert!(derr.contains("zero velocity sent"), "{derr}");
     let remote: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(remote["backend"], local["backend"], "the served body is the in-process one");
 
     let d = |v: &serde_json::Value| v["score"]["distance_m"].as_f64().unwrap();
     let n = |v: &serde_json::Value| v["score"]["takeovers"].as_array().unwrap().len() as i64;

@@ -17,14 +17,11 @@
 use std::sync::Arc;
 
 use egonav_core::VelocityCommand;
+use egonav_core::math::wrap_angle;
 use egonav_g1_locomotion::PolicyWeights;
 use egonav_mujoco::{HeadingLoop, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
 
 const DT: f64 = 0.02;
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-}
 
 /// Samples every 20 ms of (t, x, y, unwrapped yaw) in the frame the robot stood in at t = 0.
 fn rollout(g1: &mut MujocoG1, command: VelocityCommand, seconds: f64) -> Vec<[f64; 4]> {
@@ -38,7 +35,7 @@ fn rollout(g1: &mut MujocoG1, command: VelocityCommand, seconds: f64) -> Vec<[f6
     for _ in 0..(seconds / DT).round() as usize {
         g1.advance(DT);
         let [x, y, yaw] = g1.planar_pose();
-        yaw_unwrapped += wrap(yaw - yaw_prev);
+        yaw_unwrapped += f64::from(wrap_angle((yaw - yaw_prev) as f32));
         yaw_prev = yaw;
         let (dx, dy) = (x - x0, y - y0);
         out.push([g1.time() - t0, c * dx + s * dy, -s * dx + c * dy, yaw_unwrapped]);

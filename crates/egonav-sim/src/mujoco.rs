@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use egonav_core::VelocityCommand;
-use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion};
+use egonav_core::math::{Isometry3, Real, Translation3, UnitQuaternion, wrap_angle};
 use egonav_g1_locomotion::{GAIT_PERIOD_S, JOINT_NAMES, PolicyWeights};
 use egonav_mujoco::{G1_BODIES, HeadingLoop, MujocoG1, RobotMjcf, Shape, WorldSolid, WorldSpec};
 use egonav_robot::JointPositions;
@@ -209,10 +209,9 @@ impl MujocoBody {
             return [0.0; 3];
         }
         let (vx, vy) = ((b[1] - a[1]) / span, (b[2] - a[2]) / span);
-        let turned =
-            (b[3] - a[3] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let turned = wrap_angle((b[3] - a[3]) as Real);
         let (s, c) = b[3].sin_cos();
-        [(c * vx + s * vy) as Real, (-s * vx + c * vy) as Real, (turned / span) as Real]
+        [(c * vx + s * vy) as Real, (-s * vx + c * vy) as Real, turned / span as Real]
     }
 
     /// `world_from_pelvis`, as MuJoCo has it (the real step's bob, sway and tilt).

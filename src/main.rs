@@ -20,6 +20,7 @@ fn main() -> std::process::ExitCode {
     quiet_broken_pipe();
     no_transparent_huge_pages();
     default_candle_threads();
+    default_rayon_threads();
     init_logging();
     let cli = commands::Cli::parse();
     match cli.run() {
@@ -60,6 +61,22 @@ fn default_candle_threads() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         // SAFETY: called first thing in `main`, before any other thread is spawned.
         unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+    }
+}
+
+/// candle sizes every GEMM's parallelism by `RAYON_NUM_THREADS` and, when it is unset, by the
+/// physical core count, which `num_cpus` finds by reading and parsing `/proc/cpuinfo` again on
+/// every matrix multiply: 7% of `bench sampler`'s time once the fused convolutions ran a GEMM per
+/// chunk of samples. Unless the user chose otherwise it is set to what rayon's pool takes anyway
+/// (`available_parallelism`): rayon's pool is unchanged and candle reads one variable instead
+/// (where cores run two threads each, candle's GEMMs now split over the threads as the rest does).
+/// Must run while the process is single-threaded.
+#[allow(unsafe_code, reason = "set_var before any thread exists")]
+fn default_rayon_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+        // SAFETY: called first thing in `main`, before any other thread is spawned.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.to_string()) };
     }
 }
 

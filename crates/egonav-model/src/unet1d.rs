@@ -124,14 +124,12 @@ impl ResBlock {
             epilogue,
             eps: self.norm1.eps(),
         };
-        let (h, _) = self.conv1.forward_no_bias(x, 1)?;
-        let h = h.apply_op3_no_bwd(&self.fused1, &film, &op(nn::Epilogue::Film))?;
-        let (h2, _) = self.conv2.forward_no_bias(&h, 1)?;
+        let h = self.conv1.forward_fused(x, &self.fused1, &film, op(nn::Epilogue::Film))?;
         let r = match &self.residual {
             Some(c) => c.forward_no_bias(x, 1)?.0,
             None => x.reshape((b * l, cin))?,
         };
-        h2.apply_op3_no_bwd(&self.fused2, &r.contiguous()?, &op(nn::Epilogue::Residual))
+        self.conv2.forward_fused(&h, &self.fused2, &r, op(nn::Epilogue::Residual))
     }
 
     /// `x` `[G·n, L, Cin]`, `global` = Mish(time ⊕ cond) `[G, global_dim]`.
@@ -333,7 +331,6 @@ impl ConditionalUnet1d {
         }
         let h = if !h.track_op() && !self.final_conv.is_trainable() {
             let l = h.dim(1)?;
-            let (y, _) = self.final_conv.forward_no_bias(&h, 1)?;
             let params = self.final_norm.fused_params(self.final_conv.bias(), None)?;
             let op = nn::FusedNormOp {
                 groups: self.final_norm.groups(),
@@ -341,7 +338,7 @@ impl ConditionalUnet1d {
                 epilogue: nn::Epilogue::Plain,
                 eps: self.final_norm.eps(),
             };
-            y.apply_op3_no_bwd(&params, &params, &op)?
+            self.final_conv.forward_fused(&h, &params, &params, op)?
         } else {
             self.final_norm.forward_mish(&self.final_conv.forward(&h)?)?
         };

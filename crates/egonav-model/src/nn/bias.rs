@@ -30,14 +30,19 @@ impl CustomOp2 for AddBias {
         }
         let mut out = x.to_vec();
         let rows_per_chunk = (16384 / c).max(1);
-        out.par_chunks_mut(rows_per_chunk * c).for_each(|chunk| {
-            for row in chunk.chunks_exact_mut(c) {
-                for (o, &bb) in row.iter_mut().zip(b) {
-                    *o += bb;
-                }
-            }
-        });
+        out.par_chunks_mut(rows_per_chunk * c).for_each(|chunk| add_rows(chunk, b));
         Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// Adds `b` to every row of `rows`, compiled for AVX-512, AVX2 and baseline x86-64 and picked at
+/// run time (the same bits on every path: one IEEE add per element).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn add_rows(rows: &mut [f32], b: &[f32]) {
+    for row in rows.chunks_exact_mut(b.len()) {
+        for (o, &bb) in row.iter_mut().zip(b) {
+            *o += bb;
+        }
     }
 }
 

@@ -1,10 +1,11 @@
 //! Channels-last 1D convolution: im2col (with its adjoint col2im as backward) and one GEMM.
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Module, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp3, Device, Layout, Module, Result, Shape, Storage, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
-use super::{add_bias, cpu_f32, uniform_bound};
+use super::fused::NormPlan;
+use super::{FusedNormOp, add_bias, cpu_f32, uniform_bound};
 
 /// `[B, L, C]` → `[B·L_out, K·C]`: row `b·L_out + i` holds the `K` taps of output position `i`,
 /// tap-major (`k·C + c`), zero outside the padded input.
@@ -67,6 +68,89 @@ impl CustomOp1 for Im2Col1d {
         let g = grad_res.contiguous()?;
         let op = Col2Im1d { geom: *self, len: l, batch: b, channels: c };
         Ok(Some(g.apply_op1_no_bwd(&op)?))
+    }
+}
+
+impl Im2Col1d {
+    /// Appends the im2col rows of one sample `xb` `[L, C]` to `cols` (each value written once,
+    /// nothing zeroed first).
+    fn extend_sample(&self, xb: &[f32], c: usize, cols: &mut Vec<f32>) {
+        let l = xb.len() / c;
+        for i in 0..self.out_len(l) {
+            for k in 0..self.kernel {
+                match self.source(i, k, l) {
+                    Some(s) => cols.extend_from_slice(&xb[s * c..(s + 1) * c]),
+                    None => cols.resize(cols.len() + c, 0.0),
+                }
+            }
+            if self.ones {
+                cols.push(1.0);
+            }
+        }
+    }
+}
+
+/// A convolution and its [`FusedNormOp`] epilogue (bias, group norm, Mish, FiLM or residual),
+/// run a chunk of whole samples at a time: the chunk's im2col rows (sized to stay in the L2
+/// cache), one GEMM, and the epilogue while the GEMM's output is still in cache. The unfused
+/// path makes three passes over memory per layer with a buffer K times the activations; this one
+/// reads the input and writes the output once. Sampling only (no backward).
+#[derive(Debug, Clone)]
+struct FusedConvOp {
+    geom: Im2Col1d,
+    weight: Tensor,
+    norm: FusedNormOp,
+}
+
+/// Im2col bytes per chunk of [`FusedConvOp`]: half a typical 512 KiB–2 MiB L2.
+const FUSED_CHUNK_BYTES: usize = 256 * 1024;
+
+impl CustomOp3 for FusedConvOp {
+    fn name(&self) -> &'static str {
+        "fused-conv1d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32(s1, l1, "fused-conv1d")?;
+        let params = cpu_f32(s2, l2, "fused-conv1d")?;
+        let extra = cpu_f32(s3, l3, "fused-conv1d")?;
+        let (b, l, cin) = l1.shape().dims3()?;
+        let (width, cout) = self.weight.dims2()?;
+        if width != self.geom.kernel * cin + usize::from(self.geom.ones) {
+            candle_core::bail!("fused-conv1d: weight has {width} rows for {cin} input channels");
+        }
+        let lo = self.geom.out_len(l);
+        let norm = FusedNormOp { len: lo, ..self.norm };
+        let plan = NormPlan::new(&norm, b * lo, cout, params, extra)?;
+        let per_chunk = (FUSED_CHUNK_BYTES / (4 * lo * width)).clamp(1, b);
+        let mut out = vec![0f32; b * lo * cout];
+        out.par_chunks_mut(per_chunk * lo * cout).enumerate().try_for_each(|(ci, oc)| -> Result<()> {
+            let first = ci * per_chunk;
+            let samples = oc.len() / (lo * cout);
+            let mut cols = Vec::with_capacity(samples * lo * width);
+            for bi in first..first + samples {
+                self.geom.extend_sample(&x[bi * l * cin..(bi + 1) * l * cin], cin, &mut cols);
+            }
+            let h = Tensor::from_vec(cols, (samples * lo, width), &Device::Cpu)?.matmul(&self.weight)?;
+            let (storage, layout) = h.storage_and_layout();
+            let hv = match &*storage {
+                Storage::Cpu(s) => cpu_f32(s, layout, "fused-conv1d")?,
+                _ => candle_core::bail!("fused-conv1d: the GEMM left the CPU"),
+            };
+            for (j, (hs, os)) in hv.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate() {
+                plan.sample(first + j, hs, os);
+            }
+            Ok(())
+        })?;
+        Ok((CpuStorage::F32(out), Shape::from((b, lo, cout))))
     }
 }
 
@@ -183,6 +267,19 @@ impl Conv1d {
         Ok((cols.matmul(&self.weight)?, lo))
     }
 
+    /// The convolution followed by the fused epilogue `norm` (its `len` is set here), with
+    /// `params` `[4, C_out]` and `extra` as [`FusedNormOp`] takes them: one pass over memory
+    /// (see `FusedConvOp`). Output `[B, L_out, C_out]`. Sampling only: the inputs must not need
+    /// a gradient.
+    pub fn forward_fused(&self, xs: &Tensor, params: &Tensor, extra: &Tensor, norm: FusedNormOp) -> Result<Tensor> {
+        let (_, _, c) = xs.dims3()?;
+        if c != self.in_dim {
+            candle_core::bail!("conv1d: expected {} input channels, got {c}", self.in_dim);
+        }
+        let op = FusedConvOp { geom: self.geom(), weight: self.weight.detach(), norm };
+        xs.contiguous()?.apply_op3_no_bwd(&params.contiguous()?, &extra.contiguous()?, &op)
+    }
+
     /// The convolution of the ×`upsample` nearest-upsampled input.
     pub fn forward_upsampled(&self, xs: &Tensor, upsample: usize) -> Result<Tensor> {
         let b = xs.dim(0)?;
@@ -227,6 +324,7 @@ impl Module for Conv1d {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::Epilogue;
     use crate::nn::test_support::{max_diff, rand};
     use candle_core::Var;
 
@@ -262,6 +360,71 @@ mod tests {
             assert_eq!(ours.dims(), reference.dims());
             assert!(max_diff(&ours, &reference) < 1e-4);
         }
+    }
+
+    /// The chunked conv + epilogue is the unfused pair (im2col over the whole batch, one GEMM,
+    /// [`FusedNormOp`]) to the bit, with chunks that split FiLM conditions and a short last chunk.
+    #[test]
+    fn fused_conv_is_the_unfused_conv_and_epilogue_to_the_bit() {
+        let (b, l, cin, cout) = (12, 40, 64, 16);
+        // 40 × 320 × 4 bytes of im2col a sample: chunks of 5, 5 and 2 samples.
+        assert_eq!(FUSED_CHUNK_BYTES / (4 * l * 5 * cin), 5);
+        let x = rand(&[b, l, cin], 11);
+        let params = rand(&[4, cout], 12);
+        for stride in [1, 2] {
+            let conv = Conv1d {
+                weight: rand(&[5 * cin, cout], 13),
+                bias: rand(&[cout], 14),
+                kernel: 5,
+                stride,
+                padding: 2,
+                in_dim: cin,
+                out_dim: cout,
+            };
+            let lo = conv.out_len(l);
+            let film = rand(&[3, 2, cout], 15); // 3 conditions of 4 samples
+            let residual = rand(&[b * lo, cout], 16);
+            for (epilogue, extra) in
+                [(Epilogue::Plain, &params), (Epilogue::Film, &film), (Epilogue::Residual, &residual)]
+            {
+                let op = FusedNormOp { groups: 4, len: lo, epilogue, eps: 1e-5 };
+                let (h, _) = conv.forward_no_bias(&x, 1).unwrap();
+                let unfused = h.apply_op3_no_bwd(&params, extra, &op).unwrap();
+                let fused = conv.forward_fused(&x, &params, extra, op).unwrap();
+                assert_eq!(fused.dims(), &[b, lo, cout]);
+                let bits = |t: &Tensor| -> Vec<u32> {
+                    t.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
+                };
+                assert_eq!(bits(&fused), bits(&unfused), "stride {stride}, {epilogue:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn fused_conv_refuses_mismatched_inputs() {
+        let conv = Conv1d {
+            weight: rand(&[15, 4], 1),
+            bias: rand(&[4], 2),
+            kernel: 5,
+            stride: 1,
+            padding: 2,
+            in_dim: 3,
+            out_dim: 4,
+        };
+        let params = rand(&[4, 4], 3);
+        let op = |epilogue| FusedNormOp { groups: 2, len: 9, epilogue, eps: 1e-5 };
+        let x = rand(&[6, 9, 3], 4);
+        // Six samples do not split over four FiLM conditions.
+        let film = rand(&[4, 2, 4], 5);
+        let err = conv.forward_fused(&x, &params, &film, op(Epilogue::Film)).unwrap_err().to_string();
+        assert!(err.contains("do not split over 4 conditions"), "{err}");
+        // A residual of the wrong length.
+        let short = rand(&[6 * 9 - 1, 4], 6);
+        let err = conv.forward_fused(&x, &params, &short, op(Epilogue::Residual)).unwrap_err().to_string();
+        assert!(err.contains("residual has"), "{err}");
+        // Input channels other than the weight's.
+        let wide = rand(&[6, 9, 5], 7);
+        assert!(conv.forward_fused(&wide, &params, &params, op(Epilogue::Plain)).is_err());
     }
 
     #[test]

@@ -56,44 +56,53 @@ impl CustomOp2 for GroupNormOp {
         let affine = cpu_f32(s2, l2, "group-norm")?;
         let (b, l, c) = l1.shape().dims3()?;
         let g = self.groups;
-        let cg = c / g;
         let (gamma, beta) = affine.split_at(c);
         let mut out = vec![0f32; b * l * c];
-        let n = (l * cg) as f64;
-        out.par_chunks_mut(l * c).zip(x.par_chunks(l * c)).take(b).for_each(|(ob, xb)| {
-            let mut sum = vec![0f64; g];
-            let mut sq = vec![0f64; g];
-            for row in xb.chunks_exact(c) {
-                for (gi, grp) in row.chunks_exact(cg).enumerate() {
-                    let mut s = 0f32;
-                    let mut q = 0f32;
-                    for &v in grp {
-                        s += v;
-                        q += v * v;
-                    }
-                    sum[gi] += s as f64;
-                    sq[gi] += q as f64;
-                }
-            }
-            let mut scale = vec![0f32; c];
-            let mut shift = vec![0f32; c];
-            for gi in 0..g {
-                let mean = sum[gi] / n;
-                let var = (sq[gi] / n - mean * mean).max(0.0);
-                let inv = 1.0 / (var + self.eps as f64).sqrt();
-                for ci in gi * cg..(gi + 1) * cg {
-                    scale[ci] = (inv as f32) * gamma[ci];
-                    shift[ci] = beta[ci] - (mean * inv) as f32 * gamma[ci];
-                }
-            }
-            for (orow, xrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                for ci in 0..c {
-                    let y = xrow[ci] * scale[ci] + shift[ci];
-                    orow[ci] = if self.mish { mish(y) } else { y };
-                }
-            }
-        });
+        out.par_chunks_mut(l * c)
+            .zip(x.par_chunks(l * c))
+            .take(b)
+            .for_each(|(ob, xb)| norm_sample(xb, gamma, beta, g, self.eps, self.mish, ob));
         Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// One sample `[L, C]` of [`GroupNormOp`], compiled for AVX-512, AVX2 + FMA and baseline x86-64
+/// and picked at run time (the same bits on every path: IEEE operations in a fixed order).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn norm_sample(xb: &[f32], gamma: &[f32], beta: &[f32], g: usize, eps: f32, act: bool, ob: &mut [f32]) {
+    let c = gamma.len();
+    let cg = c / g;
+    let n = (xb.len() / c * cg) as f64;
+    let mut sum = vec![0f64; g];
+    let mut sq = vec![0f64; g];
+    for row in xb.chunks_exact(c) {
+        for (gi, grp) in row.chunks_exact(cg).enumerate() {
+            let mut s = 0f32;
+            let mut q = 0f32;
+            for &v in grp {
+                s += v;
+                q += v * v;
+            }
+            sum[gi] += s as f64;
+            sq[gi] += q as f64;
+        }
+    }
+    let mut scale = vec![0f32; c];
+    let mut shift = vec![0f32; c];
+    for gi in 0..g {
+        let mean = sum[gi] / n;
+        let var = (sq[gi] / n - mean * mean).max(0.0);
+        let inv = 1.0 / (var + eps as f64).sqrt();
+        for ci in gi * cg..(gi + 1) * cg {
+            scale[ci] = (inv as f32) * gamma[ci];
+            shift[ci] = beta[ci] - (mean * inv) as f32 * gamma[ci];
+        }
+    }
+    for (orow, xrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+        for (((o, &x), &a), &s) in orow.iter_mut().zip(xrow).zip(&scale).zip(&shift) {
+            let y = x * a + s;
+            *o = if act { mish(y) } else { y };
+        }
     }
 }
 

@@ -102,7 +102,8 @@ struct FusedConvOp {
     norm: FusedNormOp,
 }
 
-/// Im2col bytes per chunk of [`FusedConvOp`]: half a typical 512 KiB–2 MiB L2.
+/// Im2col bytes per chunk of [`FusedConvOp`]: half a typical 512 KiB–2 MiB L2. Weights larger
+/// than this take the unfused path.
 const FUSED_CHUNK_BYTES: usize = 256 * 1024;
 
 impl CustomOp3 for FusedConvOp {
@@ -276,6 +277,13 @@ impl Conv1d {
         if c != self.in_dim {
             candle_core::bail!("conv1d: expected {} input channels, got {c}", self.in_dim);
         }
+        if 4 * self.weight.elem_count() > FUSED_CHUNK_BYTES {
+            // A weight that does not fit the cache beside a chunk would be packed again for every
+            // chunk (the paper config's 20 MB ones for every sample): one GEMM over the batch.
+            let (h, lo) = self.forward_no_bias(xs, 1)?;
+            let norm = FusedNormOp { len: lo, ..norm };
+            return h.apply_op3_no_bwd(&params.contiguous()?, &extra.contiguous()?, &norm);
+        }
         let op = FusedConvOp { geom: self.geom(), weight: self.weight.detach(), norm };
         xs.contiguous()?.apply_op3_no_bwd(&params.contiguous()?, &extra.contiguous()?, &op)
     }
@@ -367,8 +375,9 @@ mod tests {
     #[test]
     fn fused_conv_is_the_unfused_conv_and_epilogue_to_the_bit() {
         let (b, l, cin, cout) = (12, 40, 64, 16);
-        // 40 × 320 × 4 bytes of im2col a sample: chunks of 5, 5 and 2 samples.
+        // 40 × 320 × 4 bytes of im2col a sample: chunks of 5, 5 and 2 samples; a 20 KB weight.
         assert_eq!(FUSED_CHUNK_BYTES / (4 * l * 5 * cin), 5);
+        assert!(4 * 5 * cin * cout < FUSED_CHUNK_BYTES);
         let x = rand(&[b, l, cin], 11);
         let params = rand(&[4, cout], 12);
         for stride in [1, 2] {

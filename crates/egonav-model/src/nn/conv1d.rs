@@ -4,6 +4,7 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp3, Device, Layout, Module, Resu
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
+use super::bias::add_rows;
 use super::fused::NormPlan;
 use super::{FusedNormOp, add_bias, cpu_f32, uniform_bound};
 
@@ -90,8 +91,8 @@ impl Im2Col1d {
     }
 }
 
-/// A convolution and its [`FusedNormOp`] epilogue (bias, group norm, Mish, FiLM or residual),
-/// run a chunk of whole samples at a time: the chunk's im2col rows (sized to stay in the L2
+/// A convolution and its epilogue (bias alone, or [`FusedNormOp`]'s bias, group norm, Mish, FiLM
+/// or residual), run a chunk of whole samples at a time: the chunk's im2col rows (sized to stay in the L2
 /// cache), one GEMM, and the epilogue while the GEMM's output is still in cache. The unfused
 /// path makes three passes over memory per layer with a buffer K times the activations; this one
 /// reads the input and writes the output once. Sampling only (no backward).
@@ -99,7 +100,8 @@ impl Im2Col1d {
 struct FusedConvOp {
     geom: Im2Col1d,
     weight: Tensor,
-    norm: FusedNormOp,
+    /// `None`: the bias alone (the second input, `[C_out]`).
+    norm: Option<FusedNormOp>,
 }
 
 /// Im2col bytes per chunk of [`FusedConvOp`]: half a typical 512 KiB–2 MiB L2. Weights larger
@@ -129,8 +131,11 @@ impl CustomOp3 for FusedConvOp {
             candle_core::bail!("fused-conv1d: weight has {width} rows for {cin} input channels");
         }
         let lo = self.geom.out_len(l);
-        let norm = FusedNormOp { len: lo, ..self.norm };
-        let plan = NormPlan::new(&norm, b * lo, cout, params, extra)?;
+        let plan = match self.norm {
+            Some(norm) => Some(NormPlan::new(&FusedNormOp { len: lo, ..norm }, b * lo, cout, params, extra)?),
+            None if params.len() == cout => None,
+            None => candle_core::bail!("fused-conv1d: {} bias values for {cout} channels", params.len()),
+        };
         let per_chunk = (FUSED_CHUNK_BYTES / (4 * lo * width)).clamp(1, b);
         let mut out = vec![0f32; b * lo * cout];
         out.par_chunks_mut(per_chunk * lo * cout).enumerate().try_for_each(|(ci, oc)| -> Result<()> {
@@ -146,8 +151,18 @@ impl CustomOp3 for FusedConvOp {
                 Storage::Cpu(s) => cpu_f32(s, layout, "fused-conv1d")?,
                 _ => candle_core::bail!("fused-conv1d: the GEMM left the CPU"),
             };
-            for (j, (hs, os)) in hv.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate() {
-                plan.sample(first + j, hs, os);
+            match &plan {
+                Some(plan) => {
+                    for (j, (hs, os)) in
+                        hv.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate()
+                    {
+                        plan.sample(first + j, hs, os);
+                    }
+                }
+                None => {
+                    oc.copy_from_slice(hv);
+                    add_rows(oc, params);
+                }
             }
             Ok(())
         })?;
@@ -272,19 +287,42 @@ impl Conv1d {
     /// `params` `[4, C_out]` and `extra` as [`FusedNormOp`] takes them: one pass over memory
     /// (see `FusedConvOp`). Output `[B, L_out, C_out]`. Sampling only: the inputs must not need
     /// a gradient.
-    pub fn forward_fused(&self, xs: &Tensor, params: &Tensor, extra: &Tensor, norm: FusedNormOp) -> Result<Tensor> {
-        let (_, _, c) = xs.dims3()?;
-        if c != self.in_dim {
-            candle_core::bail!("conv1d: expected {} input channels, got {c}", self.in_dim);
-        }
-        if 4 * self.weight.elem_count() > FUSED_CHUNK_BYTES {
-            // A weight that does not fit the cache beside a chunk would be packed again for every
-            // chunk (the paper config's 20 MB ones for every sample): one GEMM over the batch.
+    pub fn forward_fused(
+        &self,
+        xs: &Tensor,
+        params: &Tensor,
+        extra: &Tensor,
+        norm: FusedNormOp,
+    ) -> Result<Tensor> {
+        if !self.fits_a_chunk() {
             let (h, lo) = self.forward_no_bias(xs, 1)?;
             let norm = FusedNormOp { len: lo, ..norm };
             return h.apply_op3_no_bwd(&params.contiguous()?, &extra.contiguous()?, &norm);
         }
-        let op = FusedConvOp { geom: self.geom(), weight: self.weight.detach(), norm };
+        self.chunked(xs, 1, params, extra, Some(norm))
+    }
+
+    /// Whether the weight fits the cache beside a chunk of [`FusedConvOp`]. One that does not
+    /// would be packed again for every chunk (the paper config's 20 MB ones for every sample):
+    /// it takes one GEMM over the batch.
+    fn fits_a_chunk(&self) -> bool {
+        4 * self.weight.elem_count() <= FUSED_CHUNK_BYTES
+    }
+
+    fn chunked(
+        &self,
+        xs: &Tensor,
+        upsample: usize,
+        params: &Tensor,
+        extra: &Tensor,
+        norm: Option<FusedNormOp>,
+    ) -> Result<Tensor> {
+        let (_, _, c) = xs.dims3()?;
+        if c != self.in_dim {
+            candle_core::bail!("conv1d: expected {} input channels, got {c}", self.in_dim);
+        }
+        let geom = Im2Col1d { upsample: upsample.max(1), ..self.geom() };
+        let op = FusedConvOp { geom, weight: self.weight.detach(), norm };
         xs.contiguous()?.apply_op3_no_bwd(&params.contiguous()?, &extra.contiguous()?, &op)
     }
 
@@ -303,6 +341,9 @@ impl Conv1d {
             let cols = xs.contiguous()?.apply_op1(geom)?;
             let w = Tensor::cat(&[&self.weight, &self.bias.unsqueeze(0)?], 0)?;
             return cols.matmul(&w)?.reshape((b, lo, self.out_dim));
+        }
+        if self.fits_a_chunk() {
+            return self.chunked(xs, upsample, &self.bias, &self.bias, None);
         }
         let (y, lo) = self.forward_no_bias(xs, upsample)?;
         add_bias(&y, &self.bias)?.reshape((b, lo, self.out_dim))
@@ -371,7 +412,8 @@ mod tests {
     }
 
     /// The chunked conv + epilogue is the unfused pair (im2col over the whole batch, one GEMM,
-    /// [`FusedNormOp`]) to the bit, with chunks that split FiLM conditions and a short last chunk.
+    /// [`FusedNormOp`] or the bias add) to the bit, with chunks that split FiLM conditions and a
+    /// short last chunk.
     #[test]
     fn fused_conv_is_the_unfused_conv_and_epilogue_to_the_bit() {
         let (b, l, cin, cout) = (12, 40, 64, 16);
@@ -380,6 +422,9 @@ mod tests {
         assert!(4 * 5 * cin * cout < FUSED_CHUNK_BYTES);
         let x = rand(&[b, l, cin], 11);
         let params = rand(&[4, cout], 12);
+        let bits = |t: &Tensor| -> Vec<u32> {
+            t.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
+        };
         for stride in [1, 2] {
             let conv = Conv1d {
                 weight: rand(&[5 * cin, cout], 13),
@@ -401,10 +446,14 @@ mod tests {
                 let unfused = h.apply_op3_no_bwd(&params, extra, &op).unwrap();
                 let fused = conv.forward_fused(&x, &params, extra, op).unwrap();
                 assert_eq!(fused.dims(), &[b, lo, cout]);
-                let bits = |t: &Tensor| -> Vec<u32> {
-                    t.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
-                };
                 assert_eq!(bits(&fused), bits(&unfused), "stride {stride}, {epilogue:?}");
+            }
+            // The bias alone (the down and up convolutions), upsampled or not.
+            for upsample in [1, 2] {
+                let (h, lo) = conv.forward_no_bias(&x, upsample).unwrap();
+                let unfused = add_bias(&h, &conv.bias).unwrap().reshape((b, lo, cout)).unwrap();
+                let fused = conv.forward_upsampled(&x, upsample).unwrap();
+                assert_eq!(bits(&fused), bits(&unfused), "stride {stride}, upsample {upsample}");
             }
         }
     }

@@ -94,9 +94,20 @@ pub(super) struct NormPlan<'a> {
 
 impl<'a> NormPlan<'a> {
     /// Checks `params` `[4, c]` and `extra` (FiLM `[G, 2, c]`, residual `[rows, c]`) against `op`.
-    pub(super) fn new(op: &FusedNormOp, rows: usize, c: usize, params: &'a [f32], extra: &'a [f32]) -> Result<Self> {
+    pub(super) fn new(
+        op: &FusedNormOp,
+        rows: usize,
+        c: usize,
+        params: &'a [f32],
+        extra: &'a [f32],
+    ) -> Result<Self> {
         let l = op.len;
-        if l == 0 || rows % l != 0 || params.len() != 4 * c || op.groups == 0 || c % op.groups != 0 {
+        if l == 0
+            || !rows.is_multiple_of(l)
+            || params.len() != 4 * c
+            || op.groups == 0
+            || !c.is_multiple_of(op.groups)
+        {
             candle_core::bail!("fused-norm: bad shapes rows {rows} len {l} channels {c}");
         }
         let b = rows / l;
@@ -147,10 +158,7 @@ impl<'a> NormPlan<'a> {
 /// combined output. Compiled for AVX-512, AVX2 + FMA and baseline x86-64 and picked at run time
 /// (`multiversion`): every operation is an IEEE one (Rust never contracts `a·b + c` into an
 /// FMA, and the reductions keep their order), so all paths give the same bits.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
-    "x86_64+avx2+fma",
-))]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma",))]
 fn fused_sample(xb: &[f32], p: &Params<'_>, tail: Tail<'_>, ob: &mut [f32]) {
     let c = p.bias.len();
     let groups = p.groups;
@@ -204,7 +212,8 @@ fn fused_sample(xb: &[f32], p: &Params<'_>, tail: Tail<'_>, ob: &mut [f32]) {
             }
         }
         Tail::Residual(rb) => {
-            for ((orow, xrow), rrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)).zip(rb.chunks_exact(c)) {
+            for ((orow, xrow), rrow) in ob.chunks_exact_mut(c).zip(xb.chunks_exact(c)).zip(rb.chunks_exact(c))
+            {
                 for (((((o, &x), &a), &s), &r), &rbias) in
                     orow.iter_mut().zip(xrow).zip(&scale).zip(&shift).zip(rrow).zip(p.res_bias)
                 {

@@ -103,8 +103,8 @@ fn demo_recording_to_vm_png() {
     assert!(e.contains("depth/000003.png"), "{e}");
 }
 
-/// `bench sampler --json` names the machine: its CPU, the instruction sets and the GEMM path
-/// the model's kernels take on it, with the figures.
+/// `bench sampler --json` names the machine: its CPU, the instruction sets and the paths the
+/// model's GEMMs and element-wise kernels take on it, with the figures.
 #[test]
 fn bench_sampler_names_the_cpu_and_the_kernel_path() {
     let out = ok(&["bench", "sampler", "--configs", "bench", "--samples", "2", "--repeats", "1", "--json"]);
@@ -114,6 +114,13 @@ fn bench_sampler_names_the_cpu_and_the_kernel_path() {
     let gemm = k["gemm"].as_str().unwrap();
     assert!(["avx512f", "fma", "scalar", "other"].contains(&gemm), "{k}");
     assert_eq!(gemm == "avx512f", k["avx512f"] == true, "{k}");
+    let elementwise = k["elementwise"].as_str().unwrap();
+    assert!(["avx512", "avx2+fma", "baseline", "other"].contains(&elementwise), "{k}");
+    // The test binary is built with the default `avx512` feature: both take AVX-512 or neither
+    // (the element-wise clone also needs AVX-512 BW and VL, which every AVX-512 x86 CPU since
+    // Skylake-SP has).
+    assert_eq!(elementwise == "avx512", gemm == "avx512f", "{k}");
+    assert_eq!(elementwise == "avx2+fma", gemm == "fma" && k["avx2"] == true, "{k}");
     let r = &v["results"][0];
     assert_eq!((r["config"].as_str(), r["samples"].as_u64()), (Some("bench"), Some(2)), "{r}");
     assert!(r["ms_per_call"].as_f64().unwrap() > 0.0);
@@ -124,6 +131,9 @@ fn bench_vm_prints_one_json_object() {
     let out = ok(&["bench", "vm", "--json", "--iterations", "2"]);
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(v["bench"], "vm");
+    assert!(!v["cpu"].as_str().unwrap().is_empty(), "{v}");
+    let rasteriser = v["rasteriser"].as_str().unwrap();
+    assert!(["avx512", "avx2+fma", "sse4.1", "baseline", "other"].contains(&rasteriser), "{v}");
     assert_eq!(
         (v["width"].as_u64(), v["height"].as_u64(), v["frames"].as_u64()),
         (Some(424), Some(240), Some(32))

@@ -77,6 +77,10 @@ struct VmReport {
     #[serde(flatten)]
     headline: VmCase,
     cores: usize,
+    /// The CPU's model name.
+    cpu: String,
+    /// The rasteriser's clone taken on this CPU ([`egonav_vm::rasteriser_path`]).
+    rasteriser: &'static str,
     cases: Vec<VmCase>,
 }
 
@@ -191,14 +195,23 @@ fn vm(args: VmArgs) -> anyhow::Result<()> {
         .find(|c| key(c) == headline_key)
         .cloned()
         .ok_or_else(|| anyhow::anyhow!("headline case missing"))?;
-    let report = VmReport { bench: "vm", headline, cores, cases };
+    let report = VmReport {
+        bench: "vm",
+        headline,
+        cores,
+        cpu: cpu_model(),
+        rasteriser: egonav_vm::rasteriser_path(),
+        cases,
+    };
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "VM build, {} keyframes of the demo room ({} cores on this machine)",
+            "VM build, {} keyframes of the demo room ({} cores on this machine: {}; rasteriser path {})",
             FrameBuffer::PAPER_CAPACITY,
-            cores
+            cores,
+            report.cpu,
+            report.rasteriser
         );
         println!(
             "{:>9} {:>7} {:>6} {:>9} {:>10} {:>8} {:>8} {:>11} {:>14}",

@@ -40,10 +40,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cpu = super::bench::cpu_model();
     if !args.json {
         println!(
-            "{cpu}: AVX2 {}, AVX-512 {}; GEMM path {} (chosen at run time)",
+            "{cpu}: AVX2 {}, AVX-512 {}; GEMM path {}, element-wise kernels {} (chosen at run time)",
             yes_no(kernels.avx2),
             yes_no(kernels.avx512f),
-            kernels.gemm
+            kernels.gemm,
+            kernels.elementwise
         );
     }
     let mut results = Vec::new();

@@ -11,7 +11,9 @@
 //! Invariant: this is the only egonav crate that sees candle; it does no printing and reads no
 //! environment. Every random draw comes from a seeded ChaCha stream.
 
-#![forbid(unsafe_code)]
+// One audited call into the `gemm` crate's raw-pointer entry point (`nn::conv1d::gemm_rows`);
+// nothing else.
+#![deny(unsafe_code)]
 
 pub mod adapter;
 pub mod bundle;

@@ -10,12 +10,12 @@ use crate::init::{ParamStore, frozen_var_builder, seeded_normal};
 use crate::model::{Conditions, ModelConfig, TrajectoryModel};
 use crate::sampler::{HybridConfig, SamplerState};
 
-/// What the model's kernels can use on this CPU, and the path its matrix multiplies take: the
-/// `gemm` crate chooses at run time, its AVX-512 kernels where `avx512f` is present and this
-/// crate's `avx512-gemm` feature (on by default) built them in, else FMA (AVX2 machines), else
-/// scalar.
-/// Results of the learned stack are bit-identical only between runs on the same path (and the
-/// same cache sizes: `docs/statistics.md`).
+/// What the model's kernels can use on this CPU, and the paths they take: the `gemm` crate
+/// chooses its GEMM kernels at run time, its AVX-512 ones where `avx512f` is present and this
+/// crate's `avx512` feature (on by default) built them in, else FMA (AVX2 machines), else scalar;
+/// our element-wise kernels (`nn`) pick their clone the same way.
+/// Results of the learned stack are bit-identical only between runs on the same GEMM path (and
+/// the same cache sizes: `docs/statistics.md`); the element-wise clones give the same bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct KernelPath {
     /// The CPU has AVX2.
@@ -26,29 +26,38 @@ pub struct KernelPath {
     pub avx512f: bool,
     /// The GEMM path taken: `avx512f`, `fma`, `scalar`, or `other` off x86.
     pub gemm: &'static str,
+    /// The element-wise kernels' clone (group norm, Mish, the fused epilogue, bias): `avx512`,
+    /// `avx2+fma`, `baseline` (x86-64's SSE2), or `other` off x86.
+    pub elementwise: &'static str,
 }
 
 /// The [`KernelPath`] of this CPU.
 pub fn kernel_path() -> KernelPath {
     #[cfg(target_arch = "x86_64")]
     {
-        let (avx2, fma, avx512f) = (
-            std::arch::is_x86_feature_detected!("avx2"),
-            std::arch::is_x86_feature_detected!("fma"),
-            std::arch::is_x86_feature_detected!("avx512f"),
-        );
-        let gemm = if avx512f && cfg!(feature = "avx512-gemm") {
+        use std::arch::is_x86_feature_detected as has;
+        let (avx2, fma, avx512f) = (has!("avx2"), has!("fma"), has!("avx512f"));
+        let avx512_built = cfg!(feature = "avx512");
+        let gemm = if avx512f && avx512_built {
             "avx512f"
         } else if fma {
             "fma"
         } else {
             "scalar"
         };
-        KernelPath { avx2, fma, avx512f, gemm }
+        // The clones' target sets (`nn`'s kernels).
+        let elementwise = if avx512_built && avx512f && has!("avx512bw") && has!("avx512vl") && avx2 && fma {
+            "avx512"
+        } else if avx2 && fma {
+            "avx2+fma"
+        } else {
+            "baseline"
+        };
+        KernelPath { avx2, fma, avx512f, gemm, elementwise }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        KernelPath { avx2: false, fma: false, avx512f: false, gemm: "other" }
+        KernelPath { avx2: false, fma: false, avx512f: false, gemm: "other", elementwise: "other" }
     }
 }
 

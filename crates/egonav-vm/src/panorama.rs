@@ -348,19 +348,47 @@ impl VisualMemory {
     }
 }
 
-/// Compiled for AVX-512, AVX2+FMA and SSE4.1 too (where `floor` is one instruction and the
-/// loop vectorises), picked at run time by CPU detection (`multiversion`), so the default
-/// x86-64 build keeps running everywhere.
+/// The clone of the rasteriser this CPU takes (see [`rasterise`]): `avx512`, `avx2+fma`,
+/// `sse4.1`, `baseline` (x86-64's SSE2), or `other` off x86. Figures of `egonav bench vm` name it.
+pub fn rasteriser_path() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
+        if cfg!(feature = "avx512") && avx2 && has!("avx512f") && has!("avx512bw") && has!("avx512vl") {
+            "avx512"
+        } else if avx2 {
+            "avx2+fma"
+        } else if has!("sse4.1") {
+            "sse4.1"
+        } else {
+            "baseline"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "other"
+    }
+}
+
+/// Compiled for AVX-512 (with the crate's `avx512` feature, on by default), AVX2+FMA and SSE4.1
+/// too (where `floor` is one instruction and the loop vectorises), picked at run time by CPU
+/// detection (`multiversion`), so the default x86-64 build keeps running everywhere; without the
+/// feature an AVX-512 CPU takes the AVX2 clone, which is how it measures an AVX2 runner's path.
 ///
 /// Reprojects one keyframe and keeps, per pixel, the smallest key: the bits of the squared range
 /// (positive f32s order like their bit patterns, and r² like r) above the point's global index.
 /// With `carve_below` (a squared range per pixel, [`carving_thresholds`]), a point nearer than
 /// its pixel's threshold is dropped.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
-    "x86_64+avx2+fma",
-    "x86_64+sse4.1"
-))]
+#[cfg_attr(
+    feature = "avx512",
+    multiversion::multiversion(targets(
+        "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+        "x86_64+avx2+fma",
+        "x86_64+sse4.1"
+    ))
+)]
+#[cfg_attr(not(feature = "avx512"), multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1")))]
 fn rasterise(
     frame: &PreparedFrame,
     ego_from_rig: &Isometry3,

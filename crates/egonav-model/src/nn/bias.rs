@@ -37,7 +37,11 @@ impl CustomOp2 for AddBias {
 
 /// Adds `b` to every row of `rows`, compiled for AVX-512, AVX2 and baseline x86-64 and picked at
 /// run time (the same bits on every path: one IEEE add per element).
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+#[cfg_attr(
+    feature = "avx512",
+    multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))
+)]
+#[cfg_attr(not(feature = "avx512"), multiversion::multiversion(targets("x86_64+avx2+fma")))]
 pub(super) fn add_rows(rows: &mut [f32], b: &[f32]) {
     for row in rows.chunks_exact_mut(b.len()) {
         for (o, &bb) in row.iter_mut().zip(b) {

@@ -1,6 +1,6 @@
 //! Channels-last 1D convolution: im2col (with its adjoint col2im as backward) and one GEMM.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp3, Device, Layout, Module, Result, Shape, Storage, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Module, Result, Shape, Storage, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
@@ -108,6 +108,53 @@ struct FusedConvOp {
 /// than this take the unfused path.
 const FUSED_CHUNK_BYTES: usize = 256 * 1024;
 
+thread_local! {
+    /// Per thread, [`FusedConvOp`]'s im2col rows and GEMM output of one chunk, kept between
+    /// chunks and calls so that neither is allocated (nor zeroed) again.
+    static CHUNK_SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// `dst = lhs · rhs` for row-major `lhs` `[m, k]` and `rhs` `[k, n]` (`m` from the lengths), on
+/// this thread: the `gemm` crate's kernels called as candle's matmul calls them, without their own
+/// parallelism, since [`FusedConvOp`] already runs one chunk per thread. The same kernels, the
+/// same blocking and the same sums as candle's matmul, so the same bits (tested).
+fn gemm_rows(dst: &mut [f32], lhs: &[f32], rhs: &[f32], k: usize, n: usize) {
+    let m = dst.len() / n;
+    assert!(
+        k > 0 && n > 0 && dst.len() == m * n && lhs.len() == m * k && rhs.len() == k * n,
+        "gemm_rows: [{m}, {k}] x {} values into {} values",
+        rhs.len(),
+        dst.len()
+    );
+    // SAFETY: the three slices hold exactly the [m, k], [k, n] and [m, n] row-major matrices
+    // the strides below describe (checked above), `dst` is borrowed mutably and so aliases
+    // neither input, and `read_dst = false` means its old values are never read.
+    #[expect(unsafe_code, reason = "gemm's entry point takes raw pointers and strides")]
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            1,
+            k as isize,
+            rhs.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
 impl CustomOp3 for FusedConvOp {
     fn name(&self) -> &'static str {
         "fused-conv1d"
@@ -137,35 +184,37 @@ impl CustomOp3 for FusedConvOp {
             None => candle_core::bail!("fused-conv1d: {} bias values for {cout} channels", params.len()),
         };
         let per_chunk = (FUSED_CHUNK_BYTES / (4 * lo * width)).clamp(1, b);
+        let (weight, weight_layout) = self.weight.storage_and_layout();
+        let w = match &*weight {
+            Storage::Cpu(s) => cpu_f32(s, weight_layout, "fused-conv1d")?,
+            _ => candle_core::bail!("fused-conv1d: the weight is not on the CPU"),
+        };
         let mut out = vec![0f32; b * lo * cout];
-        out.par_chunks_mut(per_chunk * lo * cout).enumerate().try_for_each(|(ci, oc)| -> Result<()> {
+        out.par_chunks_mut(per_chunk * lo * cout).enumerate().for_each(|(ci, oc)| {
             let first = ci * per_chunk;
             let samples = oc.len() / (lo * cout);
-            let mut cols = Vec::with_capacity(samples * lo * width);
-            for bi in first..first + samples {
-                self.geom.extend_sample(&x[bi * l * cin..(bi + 1) * l * cin], cin, &mut cols);
-            }
-            let h = Tensor::from_vec(cols, (samples * lo, width), &Device::Cpu)?.matmul(&self.weight)?;
-            let (storage, layout) = h.storage_and_layout();
-            let hv = match &*storage {
-                Storage::Cpu(s) => cpu_f32(s, layout, "fused-conv1d")?,
-                _ => candle_core::bail!("fused-conv1d: the GEMM left the CPU"),
-            };
-            match &plan {
-                Some(plan) => {
-                    for (j, (hs, os)) in
-                        hv.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate()
-                    {
-                        plan.sample(first + j, hs, os);
+            CHUNK_SCRATCH.with_borrow_mut(|(cols, h)| {
+                cols.clear();
+                for bi in first..first + samples {
+                    self.geom.extend_sample(&x[bi * l * cin..(bi + 1) * l * cin], cin, cols);
+                }
+                match &plan {
+                    Some(plan) => {
+                        h.resize(oc.len(), 0.0);
+                        gemm_rows(h, cols, w, width, cout);
+                        for (j, (hs, os)) in
+                            h.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate()
+                        {
+                            plan.sample(first + j, hs, os);
+                        }
+                    }
+                    None => {
+                        gemm_rows(oc, cols, w, width, cout);
+                        add_rows(oc, params);
                     }
                 }
-                None => {
-                    oc.copy_from_slice(hv);
-                    add_rows(oc, params);
-                }
-            }
-            Ok(())
-        })?;
+            });
+        });
         Ok((CpuStorage::F32(out), Shape::from((b, lo, cout))))
     }
 }
@@ -456,6 +505,33 @@ mod tests {
                 assert_eq!(bits(&fused), bits(&unfused), "stride {stride}, upsample {upsample}");
             }
         }
+    }
+
+    /// `gemm_rows` by hand: `[[1, 2, 3], [4, 5, 6]] · [[1, 0], [0, 1], [1, -1]]`; at the fused
+    /// convolution's shapes, candle's matmul to the bit; stale values in `dst` are not read.
+    #[test]
+    fn gemm_rows_is_the_product_by_hand_and_candles_matmul_to_the_bit() {
+        let mut dst = [f32::NAN; 4];
+        gemm_rows(&mut dst, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], &[1.0, 0.0, 0.0, 1.0, 1.0, -1.0], 3, 2);
+        assert_eq!(dst, [4.0, -1.0, 10.0, -1.0]);
+        for (m, k, n) in [(800, 321, 64), (200, 241, 24), (7, 16, 48)] {
+            let (a, b) = (rand(&[m, k], 1), rand(&[k, n], 2));
+            let want: Vec<f32> = a.matmul(&b).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+            let mut got = vec![f32::NAN; m * n];
+            let (av, bv): (Vec<f32>, Vec<f32>) =
+                (a.flatten_all().unwrap().to_vec1().unwrap(), b.flatten_all().unwrap().to_vec1().unwrap());
+            gemm_rows(&mut got, &av, &bv, k, n);
+            assert!(
+                got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits()),
+                "[{m}, {k}] x [{k}, {n}]"
+            );
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "gemm_rows")]
+    fn gemm_rows_refuses_mismatched_lengths() {
+        gemm_rows(&mut [0.0; 4], &[1.0; 5], &[1.0; 6], 3, 2);
     }
 
     #[test]

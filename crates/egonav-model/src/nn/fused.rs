@@ -158,7 +158,11 @@ impl<'a> NormPlan<'a> {
 /// combined output. Compiled for AVX-512, AVX2 + FMA and baseline x86-64 and picked at run time
 /// (`multiversion`): every operation is an IEEE one (Rust never contracts `a·b + c` into an
 /// FMA, and the reductions keep their order), so all paths give the same bits.
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma",))]
+#[cfg_attr(
+    feature = "avx512",
+    multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))
+)]
+#[cfg_attr(not(feature = "avx512"), multiversion::multiversion(targets("x86_64+avx2+fma")))]
 fn fused_sample(xb: &[f32], p: &Params<'_>, tail: Tail<'_>, ob: &mut [f32]) {
     let c = p.bias.len();
     let groups = p.groups;

@@ -68,7 +68,11 @@ impl CustomOp2 for GroupNormOp {
 
 /// One sample `[L, C]` of [`GroupNormOp`], compiled for AVX-512, AVX2 + FMA and baseline x86-64
 /// and picked at run time (the same bits on every path: IEEE operations in a fixed order).
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+#[cfg_attr(
+    feature = "avx512",
+    multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))
+)]
+#[cfg_attr(not(feature = "avx512"), multiversion::multiversion(targets("x86_64+avx2+fma")))]
 fn norm_sample(xb: &[f32], gamma: &[f32], beta: &[f32], g: usize, eps: f32, act: bool, ob: &mut [f32]) {
     let c = gamma.len();
     let cg = c / g;

@@ -53,7 +53,11 @@ fn mish_grad(x: f32) -> f32 {
 
 /// `out[i] = f(x[i])` for `f` = [`mish`] or [`mish_grad`], compiled for AVX-512, AVX2 + FMA and
 /// baseline x86-64 and picked at run time (the same bits on every path).
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+#[cfg_attr(
+    feature = "avx512",
+    multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma"))
+)]
+#[cfg_attr(not(feature = "avx512"), multiversion::multiversion(targets("x86_64+avx2+fma")))]
 fn map_slice(out: &mut [f32], x: &[f32], grad: bool) {
     if grad {
         for (o, &v) in out.iter_mut().zip(x) {

@@ -13,6 +13,13 @@
 //! Layout: one file per family of layers (`linear`, `bias`, `conv1d`, `conv2d`, `mish`,
 //! `group_norm`, `fused`, `attention`, `misc`), every public item re-exported here (`nn::X`);
 //! this file keeps what they share: PyTorch's initialisation bound and the kernels' input check.
+//!
+//! The element-wise kernels (`fused`, `group_norm`, `bias`, `mish`) are compiled for AVX-512
+//! (where the crate's `avx512` feature builds that clone in), AVX2 + FMA and baseline x86-64, one
+//! clone picked at run time by CPU detection (`multiversion`). Without the feature an AVX-512 CPU
+//! takes the AVX2 clone, as an AVX2 runner does: how such a machine measures that path (issue 19,
+//! [`crate::measure::kernel_path`]). They use IEEE operations in a fixed order (Rust never
+//! contracts `a·b + c` into an FMA), so every clone gives the same bits.
 
 use candle_core::{CpuStorage, Layout, Result};
 use candle_nn::Init;

@@ -27,6 +27,16 @@ impl Im2Col1d {
         (len * self.upsample + self.pad_left + self.pad_right).saturating_sub(self.kernel) / self.stride + 1
     }
 
+    /// Whether the im2col rows of one zero-padded sample are a sliding window over it: stride 1,
+    /// no upsampling, no ones column, and as many outputs as inputs (`K − 1` padding in all), so
+    /// row `i` is the `K·C` values from padded position `i` (see [`FusedConvOp`]).
+    fn sliding(&self) -> bool {
+        self.stride == 1
+            && self.upsample == 1
+            && !self.ones
+            && self.pad_left + self.pad_right + 1 == self.kernel
+    }
+
     /// Input position feeding tap `k` of output `i`, if inside the input.
     #[inline]
     fn source(&self, i: usize, k: usize, len: usize) -> Option<usize> {
@@ -114,21 +124,31 @@ thread_local! {
     static CHUNK_SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
-/// `dst = lhs · rhs` for row-major `lhs` `[m, k]` and `rhs` `[k, n]` (`m` from the lengths), on
-/// this thread: the `gemm` crate's kernels called as candle's matmul calls them, without their own
-/// parallelism, since [`FusedConvOp`] already runs one chunk per thread. The same kernels, the
-/// same blocking and the same sums as candle's matmul, so the same bits (tested).
-fn gemm_rows(dst: &mut [f32], lhs: &[f32], rhs: &[f32], k: usize, n: usize) {
-    let m = dst.len() / n;
+/// `dst = lhs · rhs` for `rhs` `[k, n]` row-major and `lhs` `[m, k]` with rows `lhs_rs` values
+/// apart (`k` for a plain row-major matrix; less for the overlapping rows of a sliding window),
+/// `m` from `dst`'s length, on this thread: the `gemm` crate's kernels called as candle's matmul
+/// calls them, without their own parallelism, since [`FusedConvOp`] already runs one chunk per
+/// thread. The same kernels, the same blocking and the same sums as candle's matmul, so the same
+/// bits (tested).
+fn gemm_rows(dst: &mut [f32], lhs: &[f32], lhs_rs: usize, rhs: &[f32], k: usize, n: usize) {
+    let m = dst.len() / n.max(1);
     assert!(
-        k > 0 && n > 0 && dst.len() == m * n && lhs.len() == m * k && rhs.len() == k * n,
-        "gemm_rows: [{m}, {k}] x {} values into {} values",
+        k > 0
+            && n > 0
+            && m > 0
+            && lhs_rs > 0
+            && dst.len() == m * n
+            && lhs.len() == (m - 1) * lhs_rs + k
+            && rhs.len() == k * n,
+        "gemm_rows: {m} rows of {k} values {lhs_rs} apart in {} values, x {} values into {} values",
+        lhs.len(),
         rhs.len(),
         dst.len()
     );
-    // SAFETY: the three slices hold exactly the [m, k], [k, n] and [m, n] row-major matrices
-    // the strides below describe (checked above), `dst` is borrowed mutably and so aliases
-    // neither input, and `read_dst = false` means its old values are never read.
+    // SAFETY: `lhs` holds `m` rows of `k` values `lhs_rs` apart, `rhs` the `[k, n]` and `dst` the
+    // `[m, n]` row-major matrix the strides below describe (checked above: the last row ends at
+    // the slice's end); `dst` is borrowed mutably and so aliases neither input, and
+    // `read_dst = false` means its old values are never read. Overlapping `lhs` rows are only read.
     #[expect(unsafe_code, reason = "gemm's entry point takes raw pointers and strides")]
     unsafe {
         gemm::gemm(
@@ -141,7 +161,7 @@ fn gemm_rows(dst: &mut [f32], lhs: &[f32], rhs: &[f32], k: usize, n: usize) {
             false,
             lhs.as_ptr(),
             1,
-            k as isize,
+            lhs_rs as isize,
             rhs.as_ptr(),
             1,
             n as isize,
@@ -190,18 +210,46 @@ impl CustomOp3 for FusedConvOp {
             _ => candle_core::bail!("fused-conv1d: the weight is not on the CPU"),
         };
         let mut out = vec![0f32; b * lo * cout];
+        let sliding = self.geom.sliding();
+        let (pad_left, pad_right) = (self.geom.pad_left, self.geom.pad_right);
         out.par_chunks_mut(per_chunk * lo * cout).enumerate().for_each(|(ci, oc)| {
             let first = ci * per_chunk;
             let samples = oc.len() / (lo * cout);
             CHUNK_SCRATCH.with_borrow_mut(|(cols, h)| {
                 cols.clear();
+                if sliding {
+                    // The chunk's samples one after the other, each between its zero padding: row
+                    // `i` of a sample's im2col matrix is then the `K·C_in` values from its position
+                    // `i`, so the GEMM reads overlapping rows `C_in` apart instead of a K-fold copy.
+                    // The rows that straddle two samples are computed and skipped.
+                    for bi in first..first + samples {
+                        cols.resize(cols.len() + pad_left * cin, 0.0);
+                        cols.extend_from_slice(&x[bi * l * cin..(bi + 1) * l * cin]);
+                        cols.resize(cols.len() + pad_right * cin, 0.0);
+                    }
+                    let padded = l + pad_left + pad_right;
+                    let rows = samples * padded - (self.geom.kernel - 1);
+                    h.resize(rows * cout, 0.0);
+                    gemm_rows(h, cols, cin, w, width, cout);
+                    for (j, os) in oc.chunks_exact_mut(lo * cout).enumerate() {
+                        let hs = &h[j * padded * cout..(j * padded + lo) * cout];
+                        match &plan {
+                            Some(plan) => plan.sample(first + j, hs, os),
+                            None => {
+                                os.copy_from_slice(hs);
+                                add_rows(os, params);
+                            }
+                        }
+                    }
+                    return;
+                }
                 for bi in first..first + samples {
                     self.geom.extend_sample(&x[bi * l * cin..(bi + 1) * l * cin], cin, cols);
                 }
                 match &plan {
                     Some(plan) => {
                         h.resize(oc.len(), 0.0);
-                        gemm_rows(h, cols, w, width, cout);
+                        gemm_rows(h, cols, width, w, width, cout);
                         for (j, (hs, os)) in
                             h.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate()
                         {
@@ -209,7 +257,7 @@ impl CustomOp3 for FusedConvOp {
                         }
                     }
                     None => {
-                        gemm_rows(oc, cols, w, width, cout);
+                        gemm_rows(oc, cols, width, w, width, cout);
                         add_rows(oc, params);
                     }
                 }
@@ -474,16 +522,18 @@ mod tests {
         let bits = |t: &Tensor| -> Vec<u32> {
             t.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
         };
-        for stride in [1, 2] {
+        // Stride 1 with "same" padding takes the sliding-window GEMM, stride 2 the im2col copy.
+        for (kernel, padding, stride) in [(5, 2, 1), (5, 2, 2), (3, 1, 1), (1, 0, 1)] {
             let conv = Conv1d {
-                weight: rand(&[5 * cin, cout], 13),
+                weight: rand(&[kernel * cin, cout], 13),
                 bias: rand(&[cout], 14),
-                kernel: 5,
+                kernel,
                 stride,
-                padding: 2,
+                padding,
                 in_dim: cin,
                 out_dim: cout,
             };
+            assert_eq!(conv.geom().sliding(), stride == 1);
             let lo = conv.out_len(l);
             let film = rand(&[3, 2, cout], 15); // 3 conditions of 4 samples
             let residual = rand(&[b * lo, cout], 16);
@@ -495,14 +545,18 @@ mod tests {
                 let unfused = h.apply_op3_no_bwd(&params, extra, &op).unwrap();
                 let fused = conv.forward_fused(&x, &params, extra, op).unwrap();
                 assert_eq!(fused.dims(), &[b, lo, cout]);
-                assert_eq!(bits(&fused), bits(&unfused), "stride {stride}, {epilogue:?}");
+                assert_eq!(bits(&fused), bits(&unfused), "kernel {kernel}, stride {stride}, {epilogue:?}");
             }
             // The bias alone (the down and up convolutions), upsampled or not.
             for upsample in [1, 2] {
                 let (h, lo) = conv.forward_no_bias(&x, upsample).unwrap();
                 let unfused = add_bias(&h, &conv.bias).unwrap().reshape((b, lo, cout)).unwrap();
                 let fused = conv.forward_upsampled(&x, upsample).unwrap();
-                assert_eq!(bits(&fused), bits(&unfused), "stride {stride}, upsample {upsample}");
+                assert_eq!(
+                    bits(&fused),
+                    bits(&unfused),
+                    "kernel {kernel}, stride {stride}, upsample {upsample}"
+                );
             }
         }
     }
@@ -512,7 +566,7 @@ mod tests {
     #[test]
     fn gemm_rows_is_the_product_by_hand_and_candles_matmul_to_the_bit() {
         let mut dst = [f32::NAN; 4];
-        gemm_rows(&mut dst, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], &[1.0, 0.0, 0.0, 1.0, 1.0, -1.0], 3, 2);
+        gemm_rows(&mut dst, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 3, &[1.0, 0.0, 0.0, 1.0, 1.0, -1.0], 3, 2);
         assert_eq!(dst, [4.0, -1.0, 10.0, -1.0]);
         for (m, k, n) in [(800, 321, 64), (200, 241, 24), (7, 16, 48)] {
             let (a, b) = (rand(&[m, k], 1), rand(&[k, n], 2));
@@ -520,7 +574,7 @@ mod tests {
             let mut got = vec![f32::NAN; m * n];
             let (av, bv): (Vec<f32>, Vec<f32>) =
                 (a.flatten_all().unwrap().to_vec1().unwrap(), b.flatten_all().unwrap().to_vec1().unwrap());
-            gemm_rows(&mut got, &av, &bv, k, n);
+            gemm_rows(&mut got, &av, k, &bv, k, n);
             assert!(
                 got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits()),
                 "[{m}, {k}] x [{k}, {n}]"
@@ -531,7 +585,7 @@ mod tests {
     #[test]
     #[should_panic(expected = "gemm_rows")]
     fn gemm_rows_refuses_mismatched_lengths() {
-        gemm_rows(&mut [0.0; 4], &[1.0; 5], &[1.0; 6], 3, 2);
+        gemm_rows(&mut [0.0; 4], &[1.0; 5], 3, &[1.0; 6], 3, 2);
     }
 
     #[test]

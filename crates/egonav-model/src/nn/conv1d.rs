@@ -102,10 +102,12 @@ impl Im2Col1d {
 }
 
 /// A convolution and its epilogue (bias alone, or [`FusedNormOp`]'s bias, group norm, Mish, FiLM
-/// or residual), run a chunk of whole samples at a time: the chunk's im2col rows (sized to stay in the L2
-/// cache), one GEMM, and the epilogue while the GEMM's output is still in cache. The unfused
-/// path makes three passes over memory per layer with a buffer K times the activations; this one
-/// reads the input and writes the output once. Sampling only (no backward).
+/// or residual), run a chunk of whole samples at a time: the chunk's im2col rows (sized to stay in
+/// the L2 cache; at stride 1 with "same" padding a sliding window over the zero-padded samples
+/// instead of a copy, [`Im2Col1d::sliding`]), one GEMM on the chunk's thread ([`gemm_rows`]), and
+/// the epilogue while the GEMM's output is still in cache. The unfused path makes three passes over
+/// memory per layer with a buffer K times the activations; this one reads the input and writes the
+/// output once. Sampling only (no backward).
 #[derive(Debug, Clone)]
 struct FusedConvOp {
     geom: Im2Col1d,

@@ -56,12 +56,8 @@ fn quiet_broken_pipe() {
 /// machine the two fight for the cores (most of a training step was spinning). Unless the user
 /// chose otherwise, keep candle's element-wise ops inline; GEMMs and the model's fused kernels
 /// still use rayon's pool. Must run before any candle op, while the process is single-threaded.
-#[allow(unsafe_code, reason = "set_var before any thread exists; candle reads it once")]
 fn default_candle_threads() {
-    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-        // SAFETY: called first thing in `main`, before any other thread is spawned.
-        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
-    }
+    set_env_default("CANDLE_NUM_THREADS", || "1".into());
 }
 
 /// candle sizes every GEMM's parallelism by `RAYON_NUM_THREADS` and, when it is unset, by the
@@ -71,12 +67,19 @@ fn default_candle_threads() {
 /// (`available_parallelism`): rayon's pool is unchanged and candle reads one variable instead
 /// (where cores run two threads each, candle's GEMMs now split over the threads as the rest does).
 /// Must run while the process is single-threaded.
-#[allow(unsafe_code, reason = "set_var before any thread exists")]
 fn default_rayon_threads() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    set_env_default("RAYON_NUM_THREADS", || {
+        std::thread::available_parallelism().map_or(1, std::num::NonZero::get).to_string()
+    });
+}
+
+/// Sets the environment variable `name` to `value()` unless the user set it. Only for `main`'s
+/// first lines, while the process is single-threaded.
+#[allow(unsafe_code, reason = "set_var before any thread exists; the libraries read it later")]
+fn set_env_default(name: &str, value: impl FnOnce() -> String) {
+    if std::env::var_os(name).is_none() {
         // SAFETY: called first thing in `main`, before any other thread is spawned.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.to_string()) };
+        unsafe { std::env::set_var(name, value()) };
     }
 }
 

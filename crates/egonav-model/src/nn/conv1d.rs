@@ -219,7 +219,8 @@ impl CustomOp3 for FusedConvOp {
             let samples = oc.len() / (lo * cout);
             CHUNK_SCRATCH.with_borrow_mut(|(cols, h)| {
                 cols.clear();
-                if sliding {
+                // The GEMM's lhs rows, their stride, and the GEMM output rows per sample.
+                let (rows, lhs_rs, rows_per_sample) = if sliding {
                     // The chunk's samples one after the other, each between its zero padding: row
                     // `i` of a sample's im2col matrix is then the `K·C_in` values from its position
                     // `i`, so the GEMM reads overlapping rows `C_in` apart instead of a K-fold copy.
@@ -230,37 +231,29 @@ impl CustomOp3 for FusedConvOp {
                         cols.resize(cols.len() + pad_right * cin, 0.0);
                     }
                     let padded = l + pad_left + pad_right;
-                    let rows = samples * padded - (self.geom.kernel - 1);
-                    h.resize(rows * cout, 0.0);
-                    gemm_rows(h, cols, cin, w, width, cout);
-                    for (j, os) in oc.chunks_exact_mut(lo * cout).enumerate() {
-                        let hs = &h[j * padded * cout..(j * padded + lo) * cout];
-                        match &plan {
-                            Some(plan) => plan.sample(first + j, hs, os),
-                            None => {
-                                os.copy_from_slice(hs);
-                                add_rows(os, params);
-                            }
-                        }
+                    (samples * padded - (self.geom.kernel - 1), cin, padded)
+                } else {
+                    for bi in first..first + samples {
+                        self.geom.extend_sample(&x[bi * l * cin..(bi + 1) * l * cin], cin, cols);
                     }
+                    (samples * lo, width, lo)
+                };
+                if plan.is_none() && rows_per_sample == lo {
+                    // The bias alone on rows with no gaps: the GEMM writes the output itself.
+                    gemm_rows(oc, cols, lhs_rs, w, width, cout);
+                    add_rows(oc, params);
                     return;
                 }
-                for bi in first..first + samples {
-                    self.geom.extend_sample(&x[bi * l * cin..(bi + 1) * l * cin], cin, cols);
-                }
-                match &plan {
-                    Some(plan) => {
-                        h.resize(oc.len(), 0.0);
-                        gemm_rows(h, cols, width, w, width, cout);
-                        for (j, (hs, os)) in
-                            h.chunks_exact(lo * cout).zip(oc.chunks_exact_mut(lo * cout)).enumerate()
-                        {
-                            plan.sample(first + j, hs, os);
+                h.resize(rows * cout, 0.0);
+                gemm_rows(h, cols, lhs_rs, w, width, cout);
+                for (j, os) in oc.chunks_exact_mut(lo * cout).enumerate() {
+                    let hs = &h[j * rows_per_sample * cout..][..lo * cout];
+                    match &plan {
+                        Some(plan) => plan.sample(first + j, hs, os),
+                        None => {
+                            os.copy_from_slice(hs);
+                            add_rows(os, params);
                         }
-                    }
-                    None => {
-                        gemm_rows(oc, cols, width, w, width, cout);
-                        add_rows(oc, params);
                     }
                 }
             });

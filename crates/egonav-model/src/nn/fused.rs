@@ -4,6 +4,7 @@ use candle_core::{CpuStorage, Layout, Result, Shape};
 use rayon::prelude::*;
 
 use super::cpu_f32;
+use super::group_norm::group_sums;
 use super::mish::mish;
 
 /// What follows the normalised, activated block output in [`FusedNormOp`].
@@ -169,21 +170,7 @@ fn fused_sample(xb: &[f32], p: &Params<'_>, tail: Tail<'_>, ob: &mut [f32]) {
     let cg = c / groups;
     let n = (xb.len() / c * cg) as f64;
     let eps = f64::from(p.eps);
-    let mut sum = vec![0f64; groups];
-    let mut sq = vec![0f64; groups];
-    for row in xb.chunks_exact(c) {
-        for (gi, (grp, bg)) in row.chunks_exact(cg).zip(p.bias.chunks_exact(cg)).enumerate() {
-            let mut s = 0f32;
-            let mut q = 0f32;
-            for (&v, &bb) in grp.iter().zip(bg) {
-                let v = v + bb;
-                s += v;
-                q += v * v;
-            }
-            sum[gi] += f64::from(s);
-            sq[gi] += f64::from(q);
-        }
-    }
+    let (sum, sq) = group_sums(xb, c, groups, Some(p.bias));
     let mut scale = vec![0f32; c];
     let mut shift = vec![0f32; c];
     for gi in 0..groups {

@@ -77,20 +77,7 @@ fn norm_sample(xb: &[f32], gamma: &[f32], beta: &[f32], g: usize, eps: f32, act:
     let c = gamma.len();
     let cg = c / g;
     let n = (xb.len() / c * cg) as f64;
-    let mut sum = vec![0f64; g];
-    let mut sq = vec![0f64; g];
-    for row in xb.chunks_exact(c) {
-        for (gi, grp) in row.chunks_exact(cg).enumerate() {
-            let mut s = 0f32;
-            let mut q = 0f32;
-            for &v in grp {
-                s += v;
-                q += v * v;
-            }
-            sum[gi] += s as f64;
-            sq[gi] += q as f64;
-        }
-    }
+    let (sum, sq) = group_sums(xb, c, g, None);
     let mut scale = vec![0f32; c];
     let mut shift = vec![0f32; c];
     for gi in 0..g {
@@ -110,6 +97,81 @@ fn norm_sample(xb: &[f32], gamma: &[f32], beta: &[f32], g: usize, eps: f32, act:
     }
 }
 
+/// Per group of one sample's `[L, C]` values (each plus `bias[ci]` when given): the sum and the
+/// sum of squares. Every row's group is summed in f32 in channel order and added into an f64
+/// total: the order that every caller, path and build takes, so the statistics have one set of
+/// bits. The usual 8 groups are summed side by side, their totals in registers.
+#[inline(always)]
+pub(super) fn group_sums(xb: &[f32], c: usize, groups: usize, bias: Option<&[f32]>) -> (Vec<f64>, Vec<f64>) {
+    match (groups, bias) {
+        (8, Some(b)) => {
+            let (s, q) = group_sums_n::<8, true>(xb, c, b);
+            (s.to_vec(), q.to_vec())
+        }
+        (8, None) => {
+            let (s, q) = group_sums_n::<8, false>(xb, c, &[]);
+            (s.to_vec(), q.to_vec())
+        }
+        _ => group_sums_any(xb, c, groups, bias),
+    }
+}
+
+/// [`group_sums`] for `G` groups: the groups' f32 sums advance one channel at a time together
+/// (each still in channel order), so `G` independent chains fill the FP units.
+#[inline(always)]
+fn group_sums_n<const G: usize, const BIAS: bool>(
+    xb: &[f32],
+    c: usize,
+    bias: &[f32],
+) -> ([f64; G], [f64; G]) {
+    let cg = c / G;
+    let mut sum = [0f64; G];
+    let mut sq = [0f64; G];
+    if cg == 0 {
+        return (sum, sq);
+    }
+    let bias = if BIAS { &bias[..c] } else { bias };
+    for row in xb.chunks_exact(c) {
+        let mut s = [0f32; G];
+        let mut q = [0f32; G];
+        for k in 0..cg {
+            for g in 0..G {
+                let v = if BIAS { row[g * cg + k] + bias[g * cg + k] } else { row[g * cg + k] };
+                s[g] += v;
+                q[g] += v * v;
+            }
+        }
+        for g in 0..G {
+            sum[g] += f64::from(s[g]);
+            sq[g] += f64::from(q[g]);
+        }
+    }
+    (sum, sq)
+}
+
+/// [`group_sums`] for any number of groups.
+fn group_sums_any(xb: &[f32], c: usize, groups: usize, bias: Option<&[f32]>) -> (Vec<f64>, Vec<f64>) {
+    let cg = c / groups;
+    let mut sum = vec![0f64; groups];
+    let mut sq = vec![0f64; groups];
+    for row in xb.chunks_exact(c) {
+        for gi in 0..groups {
+            let (mut s, mut q) = (0f32, 0f32);
+            for ci in gi * cg..(gi + 1) * cg {
+                let v = match bias {
+                    Some(b) => row[ci] + b[ci],
+                    None => row[ci],
+                };
+                s += v;
+                q += v * v;
+            }
+            sum[gi] += f64::from(s);
+            sq[gi] += f64::from(q);
+        }
+    }
+    (sum, sq)
+}
+
 /// Group norm + affine on contiguous `[B, L, C]` with its analytic backward (training path).
 #[derive(Debug, Clone, Copy)]
 struct GroupNormTrainOp {
@@ -120,19 +182,7 @@ struct GroupNormTrainOp {
 /// Per (sample, group): mean and 1/σ over the group's `L × C/G` values.
 fn group_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
     let cg = c / groups;
-    let mut sum = vec![0f64; groups];
-    let mut sq = vec![0f64; groups];
-    for row in xb.chunks_exact(c) {
-        for (gi, grp) in row.chunks_exact(cg).enumerate() {
-            let (mut s, mut q) = (0f32, 0f32);
-            for &v in grp {
-                s += v;
-                q += v * v;
-            }
-            sum[gi] += f64::from(s);
-            sq[gi] += f64::from(q);
-        }
-    }
+    let (sum, sq) = group_sums(xb, c, groups, None);
     let n = (xb.len() / c * cg) as f64;
     let mut mean = vec![0f32; groups];
     let mut inv = vec![0f32; groups];
@@ -388,5 +438,52 @@ mod tests {
         let fused = plain.forward_mish(&x).unwrap();
         assert!(max_diff(&composed, &fused) < 1e-4);
         assert!(max_diff(&gn.forward(&x).unwrap(), &plain.forward(&x).unwrap()) < 1e-4);
+    }
+    /// [`group_sums`]'s order written plainly: per row and group an f32 sum in channel order,
+    /// added into an f64 total.
+    fn group_sums_by_hand(xb: &[f32], c: usize, groups: usize, bias: Option<&[f32]>) -> (Vec<f64>, Vec<f64>) {
+        let cg = c / groups;
+        let mut sum = vec![0f64; groups];
+        let mut sq = vec![0f64; groups];
+        for row in xb.chunks_exact(c) {
+            for (gi, grp) in row.chunks_exact(cg).enumerate() {
+                let (mut s, mut q) = (0f32, 0f32);
+                for (k, &v) in grp.iter().enumerate() {
+                    let v = bias.map_or(v, |b| v + b[gi * cg + k]);
+                    s += v;
+                    q += v * v;
+                }
+                sum[gi] += f64::from(s);
+                sq[gi] += f64::from(q);
+            }
+        }
+        (sum, sq)
+    }
+
+    #[test]
+    fn group_sums_are_the_plain_loops_sums_to_the_bit() {
+        // The bench widths (3, 6 and 8 channels a group), one of the wide configs' (32), a width
+        // with other group counts, and one sample of a single position.
+        for (seed, (l, c, groups)) in
+            [(100, 24, 8), (50, 48, 8), (25, 64, 8), (13, 256, 8), (17, 12, 4), (9, 30, 3), (1, 8, 8)]
+                .into_iter()
+                .enumerate()
+        {
+            let x = rand(&[l * c], 40 + seed as u64).to_vec1::<f32>().unwrap();
+            let bias = rand(&[c], 60 + seed as u64).to_vec1::<f32>().unwrap();
+            for b in [None, Some(bias.as_slice())] {
+                let (s, q) = group_sums(&x, c, groups, b);
+                let (sr, qr) = group_sums_by_hand(&x, c, groups, b);
+                assert_eq!(s.len(), groups);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&s), bits(&sr), "sums, L {l} C {c} G {groups} bias {}", b.is_some());
+                assert_eq!(bits(&q), bits(&qr), "squares, L {l} C {c} G {groups} bias {}", b.is_some());
+            }
+        }
+        // Against the definition: 2 positions, 2 groups of 2 channels, bias on the second group.
+        let x = [1.0, 2.0, 3.0, 4.0, -1.0, 0.5, 0.0, 2.0];
+        let (s, q) = group_sums(&x, 4, 2, Some(&[0.0, 0.0, 1.0, -1.0]));
+        assert_eq!(s, vec![2.5, 9.0]); // 1+2-1+0.5; (3+1)+(4-1)+(0+1)+(2-1)
+        assert_eq!(q, vec![1.0 + 4.0 + 1.0 + 0.25, 16.0 + 9.0 + 1.0 + 1.0]);
     }
 }

@@ -387,6 +387,33 @@ mod tests {
     }
 
     #[test]
+    fn the_batch_split_over_threads_changes_no_bit() {
+        // The sampler denoises one part of the batch per thread (`HybridSampler::run`); 7 futures
+        // split 7, 4 + 3 and 3 + 2 + 2 ways must give the one-thread samples to the bit.
+        let dev = Device::Cpu;
+        let cfg = tiny();
+        let store = ParamStore::new(22, &dev);
+        let _ = TrajectoryModel::new(&cfg, store.var_builder()).unwrap();
+        let model = TrajectoryModel::new(&cfg, frozen_var_builder(store.snapshot().unwrap(), &dev)).unwrap();
+        let sampler = model.sampler(HybridConfig::default()).unwrap();
+        let c = conditions(&dev);
+        let draw = |threads: usize| -> Vec<u32> {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let x =
+                pool.install(|| model.sample(&c, 7, Some(2.0), &sampler, &mut SamplerState::new(5)).unwrap());
+            x.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
+        };
+        let one = draw(1);
+        assert_eq!(one.len(), 7 * 100 * 9);
+        assert!(one.iter().any(|&b| b != 0));
+        // The futures differ from one another (the split could not hide a swapped part).
+        assert_ne!(one[..900], one[900..1800]);
+        for threads in [2, 3] {
+            assert_eq!(draw(threads), one, "{threads} threads");
+        }
+    }
+
+    #[test]
     fn presets_and_file_config() {
         let f: ModelFileConfig = serde_json::from_str(r#"{"preset":"paper","no_video":true}"#).unwrap();
         let cfg = f.into_config().unwrap();

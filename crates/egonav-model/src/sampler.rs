@@ -7,6 +7,7 @@
 use candle_core::{Device, Result, Tensor};
 use rand::SeedableRng as _;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::init::rand_distr_free::normal;
@@ -182,7 +183,7 @@ impl HybridSampler {
     /// Draws `n` samples of `[steps, channels]`: initial noise from `state`, then [`Self::plan`].
     pub fn sample(
         &self,
-        model: &dyn NoisePredictor,
+        model: &(dyn NoisePredictor + Sync),
         n: usize,
         steps: usize,
         channels: usize,
@@ -195,11 +196,55 @@ impl HybridSampler {
     }
 
     /// Runs the plan from a given start sample `x` (at [`Self::start_step`]).
-    pub fn run(&self, model: &dyn NoisePredictor, mut x: Tensor, state: &mut SamplerState) -> Result<Tensor> {
-        for step in self.plan() {
+    ///
+    /// The noise of every step is drawn first, in the order a single pass over the batch draws
+    /// it; then the batch is split into one part of whole samples per thread of rayon's pool, and
+    /// each part is denoised through the whole plan on its own thread. A sample's arithmetic is
+    /// its own in every layer, so the split changes no bit (tested), and the pool's threads meet
+    /// once per run instead of at every parallel layer of every step.
+    pub fn run(
+        &self,
+        model: &(dyn NoisePredictor + Sync),
+        x: Tensor,
+        state: &mut SamplerState,
+    ) -> Result<Tensor> {
+        let plan = self.plan();
+        let noise = plan
+            .iter()
+            .map(|step| {
+                (step.coefficients.sigma > 0.0).then(|| state.normal(x.dims(), x.device())).transpose()
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let n = x.dim(0)?;
+        let parts = rayon::current_num_threads().min(n);
+        if parts <= 1 {
+            return self.run_part(model, x, &plan, &noise);
+        }
+        let bounds: Vec<(usize, usize)> = (0..parts).map(|p| (p * n / parts, (p + 1) * n / parts)).collect();
+        let outs = bounds
+            .par_iter()
+            .map(|&(a, b)| {
+                let part = |t: &Tensor| t.narrow(0, a, b - a);
+                let noise =
+                    noise.iter().map(|z| z.as_ref().map(part).transpose()).collect::<Result<Vec<_>>>()?;
+                self.run_part(model, part(&x)?, &plan, &noise)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Tensor::cat(&outs, 0)
+    }
+
+    /// The plan over one part of the batch, with its noise (`noise[i]` for `plan[i]`).
+    fn run_part(
+        &self,
+        model: &(dyn NoisePredictor + Sync),
+        mut x: Tensor,
+        plan: &[PlannedStep],
+        noise: &[Option<Tensor>],
+    ) -> Result<Tensor> {
+        for (step, z) in plan.iter().zip(noise) {
             let out = model.predict_noise(&x, step.t)?;
             let x0 = model.prediction().clean_estimate(&x, &out, step.coefficients.alpha_bar)?;
-            x = apply_update(&x, &x0, step.coefficients, self.cfg.clip_sample, state)?;
+            x = update(&x, &x0, step.coefficients, self.cfg.clip_sample, z.as_ref())?;
         }
         Ok(x)
     }
@@ -218,7 +263,7 @@ pub fn apply_step(
     apply_update(x, &x0, c, clip, state)
 }
 
-/// `a·x + b·x̂_0 + σ·z` (x̂_0 clipped to ±`clip`).
+/// `a·x + b·x̂_0 + σ·z` (x̂_0 clipped to ±`clip`), z drawn from `state` only when σ > 0.
 pub fn apply_update(
     x: &Tensor,
     x0: &Tensor,
@@ -226,13 +271,26 @@ pub fn apply_update(
     clip: Option<f64>,
     state: &mut SamplerState,
 ) -> Result<Tensor> {
+    let z = if c.sigma > 0.0 { Some(state.normal(x.dims(), x.device())?) } else { None };
+    update(x, x0, c, clip, z.as_ref())
+}
+
+/// `a·x + b·x̂_0 + σ·z` (x̂_0 clipped to ±`clip`) with the step's noise `z` (used when σ > 0).
+fn update(
+    x: &Tensor,
+    x0: &Tensor,
+    c: StepCoefficients,
+    clip: Option<f64>,
+    z: Option<&Tensor>,
+) -> Result<Tensor> {
     let mut x0 = x0.clone();
     if let Some(limit) = clip {
         x0 = x0.clamp(-limit, limit)?;
     }
     let mut out = ((x * c.a)? + (x0 * c.b)?)?;
-    if c.sigma > 0.0 {
-        let z = state.normal(x.dims(), x.device())?;
+    if c.sigma > 0.0
+        && let Some(z) = z
+    {
         out = (out + (z * c.sigma)?)?;
     }
     Ok(out)

@@ -77,20 +77,24 @@ impl ModelBundle {
             );
         }
         let past = Tensor::from_slice(inputs.past, (1, TRAJECTORY_STEPS, STEP_WIDTH), &dev)?;
-        let vm_latent = match (&self.vae, inputs.vm) {
-            (Some(vae), Some(vm)) => {
-                let vm = Tensor::from_slice(vm, (1, VM_SHAPE[0], VM_SHAPE[1], VM_SHAPE[2]), &dev)?;
-                Some(vae.latent_grid(&vm)?)
-            }
-            _ => None,
-        };
-        let video_tokens = match (&self.video, inputs.rgb, video) {
-            (Some(bb), Some(rgb), true) => {
-                let rgb = Tensor::from_slice(rgb, (1, RGB_SHAPE[0], RGB_SHAPE[1], RGB_SHAPE[2]), &dev)?;
-                Some(bb.tokens(&rgb)?)
-            }
-            _ => None,
-        };
+        // The two encoders are independent: each runs on its own thread of rayon's pool.
+        let (vm_latent, video_tokens) = rayon::join(
+            || match (&self.vae, inputs.vm) {
+                (Some(vae), Some(vm)) => {
+                    let vm = Tensor::from_slice(vm, (1, VM_SHAPE[0], VM_SHAPE[1], VM_SHAPE[2]), &dev)?;
+                    vae.latent_grid(&vm).map(Some)
+                }
+                _ => Ok(None),
+            },
+            || match (&self.video, inputs.rgb, video) {
+                (Some(bb), Some(rgb), true) => {
+                    let rgb = Tensor::from_slice(rgb, (1, RGB_SHAPE[0], RGB_SHAPE[1], RGB_SHAPE[2]), &dev)?;
+                    bb.tokens(&rgb).map(Some)
+                }
+                _ => Ok(None),
+            },
+        );
+        let (vm_latent, video_tokens) = (vm_latent?, video_tokens?);
         Ok(Conditions { past, vm_latent, video_tokens })
     }
 

@@ -181,6 +181,12 @@ pub struct RhcOverrides {
     pub footprint_bottom_m: Option<f32>,
     /// Highest, m (`0.21`).
     pub footprint_top_m: Option<f32>,
+    /// Whether the collision query's cloud moves what stands beyond the end of the floor (seen
+    /// through glass) to where the floor ends (`egonav_vm::GroundContact`; `false`: the paper's
+    /// cloud).
+    pub ground_contact: Option<bool>,
+    /// With `ground_contact`: how far beyond the floor's end a surface must be to move, m (`0.5`).
+    pub ground_contact_margin_m: Option<f32>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
     pub recovery_turn: Option<bool>,
@@ -238,6 +244,15 @@ impl RhcOverrides {
                 p.collision.footprint = Some(f);
             }
             Some(false) => p.collision.footprint = None,
+            None => {}
+        }
+        match self.ground_contact {
+            Some(true) => {
+                let mut g = p.ground_contact.unwrap_or_default();
+                set!(ground_contact_margin_m => g.margin_m);
+                p.ground_contact = Some(g);
+            }
+            Some(false) => p.ground_contact = None,
             None => {}
         }
         p
@@ -651,6 +666,8 @@ fn validate_latency(latency: &LatencySpec, roots: &AllowedRoots, file: &Path) ->
 pub(crate) fn stack_error(file: &Path, s: &StackOverrides, e: StackError) -> BenchError {
     match e {
         StackError::Config { field, value, expected } => BenchError::invalid(file, field, value, expected),
+        // The controller's own check names its field (`rhc.…`), its value and its range.
+        StackError::Rhc(p) => BenchError::invalid(file, &format!("stack.{}", p.field), p.value, p.reason),
         other => BenchError::invalid(file, "stack.rhc", format!("{:?}", s.rhc), &other.to_string()),
     }
 }
@@ -818,6 +835,30 @@ mod tests {
         set_key(&mut tree, "stack.rhc.collision_footprint", parse_value("false"), &path).unwrap();
         let s = Scenario::from_value_in(tree, &path, &roots(&path)).unwrap();
         assert_eq!(crate::episode::stack_config(&s).unwrap().rhc.collision.footprint, None);
+    }
+
+    #[test]
+    fn ground_contact_is_a_choice_of_the_scenario_checked_by_the_stack() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write(dir.path(), &base());
+        let mut tree = read_toml(&path).unwrap();
+        let rhc = |tree: &toml::Value| {
+            let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path))?;
+            crate::episode::stack_config(&s).map(|c| c.rhc.ground_contact)
+        };
+        assert_eq!(rhc(&tree).unwrap(), None, "the paper's cloud by default");
+        set_key(&mut tree, "stack.rhc.ground_contact", parse_value("true"), &path).unwrap();
+        assert_eq!(rhc(&tree).unwrap(), Some(egonav_vm::GroundContact::default()));
+        set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("0.8"), &path).unwrap();
+        assert_eq!(rhc(&tree).unwrap(), Some(egonav_vm::GroundContact { margin_m: 0.8 }));
+        set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("-1.0"), &path).unwrap();
+        let err = rhc(&tree).unwrap_err().to_string();
+        assert!(
+            err.contains("stack.rhc.ground_contact.margin_m = -1") && !err.contains("RhcOverrides"),
+            "{err}"
+        );
+        set_key(&mut tree, "stack.rhc.ground_contact", parse_value("false"), &path).unwrap();
+        assert_eq!(rhc(&tree).unwrap(), None);
     }
 
     /// `keyframes` picks every frame or keyframes by place; the distances tune the latter.

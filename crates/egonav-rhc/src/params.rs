@@ -1,7 +1,7 @@
 //! Every knob of the controller, with the paper's defaults where it gives them.
 
 use egonav_core::ClassSet;
-use egonav_vm::{CollisionQuery, Footprint};
+use egonav_vm::{CollisionQuery, Footprint, GroundContact};
 
 use crate::ParamError;
 
@@ -26,6 +26,10 @@ pub struct RhcParams {
     pub collision: CollisionQuery,
     /// Classes a candidate must not run into (`ClassSet::OBSTACLES`).
     pub collision_classes: ClassSet,
+    /// Ground contact in the cloud the collision query runs on ([`GroundContact`]: what stands
+    /// beyond the end of the floor, seen through a glass pane, is moved to where the pane meets
+    /// the floor; the model's panorama is not touched). `None`: the paper's cloud.
+    pub ground_contact: Option<GroundContact>,
     /// Future steps checked for collisions, from the first (`60`: the first 3 s of the 5 s; the
     /// paper's whole horizon, `100`, in [`RhcParams::paper`]). A plan is followed for at most the
     /// stack's `plan_stale_after_s` (1.5 s) after its observation, looking `lookahead_s` (0.6 s)
@@ -58,6 +62,7 @@ impl Default for RhcParams {
             momentum_weight: 0.5,
             collision: Self::FOOTPRINT_QUERY,
             collision_classes: ClassSet::OBSTACLES,
+            ground_contact: None,
             collision_steps: 60,
             step_dt: 0.05,
             latency: LatencyParams::default(),
@@ -230,6 +235,13 @@ impl RhcParams {
             self.momentum_weight,
             "finite, >= 0",
         )?;
+        if let Some(g) = self.ground_contact {
+            g.validate().map_err(|_| ParamError {
+                field: "rhc.ground_contact.margin_m",
+                value: g.margin_m.to_string(),
+                reason: "finite, >= 0",
+            })?;
+        }
         check(self.step_dt.is_finite() && self.step_dt > 0.0, "rhc.step_dt", self.step_dt, "positive")?;
         check(self.blend_s.is_finite() && self.blend_s >= 0.0, "rhc.blend_s", self.blend_s, "finite, >= 0")?;
         let l = &self.latency;

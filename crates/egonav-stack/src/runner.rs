@@ -123,7 +123,7 @@ fn gone(id: u64, why: &str) -> Done {
 pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
     let clock = Instant::now();
     let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
-        let cloud = VmPointCloud::from_vm(&vm);
+        let cloud = VmPointCloud::from_vm_with(&vm, job.rhc.ground_contact);
         let index = Arc::new(ObstacleIndex::new(&cloud, job.rhc.collision_classes, job.rhc.collision)?);
         let guard = &job.rhc.guard;
         let guard_index = match (guard.enabled, guard.query == job.rhc.collision) {

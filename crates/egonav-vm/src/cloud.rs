@@ -2,8 +2,8 @@
 
 use std::num::NonZeroUsize;
 
-use egonav_core::ClassSet;
 use egonav_core::math::Point3;
+use egonav_core::{ClassSet, SemanticClass};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
 use crate::panorama::{CHANNEL_RANGE, CHANNEL_SEMANTIC, COLS, ROWS, VisualMemory, pixel_direction};
@@ -38,6 +38,56 @@ impl VmPointCloud {
         cloud
     }
 
+    /// The cloud of every observed pixel of `vm`, with what stands beyond the end of the floor
+    /// moved onto it where `contact` says so (see [`GroundContact`]; `None`: [`Self::from_vm`]).
+    pub fn from_vm_with(vm: &VisualMemory, contact: Option<GroundContact>) -> Self {
+        let Some(contact) = contact else { return Self::from_vm(vm) };
+        let range = vm.channel(CHANNEL_RANGE);
+        let semantic = vm.channel(CHANNEL_SEMANTIC);
+        // Each row is one elevation: its cosine and tangent.
+        let elevation = |row: usize| (89.5 - row as f32).to_radians();
+        let cos_el: Vec<f32> = (0..ROWS).map(|row| elevation(row).cos()).collect();
+        // Per column: the floor's farthest pixel (horizontal distance), and how far the floor
+        // could go on unseen before the next row up, whose ray met something else: a standing
+        // surface beyond that bound was seen through what stands at the floor's end.
+        let mut floor_end = [(f32::INFINITY, f32::INFINITY); COLS];
+        for (col, end) in floor_end.iter_mut().enumerate() {
+            let farthest = (ROWS / 2..ROWS)
+                .filter(|&row| {
+                    let i = row * COLS + col;
+                    range[i] > 0.0 && GroundContact::is_floor(semantic[i] as u8)
+                })
+                .map(|row| (range[row * COLS + col] * cos_el[row], row))
+                .max_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((h, row)) = farthest {
+                let floor_z = range[row * COLS + col] * elevation(row).sin();
+                let above = elevation(row.saturating_sub(1));
+                let bound = if row > 0 && above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
+                *end = (h, bound);
+            }
+        }
+        let mut cloud = Self::default();
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let i = row * COLS + col;
+                if range[i] <= 0.0 {
+                    continue;
+                }
+                let class = semantic[i] as u8;
+                let (end, bound) = floor_end[col];
+                let r = if GroundContact::stands(class) && range[i] * cos_el[row] > bound + contact.margin_m {
+                    end / cos_el[row]
+                } else {
+                    range[i]
+                };
+                let p = pixel_direction(row, col) * r;
+                cloud.points.push([p.x, p.y, p.z]);
+                cloud.classes.push(class);
+            }
+        }
+        cloud
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.points.len()
@@ -46,6 +96,54 @@ impl VmPointCloud {
     /// Whether the cloud is empty.
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
+    }
+}
+
+/// Ground contact, for the collision test's view of the VM: a wall, a door or an obstacle stands
+/// on the floor, so none is farther than where the floor seen in its panorama column ends. A
+/// standing surface seen beyond that (by more than `margin_m`, horizontally) was seen through
+/// something standing there that depth does not return: a glass pane (depth sees the room
+/// behind it, the segmenter labels the pane), and its point is moved back along its ray to the
+/// floor's end, where the pane meets the floor. Where the floor goes on, through a doorway or
+/// under a table, nothing moves; nor where no floor is seen in the column, nor where the
+/// segmenter labels the pane as what lies behind it (the floor behind is then floor). Only the
+/// obstacle index sees the moved points: the panorama the model is conditioned on is the
+/// paper's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroundContact {
+    /// How far beyond the floor's end a standing surface must lie to be moved, m (`0.5`: depth
+    /// noise at the far end of the floor, and a skirting board).
+    pub margin_m: f32,
+}
+
+impl Default for GroundContact {
+    fn default() -> Self {
+        Self { margin_m: 0.5 }
+    }
+}
+
+impl GroundContact {
+    /// Floor: ground and rough ground.
+    fn is_floor(class: u8) -> bool {
+        class == SemanticClass::Ground.index() || class == SemanticClass::RoughGround.index()
+    }
+
+    /// What stands on the floor and is moved: walls, doors and static obstacles (not people,
+    /// who move, nor stairs or what the segmenter could not label).
+    fn stands(class: u8) -> bool {
+        [SemanticClass::Wall, SemanticClass::Door, SemanticClass::Obstacle].iter().any(|c| c.index() == class)
+    }
+
+    /// Checks the margin.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.margin_m.is_finite() && self.margin_m >= 0.0) {
+            return Err(VmError::Config {
+                field: "ground_contact.margin_m",
+                value: self.margin_m.to_string(),
+                reason: "finite, >= 0",
+            });
+        }
+        Ok(())
     }
 }
 
@@ -347,5 +445,86 @@ mod tests {
         assert!(all.collides(&Point3::new(2.0, 0.0, 0.0)));
         let bad = CollisionQuery { max_within: 20, ..Default::default() };
         assert!(ObstacleIndex::new(&VmPointCloud::default(), ClassSet::ALL, bad).is_err());
+    }
+    /// A panorama cast by hand: a floor 1.19 m below the rig, a wall `wall_x` ahead (the plane
+    /// x = `wall_x`, labelled wall), and, if given, a glass pane at x = `glass_x` that depth sees
+    /// through and the segmenter labels wall; every ray with x > 0 that meets one of them.
+    fn cast(wall_x: f32, glass_x: Option<f32>) -> VisualMemory {
+        use crate::panorama::{CHANNEL_RANGE, CHANNEL_SEMANTIC, CHANNELS};
+        let n = ROWS * COLS;
+        let mut data = vec![0f32; CHANNELS * n];
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let d = pixel_direction(row, col);
+                if d.x <= 0.05 {
+                    continue;
+                }
+                let t_wall = wall_x / d.x;
+                let t_floor = if d.z < 0.0 { -1.19 / d.z } else { f32::INFINITY };
+                let (t, mut class) = if t_floor < t_wall {
+                    (t_floor, SemanticClass::Ground)
+                } else {
+                    (t_wall, SemanticClass::Wall)
+                };
+                if let Some(g) = glass_x
+                    && g / d.x < t
+                {
+                    class = SemanticClass::Wall;
+                }
+                if t < 10.0 {
+                    data[CHANNEL_RANGE * n + row * COLS + col] = t;
+                    data[CHANNEL_SEMANTIC * n + row * COLS + col] = f32::from(class.index());
+                }
+            }
+        }
+        VisualMemory::from_tensor(data, egonav_core::math::Isometry3::identity()).unwrap()
+    }
+
+    /// Points of `vm` that ground contact with `margin_m` moves, among those `keep` picks.
+    fn moved_cloud_count(vm: &VisualMemory, margin_m: f32, keep: impl Fn(&[f32; 3]) -> bool) -> usize {
+        let moved = VmPointCloud::from_vm_with(vm, Some(GroundContact { margin_m }));
+        let plain = VmPointCloud::from_vm(vm);
+        moved.points.iter().zip(&plain.points).filter(|(p, q)| keep(q) && p != q).count()
+    }
+
+    #[test]
+    fn ground_contact_puts_a_glass_pane_where_the_floor_ends() {
+        let query = CollisionQuery {
+            radius: 0.3,
+            footprint: Some(Footprint::default()),
+            ..CollisionQuery::default()
+        };
+        let index = |vm: &VisualMemory, contact| {
+            ObstacleIndex::new(&VmPointCloud::from_vm_with(vm, contact), ClassSet::OBSTACLES, query).unwrap()
+        };
+        let on = Some(GroundContact::default());
+        // Glass at 2 m before a wall at 5 m: the paper's cloud holds the wall alone, 0.2 m before
+        // the pane is free; with ground contact the pane is there, and 0.5 m before it is free.
+        let glass = cast(5.0, Some(2.0));
+        assert!(!index(&glass, None).collides(&Point3::new(1.8, 0.0, 0.0)));
+        assert!(index(&glass, None).collides(&Point3::new(4.8, 0.0, 0.0)));
+        assert!(index(&glass, on).collides(&Point3::new(1.8, 0.0, 0.0)));
+        assert!(!index(&glass, on).collides(&Point3::new(1.5, 0.0, 0.0)));
+        let moved = VmPointCloud::from_vm_with(&glass, on);
+        let nearest = moved
+            .points
+            .iter()
+            .zip(&moved.classes)
+            .filter(|(p, c)| **c == SemanticClass::Wall.index() && p[1].abs() < 0.05 && p[2] > -1.0)
+            .map(|(p, _)| p[0])
+            .fold(f32::INFINITY, f32::min);
+        assert!((nearest - 2.0).abs() < 0.1, "the pane's points at x = {nearest}");
+        // A wall where the floor ends moves nowhere: the same cloud either way.
+        let wall = cast(2.0, None);
+        let (a, b) = (VmPointCloud::from_vm_with(&wall, on), VmPointCloud::from_vm(&wall));
+        assert!(a == b, "{} points moved", a.points.iter().zip(&b.points).filter(|(p, q)| p != q).count());
+        // Nor does anything in the columns ahead (within 10°, where pane and wall lie 3.0 to 3.05 m
+        // apart) with a margin wider than that.
+        let ahead = |p: &[f32; 3]| p[1].abs() < p[0] * 10f32.to_radians().tan();
+        assert_eq!(moved_cloud_count(&glass, 3.5, ahead), 0);
+        let moved = moved_cloud_count(&glass, 0.5, ahead);
+        assert!(moved > 100, "{moved} points moved ahead with the default margin");
+        assert!(GroundContact { margin_m: f32::NAN }.validate().is_err());
+        assert!(GroundContact { margin_m: -0.1 }.validate().is_err());
     }
 }

@@ -30,7 +30,7 @@ pub mod synthetic;
 
 pub use self::buffer::{FrameBuffer, KeyframePolicy, PreparedFrame};
 pub use self::cleaning::DepthCleaning;
-pub use self::cloud::{CollisionQuery, Footprint, ObstacleIndex, VmPointCloud};
+pub use self::cloud::{CollisionQuery, Footprint, GroundContact, ObstacleIndex, VmPointCloud};
 pub use self::panorama::{Carving, VisualMemory, VmConfig, rasteriser_path};
 
 /// Errors of the visual memory.

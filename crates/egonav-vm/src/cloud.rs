@@ -22,50 +22,39 @@ pub struct VmPointCloud {
 impl VmPointCloud {
     /// The cloud of every observed pixel of `vm`.
     pub fn from_vm(vm: &VisualMemory) -> Self {
-        let range = vm.channel(CHANNEL_RANGE);
-        let semantic = vm.channel(CHANNEL_SEMANTIC);
-        let mut cloud = Self::default();
-        for row in 0..ROWS {
-            for col in 0..COLS {
-                let i = row * COLS + col;
-                if range[i] > 0.0 {
-                    let p = pixel_direction(row, col) * range[i];
-                    cloud.points.push([p.x, p.y, p.z]);
-                    cloud.classes.push(semantic[i] as u8);
-                }
-            }
-        }
-        cloud
+        Self::from_vm_with(vm, None)
     }
 
     /// The cloud of every observed pixel of `vm`, with what stands beyond the end of the floor
     /// moved onto it where `contact` says so (see [`GroundContact`]; `None`: [`Self::from_vm`]).
     pub fn from_vm_with(vm: &VisualMemory, contact: Option<GroundContact>) -> Self {
-        let Some(contact) = contact else { return Self::from_vm(vm) };
         let range = vm.channel(CHANNEL_RANGE);
         let semantic = vm.channel(CHANNEL_SEMANTIC);
-        // Each row is one elevation: its cosine and tangent.
+        // Each row is one elevation.
         let elevation = |row: usize| (89.5 - row as f32).to_radians();
         let cos_el: Vec<f32> = (0..ROWS).map(|row| elevation(row).cos()).collect();
         // Per column: the floor's farthest pixel (horizontal distance), and how far the floor
         // could go on unseen before the next row up, whose ray met something else: a standing
         // surface beyond that bound was seen through what stands at the floor's end.
         let mut floor_end = [(f32::INFINITY, f32::INFINITY); COLS];
-        for (col, end) in floor_end.iter_mut().enumerate() {
-            let farthest = (ROWS / 2..ROWS)
-                .filter(|&row| {
-                    let i = row * COLS + col;
-                    range[i] > 0.0 && GroundContact::is_floor(semantic[i] as u8)
-                })
-                .map(|row| (range[row * COLS + col] * cos_el[row], row))
-                .max_by(|a, b| a.0.total_cmp(&b.0));
-            if let Some((h, row)) = farthest {
-                let floor_z = range[row * COLS + col] * elevation(row).sin();
-                let above = elevation(row.saturating_sub(1));
-                let bound = if row > 0 && above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
-                *end = (h, bound);
+        if contact.is_some() {
+            for (col, end) in floor_end.iter_mut().enumerate() {
+                let farthest = (ROWS / 2..ROWS)
+                    .filter(|&row| {
+                        let i = row * COLS + col;
+                        range[i] > 0.0 && GroundContact::is_floor(semantic[i] as u8)
+                    })
+                    .map(|row| (range[row * COLS + col] * cos_el[row], row))
+                    .max_by(|a, b| a.0.total_cmp(&b.0));
+                if let Some((h, row)) = farthest {
+                    let floor_z = range[row * COLS + col] * elevation(row).sin();
+                    let above = elevation(row.saturating_sub(1));
+                    let bound = if row > 0 && above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
+                    *end = (h, bound);
+                }
             }
         }
+        let margin = contact.map_or(f32::INFINITY, |c| c.margin_m);
         let mut cloud = Self::default();
         for row in 0..ROWS {
             for col in 0..COLS {
@@ -75,7 +64,7 @@ impl VmPointCloud {
                 }
                 let class = semantic[i] as u8;
                 let (end, bound) = floor_end[col];
-                let r = if GroundContact::stands(class) && range[i] * cos_el[row] > bound + contact.margin_m {
+                let r = if GroundContact::stands(class) && range[i] * cos_el[row] > bound + margin {
                     end / cos_el[row]
                 } else {
                     range[i]

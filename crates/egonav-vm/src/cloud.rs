@@ -56,16 +56,15 @@ impl VmPointCloud {
         }
         let margin = contact.map_or(f32::INFINITY, |c| c.margin_m);
         let mut cloud = Self::default();
-        for row in 0..ROWS {
-            for col in 0..COLS {
+        for (row, &cos) in cos_el.iter().enumerate() {
+            for (col, &(end, bound)) in floor_end.iter().enumerate() {
                 let i = row * COLS + col;
                 if range[i] <= 0.0 {
                     continue;
                 }
                 let class = semantic[i] as u8;
-                let (end, bound) = floor_end[col];
-                let r = if GroundContact::stands(class) && range[i] * cos_el[row] > bound + margin {
-                    end / cos_el[row]
+                let r = if GroundContact::stands(class) && range[i] * cos > bound + margin {
+                    end / cos
                 } else {
                     range[i]
                 };

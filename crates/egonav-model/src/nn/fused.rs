@@ -4,7 +4,7 @@ use candle_core::{CpuStorage, Layout, Result, Shape};
 use rayon::prelude::*;
 
 use super::cpu_f32;
-use super::group_norm::group_sums;
+use super::group_norm::group_moments;
 use super::mish::mish;
 
 /// What follows the normalised, activated block output in [`FusedNormOp`].
@@ -168,15 +168,10 @@ fn fused_sample(xb: &[f32], p: &Params<'_>, tail: Tail<'_>, ob: &mut [f32]) {
     let c = p.bias.len();
     let groups = p.groups;
     let cg = c / groups;
-    let n = (xb.len() / c * cg) as f64;
-    let eps = f64::from(p.eps);
-    let (sum, sq) = group_sums(xb, c, groups, Some(p.bias));
     let mut scale = vec![0f32; c];
     let mut shift = vec![0f32; c];
-    for gi in 0..groups {
-        let mean = sum[gi] / n;
-        let var = (sq[gi] / n - mean * mean).max(0.0);
-        let inv = 1.0 / (var + eps).sqrt();
+    let moments = group_moments(xb, c, groups, Some(p.bias), f64::from(p.eps));
+    for (gi, (mean, inv)) in moments.into_iter().enumerate() {
         for ci in gi * cg..(gi + 1) * cg {
             scale[ci] = inv as f32 * p.gamma[ci];
             shift[ci] = p.beta[ci] + (p.bias[ci] - mean as f32) * scale[ci];

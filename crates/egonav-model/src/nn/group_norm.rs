@@ -76,14 +76,9 @@ impl CustomOp2 for GroupNormOp {
 fn norm_sample(xb: &[f32], gamma: &[f32], beta: &[f32], g: usize, eps: f32, act: bool, ob: &mut [f32]) {
     let c = gamma.len();
     let cg = c / g;
-    let n = (xb.len() / c * cg) as f64;
-    let (sum, sq) = group_sums(xb, c, g, None);
     let mut scale = vec![0f32; c];
     let mut shift = vec![0f32; c];
-    for gi in 0..g {
-        let mean = sum[gi] / n;
-        let var = (sq[gi] / n - mean * mean).max(0.0);
-        let inv = 1.0 / (var + eps as f64).sqrt();
+    for (gi, (mean, inv)) in group_moments(xb, c, g, None, f64::from(eps)).into_iter().enumerate() {
         for ci in gi * cg..(gi + 1) * cg {
             scale[ci] = (inv as f32) * gamma[ci];
             shift[ci] = beta[ci] - (mean * inv) as f32 * gamma[ci];
@@ -97,12 +92,35 @@ fn norm_sample(xb: &[f32], gamma: &[f32], beta: &[f32], g: usize, eps: f32, act:
     }
 }
 
+/// Per group of one sample's `[L, C]` values (each plus `bias[ci]` when given): the mean and
+/// 1/σ = 1/√(max(E[v²] − mean², 0) + `eps`), in f64, from [`group_sums`]. What the fused epilogue,
+/// the inference group norm and the training op each normalise by.
+#[inline(always)]
+pub(super) fn group_moments(
+    xb: &[f32],
+    c: usize,
+    groups: usize,
+    bias: Option<&[f32]>,
+    eps: f64,
+) -> Vec<(f64, f64)> {
+    let n = (xb.len() / c * (c / groups)) as f64;
+    let (sum, sq) = group_sums(xb, c, groups, bias);
+    sum.iter()
+        .zip(&sq)
+        .map(|(&s, &q)| {
+            let mean = s / n;
+            let var = (q / n - mean * mean).max(0.0);
+            (mean, 1.0 / (var + eps).sqrt())
+        })
+        .collect()
+}
+
 /// Per group of one sample's `[L, C]` values (each plus `bias[ci]` when given): the sum and the
 /// sum of squares. Every row's group is summed in f32 in channel order and added into an f64
 /// total: the order that every caller, path and build takes, so the statistics have one set of
 /// bits. The usual 8 groups are summed side by side, their totals in registers.
 #[inline(always)]
-pub(super) fn group_sums(xb: &[f32], c: usize, groups: usize, bias: Option<&[f32]>) -> (Vec<f64>, Vec<f64>) {
+fn group_sums(xb: &[f32], c: usize, groups: usize, bias: Option<&[f32]>) -> (Vec<f64>, Vec<f64>) {
     match (groups, bias) {
         (8, Some(b)) => {
             let (s, q) = group_sums_n::<8, true>(xb, c, b);
@@ -181,17 +199,7 @@ struct GroupNormTrainOp {
 
 /// Per (sample, group): mean and 1/σ over the group's `L × C/G` values.
 fn group_stats(xb: &[f32], c: usize, groups: usize, eps: f64) -> (Vec<f32>, Vec<f32>) {
-    let cg = c / groups;
-    let (sum, sq) = group_sums(xb, c, groups, None);
-    let n = (xb.len() / c * cg) as f64;
-    let mut mean = vec![0f32; groups];
-    let mut inv = vec![0f32; groups];
-    for gi in 0..groups {
-        let m = sum[gi] / n;
-        mean[gi] = m as f32;
-        inv[gi] = (1.0 / ((sq[gi] / n - m * m).max(0.0) + eps).sqrt()) as f32;
-    }
-    (mean, inv)
+    group_moments(xb, c, groups, None, eps).into_iter().map(|(m, inv)| (m as f32, inv as f32)).unzip()
 }
 
 impl candle_core::CustomOp3 for GroupNormTrainOp {

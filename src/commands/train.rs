@@ -357,30 +357,56 @@ fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<Diffusi
         &Device::Cpu,
     );
     let start = Instant::now();
-    for dir in &a.common.recordings {
-        let rec = egonav_recording::RecordingReader::open(dir)?;
-        let index = egonav_data::SampleIndex::new(&rec, data_cfg)?;
-        let mut failed = None;
-        index.for_each(|s| {
-            let mirrored =
-                a.mirror.then(|| egonav_data::mirror_sample(&s, data_cfg.video_width, data_cfg.video_height));
-            for s in std::iter::once(s).chain(mirrored) {
-                let sample = egonav_model::train::Sample {
-                    past: s.past.into_tensor(),
-                    future: s.future.into_tensor(),
-                    vm: Some(s.vm.as_tensor().to_vec()),
-                    rgb: Some(s.rgb),
-                };
-                if let Err(e) = builder.push(&sample) {
-                    failed.get_or_insert(e);
-                }
+    // Two stages on two threads: one builds the windows (decoding, cleaning, the panorama) and
+    // their mirrors in order, the other runs the encoders over them as they come. The encoders
+    // see the same windows in the same order and batches as in one loop, so the cache is the
+    // same to the bit.
+    let (send, receive) = std::sync::mpsc::sync_channel::<egonav_model::train::Sample>(64);
+    let windows = |send: std::sync::mpsc::SyncSender<egonav_model::train::Sample>| -> anyhow::Result<()> {
+        for dir in &a.common.recordings {
+            let rec = egonav_recording::RecordingReader::open(dir)?;
+            let index = egonav_data::SampleIndex::new(&rec, data_cfg)?;
+            let mut stopped = false;
+            index
+                .for_each(|s| {
+                    if stopped {
+                        return Ok(());
+                    }
+                    let mirrored = a
+                        .mirror
+                        .then(|| egonav_data::mirror_sample(&s, data_cfg.video_width, data_cfg.video_height));
+                    for s in std::iter::once(s).chain(mirrored) {
+                        let sample = egonav_model::train::Sample {
+                            past: s.past.into_tensor(),
+                            future: s.future.into_tensor(),
+                            vm: Some(s.vm.as_tensor().to_vec()),
+                            rgb: Some(s.rgb),
+                        };
+                        // The encoding side stopped on an error of its own, which it reports.
+                        stopped = stopped || send.send(sample).is_err();
+                    }
+                    Ok(())
+                })
+                .with_context(|| format!("reading the windows of {}", dir.display()))?;
+            if stopped {
+                break;
             }
-            Ok(())
-        })?;
-        if let Some(e) = failed {
-            return Err(anyhow::Error::from(e).context(format!("encoding the windows of {}", dir.display())));
         }
-    }
+        Ok(())
+    };
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let producer = scope.spawn(move || windows(send));
+        let mut encoded = Ok(());
+        for sample in receive.iter() {
+            if let Err(e) = builder.push(&sample) {
+                encoded = Err(anyhow::Error::from(e).context("encoding the recordings' windows"));
+                break;
+            }
+        }
+        drop(receive);
+        let read = producer.join().map_err(|_| anyhow::anyhow!("the thread reading the windows panicked"))?;
+        encoded.and(read)
+    })?;
     anyhow::ensure!(!builder.is_empty(), "the recordings hold no complete 10 s window");
     let n = builder.len();
     let cache = builder.finish()?;

@@ -5,7 +5,8 @@
 //! toy with a matching synthetic VM per case). `train diffusion --recordings` loads the frozen VAE
 //! (`--vae DIR`) and video backbone (the conv one with `--video DIR`, from the folders `train vae`
 //! / `train video` wrote, or DINOv3 with `--dinov3 WEIGHTS.safetensors`), encodes every window
-//! once into the dataset cache (`dataset-cache.*` in `--out`, reused by a resumed run when the
+//! once into the dataset cache (windows built on one thread, encoded on another as they come;
+//! `dataset-cache.*` in `--out`, reused by a resumed run when the
 //! recordings and encoders are the same: the key holds the encoders' checkpoints or the DINOv3
 //! file's size, checksum and configuration) and trains on the cache. DINOv3 ViT-S/16 tokens are
 //! 384-d, six times the conv backbone's: ≈0.6 MB per window in the cache (≈9 GB for the ≈14k

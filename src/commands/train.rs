@@ -362,9 +362,11 @@ fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<Diffusi
     // their mirrors in order, the other runs the encoders over them as they come. The encoders
     // see the same windows in the same order and batches as in one loop, so the cache is the
     // same to the bit.
-    let (send, receive) = std::sync::mpsc::sync_channel::<egonav_model::train::Sample>(64);
-    let windows = |send: std::sync::mpsc::SyncSender<egonav_model::train::Sample>| -> anyhow::Result<()> {
-        for dir in &a.common.recordings {
+    // Each window goes with the index of its recording, which an encoding error names.
+    type Window = (usize, egonav_model::train::Sample);
+    let (send, receive) = std::sync::mpsc::sync_channel::<Window>(64);
+    let windows = |send: std::sync::mpsc::SyncSender<Window>| -> anyhow::Result<()> {
+        for (k, dir) in a.common.recordings.iter().enumerate() {
             let rec = egonav_recording::RecordingReader::open(dir)?;
             let index = egonav_data::SampleIndex::new(&rec, data_cfg)?;
             let mut stopped = false;
@@ -384,7 +386,7 @@ fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<Diffusi
                             rgb: Some(s.rgb),
                         };
                         // The encoding side stopped on an error of its own, which it reports.
-                        stopped = stopped || send.send(sample).is_err();
+                        stopped = stopped || send.send((k, sample)).is_err();
                     }
                     Ok(())
                 })
@@ -398,9 +400,10 @@ fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<Diffusi
     std::thread::scope(|scope| -> anyhow::Result<()> {
         let producer = scope.spawn(move || windows(send));
         let mut encoded = Ok(());
-        for sample in receive.iter() {
+        for (k, sample) in receive.iter() {
             if let Err(e) = builder.push(&sample) {
-                encoded = Err(anyhow::Error::from(e).context("encoding the recordings' windows"));
+                let dir = a.common.recordings[k].display();
+                encoded = Err(anyhow::Error::from(e).context(format!("encoding the windows of {dir}")));
                 break;
             }
         }

@@ -785,6 +785,18 @@ fn the_learned_stack_trains_packs_and_evaluates_on_a_bench_recording() {
         "5000",
     ]);
     assert!(e.contains("5000 DDPM"), "{e}");
+    // A truncated frame: the diffusion trainer refuses the recording, naming it and the file,
+    // and writes no cache.
+    let frame = rec.join("rgb/000030.png");
+    let bytes = std::fs::read(&frame).unwrap();
+    std::fs::write(&frame, &bytes[..bytes.len() / 2]).unwrap();
+    let damaged = tmp.path().join("diffusion-damaged");
+    let mut t = vec!["train", "diffusion", "--out", damaged.to_str().unwrap(), "--recordings", rec_s];
+    t.extend(["--vae", out.to_str().unwrap(), "--video", video.to_str().unwrap()]);
+    t.extend(quick);
+    let e = fails(&t);
+    assert!(e.contains(&format!("reading the windows of {rec_s}")) && e.contains("000030.png"), "{e}");
+    assert!(!damaged.join("dataset-cache.safetensors").exists());
 }
 
 /// The DINOv3 path of the learned stack on the recording and VAE of the test above: train on the

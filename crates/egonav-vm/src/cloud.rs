@@ -6,7 +6,9 @@ use egonav_core::math::Point3;
 use egonav_core::{ClassSet, SemanticClass};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
-use crate::panorama::{CHANNEL_RANGE, CHANNEL_SEMANTIC, COLS, ROWS, VisualMemory, pixel_direction};
+use crate::panorama::{
+    CHANNEL_RANGE, CHANNEL_SEMANTIC, COLS, ROWS, VisualMemory, pixel_direction, row_elevation,
+};
 use crate::{Result, VmError};
 
 /// The observed pixels of a panorama re-projected to points (along each pixel's centre direction,
@@ -31,8 +33,7 @@ impl VmPointCloud {
         let range = vm.channel(CHANNEL_RANGE);
         let semantic = vm.channel(CHANNEL_SEMANTIC);
         // Each row is one elevation.
-        let elevation = |row: usize| (89.5 - row as f32).to_radians();
-        let cos_el: Vec<f32> = (0..ROWS).map(|row| elevation(row).cos()).collect();
+        let cos_el: Vec<f32> = (0..ROWS).map(|row| row_elevation(row).cos()).collect();
         // Per column: the floor's farthest pixel (horizontal distance), and how far the floor
         // could go on unseen before the next row up, whose ray met something else: a standing
         // surface beyond that bound was seen through what stands at the floor's end.
@@ -47,8 +48,8 @@ impl VmPointCloud {
                     .map(|row| (range[row * COLS + col] * cos_el[row], row))
                     .max_by(|a, b| a.0.total_cmp(&b.0));
                 if let Some((h, row)) = farthest {
-                    let floor_z = range[row * COLS + col] * elevation(row).sin();
-                    let above = elevation(row.saturating_sub(1));
+                    let floor_z = range[row * COLS + col] * row_elevation(row).sin();
+                    let above = row_elevation(row.saturating_sub(1));
                     let bound = if row > 0 && above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
                     *end = (h, bound);
                 }

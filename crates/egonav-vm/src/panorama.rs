@@ -137,10 +137,15 @@ pub fn row_of(p_in_ego: &Point3) -> usize {
     ((-deg).floor() as i64 + 90).clamp(0, ROWS as i64 - 1) as usize
 }
 
+/// Elevation of the centre of pixel row `row`, rad (up positive; row 0 looks straight up).
+pub fn row_elevation(row: usize) -> f32 {
+    (89.5 - row as f32).to_radians()
+}
+
 /// Direction (unit vector in the egocentric frame) through the centre of pixel (`row`, `col`).
 pub fn pixel_direction(row: usize, col: usize) -> nalgebra::Vector3<f32> {
     let azimuth = (col as f32 + 0.5 - 90.0).to_radians(); // atan2(x, y)
-    let elevation = (89.5 - row as f32).to_radians();
+    let elevation = row_elevation(row);
     let (sa, ca) = azimuth.sin_cos();
     let (se, ce) = elevation.sin_cos();
     nalgebra::Vector3::new(sa * ce, ca * ce, se)

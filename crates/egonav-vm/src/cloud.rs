@@ -36,7 +36,10 @@ impl VmPointCloud {
         let cos_el: Vec<f32> = (0..ROWS).map(|row| row_elevation(row).cos()).collect();
         // Per column: the floor's farthest pixel (horizontal distance), and how far the floor
         // could go on unseen before the next row up, whose ray met something else: a standing
-        // surface beyond that bound was seen through what stands at the floor's end.
+        // surface beyond that bound was seen through what stands at the floor's end. Where the
+        // next row up holds nothing, the memory has no view of where the floor stops (a lone
+        // floor pixel below the camera's field of view, kept from another keyframe), and the
+        // column has no floor end.
         let mut floor_end = [(f32::INFINITY, f32::INFINITY); COLS];
         if contact.is_some() {
             for (col, end) in floor_end.iter_mut().enumerate() {
@@ -47,10 +50,10 @@ impl VmPointCloud {
                     })
                     .map(|row| (range[row * COLS + col] * cos_el[row], row))
                     .max_by(|a, b| a.0.total_cmp(&b.0));
-                if let Some((h, row)) = farthest {
+                if let Some((h, row)) = farthest.filter(|&(_, row)| row > 0 && range[(row - 1) * COLS + col] > 0.0) {
                     let floor_z = range[row * COLS + col] * row_elevation(row).sin();
                     let above = row_elevation(row.saturating_sub(1));
-                    let bound = if row > 0 && above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
+                    let bound = if above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
                     *end = (h, bound);
                 }
             }
@@ -94,8 +97,11 @@ impl VmPointCloud {
 /// something standing there that depth does not return: a glass pane (depth sees the room
 /// behind it, the segmenter labels the pane), and its point is moved back along its ray to the
 /// floor's end, where the pane meets the floor. Where the floor goes on, through a doorway or
-/// under a table, nothing moves; nor where no floor is seen in the column, nor where the
-/// segmenter labels the pane as what lies behind it (the floor behind is then floor). Only the
+/// under a table, nothing moves; nor where no floor is seen in the column, nor where its end is
+/// not seen (the row above the floor's farthest pixel holds nothing: a lone floor pixel at the
+/// bottom of the panorama, kept from another keyframe, with the floor beyond it outside every
+/// view), nor where the segmenter labels the pane as what lies behind it (the floor behind is
+/// then floor). Only the
 /// obstacle index sees the moved points: the panorama the model is conditioned on is the
 /// paper's.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -513,6 +519,21 @@ mod tests {
         assert_eq!(moved_cloud_count(&glass, 3.5, ahead), 0);
         let moved = moved_cloud_count(&glass, 0.5, ahead);
         assert!(moved > 100, "{moved} points moved ahead with the default margin");
+        // Where the floor's end is not seen, nothing moves: the same wall with the floor's rows
+        // empty but the lowest 15 (floor within 0.3 m of the robot, the rest outside every
+        // view) once moved the wall onto the robot, where those pixels' floor "ended".
+        let wall = cast(5.0, None);
+        let mut data = wall.as_tensor().to_vec();
+        for row in ROWS / 2..ROWS - 15 {
+            for col in 0..COLS {
+                if wall.class(row, col) == SemanticClass::Ground.index() {
+                    data[CHANNEL_RANGE * ROWS * COLS + row * COLS + col] = 0.0;
+                }
+            }
+        }
+        let lone = VisualMemory::from_tensor(data, egonav_core::math::Isometry3::identity()).unwrap();
+        assert_eq!(moved_cloud_count(&lone, 0.5, |_| true), 0);
+        assert!(!index(&lone, on).collides(&Point3::new(0.3, 0.0, 0.0)));
         assert!(GroundContact { margin_m: f32::NAN }.validate().is_err());
         assert!(GroundContact { margin_m: -0.1 }.validate().is_err());
     }

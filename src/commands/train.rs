@@ -371,25 +371,29 @@ fn recordings_cache(a: &DiffusionArgs, enc: &Encoders) -> anyhow::Result<Diffusi
             let index = egonav_data::SampleIndex::new(&rec, data_cfg)?;
             let mut stopped = false;
             index
-                .for_each(|s| {
-                    if stopped {
-                        return Ok(());
-                    }
-                    let mirrored = a
-                        .mirror
-                        .then(|| egonav_data::mirror_sample(&s, data_cfg.video_width, data_cfg.video_height));
-                    for s in std::iter::once(s).chain(mirrored) {
-                        let sample = egonav_model::train::Sample {
-                            past: s.past.into_tensor(),
-                            future: s.future.into_tensor(),
-                            vm: Some(s.vm.as_tensor().to_vec()),
-                            rgb: Some(s.rgb),
-                        };
-                        // The encoding side stopped on an error of its own, which it reports.
-                        stopped = stopped || send.send((k, sample)).is_err();
-                    }
-                    Ok(())
-                })
+                .walk(
+                    |_| egonav_data::Visit::Take,
+                    |_, s| {
+                        let mirrored = a.mirror.then(|| {
+                            egonav_data::mirror_sample(&s, data_cfg.video_width, data_cfg.video_height)
+                        });
+                        for s in std::iter::once(s).chain(mirrored) {
+                            let sample = egonav_model::train::Sample {
+                                past: s.past.into_tensor(),
+                                future: s.future.into_tensor(),
+                                vm: Some(s.vm.as_tensor().to_vec()),
+                                rgb: Some(s.rgb),
+                            };
+                            // The encoding side stopped on an error of its own, which it reports:
+                            // stop building at once.
+                            if send.send((k, sample)).is_err() {
+                                stopped = true;
+                                return Ok(std::ops::ControlFlow::Break(()));
+                            }
+                        }
+                        Ok(std::ops::ControlFlow::Continue(()))
+                    },
+                )
                 .with_context(|| format!("reading the windows of {}", dir.display()))?;
             if stopped {
                 break;

@@ -20,5 +20,5 @@ mod samples;
 pub mod windows;
 
 pub use self::samples::{
-    DataError, Sample, SampleConfig, SampleIndex, buffer_up_to, mirror_sample, resize_rgb,
+    DataError, Sample, SampleConfig, SampleIndex, Visit, buffer_up_to, mirror_sample, resize_rgb,
 };

@@ -1,3 +1,5 @@
+use std::ops::ControlFlow;
+
 use egonav_core::math::{Isometry3, Point3, UnitQuaternion};
 use egonav_core::{EgocentricFrame, RgbdFrame, Trajectory};
 use egonav_recording::{RecordingError, RecordingReader};
@@ -50,6 +52,17 @@ impl Default for SampleConfig {
             video_height: egonav_core::VIDEO_FRAME_HEIGHT as u32,
         }
     }
+}
+
+/// What [`SampleIndex::walk`] does with a window.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Visit {
+    /// Build it and hand it on.
+    Take,
+    /// Pass it by (its keyframes still enter the buffer).
+    Skip,
+    /// End the walk before it.
+    Stop,
 }
 
 /// One training sample.
@@ -193,12 +206,28 @@ impl<'a> SampleIndex<'a> {
     /// Streams every window in time order, decoding each keyframe once; returns how many were
     /// handed to `f`. An error from `f` stops the stream and is returned.
     pub fn for_each(&self, mut f: impl FnMut(Sample) -> Result<(), DataError>) -> Result<usize, DataError> {
+        self.walk(|_| Visit::Take, |_, s| f(s).map(|()| ControlFlow::Continue(())))
+    }
+
+    /// Streams the windows `select` takes, in time order, decoding each keyframe once, and
+    /// returns how many were handed to `f` (with their indices). `select` sees each window's index first: a window it
+    /// skips costs only its keyframes (no panorama, no image), and [`Visit::Stop`] or `f`'s
+    /// [`ControlFlow::Break`] end the walk at once. An error from `f` stops it and is returned.
+    pub fn walk(
+        &self,
+        mut select: impl FnMut(usize) -> Visit,
+        mut f: impl FnMut(usize, Sample) -> Result<ControlFlow<()>, DataError>,
+    ) -> Result<usize, DataError> {
         let c = &self.config;
         let mut buffer = FrameBuffer::new(c.buffer_capacity, c.keyframes, c.cleaning)?;
         let mut next = 0;
         let mut latest: Option<(usize, RgbdFrame)> = None;
         let mut count = 0;
-        for &t in &self.presents {
+        for (index, &t) in self.presents.iter().enumerate() {
+            let visit = select(index);
+            if visit == Visit::Stop {
+                break;
+            }
             while let Some(stamp) = self.recording.frame_stamp(next)
                 && stamp <= t + 1e-9
             {
@@ -216,14 +245,20 @@ impl<'a> SampleIndex<'a> {
                 }
                 next += 1;
             }
+            if visit == Visit::Skip {
+                continue;
+            }
             let Some(last) = next.checked_sub(1) else { continue };
             let frame = match latest.take() {
                 Some((i, frame)) if i == last => frame,
                 _ => self.recording.frame(last)?,
             };
-            f(self.make(t, &buffer, &frame)?)?;
+            let flow = f(index, self.make(t, &buffer, &frame)?)?;
             latest = Some((last, frame));
             count += 1;
+            if flow.is_break() {
+                break;
+            }
         }
         Ok(count)
     }

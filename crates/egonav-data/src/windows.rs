@@ -2,13 +2,15 @@
 //! `egonav eval offline`, the hybrid-step sweep `egonav eval steps`): which windows to visit, and
 //! each visited one with its own VM indexed for the collision-free score.
 
+use std::cell::Cell;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use egonav_core::ClassSet;
 use egonav_recording::RecordingReader;
 use egonav_vm::{CollisionQuery, ObstacleIndex, VmPointCloud};
 
-use crate::{DataError, Sample, SampleConfig, SampleIndex};
+use crate::{DataError, Sample, SampleConfig, SampleIndex, Visit};
 
 /// Which windows an evaluation visits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,34 +72,38 @@ pub fn for_each_window<E: From<DataError>>(
     mut f: impl FnMut(Window<'_>) -> Result<(), E>,
 ) -> Result<usize, E> {
     let stride = stride.max(1) as u64;
-    let (mut window, mut done) = (0u64, 0usize);
+    // The first window of the recording walked, counted over all of them; and how many `f` saw.
+    let (mut first, done) = (0u64, Cell::new(0usize));
     for dir in data {
-        if done >= limit {
+        if done.get() >= limit {
             break;
         }
         let rec = RecordingReader::open(dir).map_err(DataError::from)?;
         let index = SampleIndex::new(&rec, SampleConfig::default())?;
         let mut failed: Option<E> = None;
-        index.for_each(|sample| {
-            let w = window;
-            window += 1;
-            if failed.is_some() || done >= limit || !w.is_multiple_of(stride) {
-                return Ok(());
-            }
+        // Only the windows visited are built: the others cost their keyframes alone.
+        let select = |i: usize| match first + i as u64 {
+            _ if done.get() >= limit => Visit::Stop,
+            w if w.is_multiple_of(stride) => Visit::Take,
+            _ => Visit::Skip,
+        };
+        index.walk(select, |i, sample| {
+            let w = first + i as u64;
             let obstacles = ObstacleIndex::new(
                 &VmPointCloud::from_vm(&sample.vm),
                 ClassSet::STATIC,
                 CollisionQuery::default(),
             )?;
             match f(Window { index: w, recording: dir, sample: &sample, obstacles }) {
-                Ok(()) => done += 1,
+                Ok(()) => done.set(done.get() + 1),
                 Err(e) => failed = Some(e),
             }
-            Ok(())
+            Ok(if failed.is_some() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) })
         })?;
         if let Some(e) = failed {
             return Err(e);
         }
+        first += index.len() as u64;
     }
-    Ok(done)
+    Ok(done.get())
 }

@@ -31,6 +31,51 @@ fn record(dir: &std::path::Path, seconds: f64) -> RecordingReader {
     RecordingReader::open(dir).unwrap()
 }
 
+/// A walk that skips windows hands on the very windows the full stream has at those indices,
+/// and `Visit::Stop` or the callback's `Break` end it there.
+#[test]
+fn a_walk_builds_only_the_windows_it_takes_and_stops_when_told() {
+    use egonav_data::Visit;
+    use std::ops::ControlFlow;
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = record(tmp.path(), 12.0);
+    let index = SampleIndex::new(&rec, SampleConfig::default()).unwrap();
+    let mut every = Vec::new();
+    index
+        .for_each(|s| {
+            every.push(s);
+            Ok(())
+        })
+        .unwrap();
+    let mut taken = Vec::new();
+    let n = index
+        .walk(
+            |i| if i % 3 == 0 { Visit::Take } else { Visit::Skip },
+            |i, s| {
+                taken.push((i, s));
+                Ok(ControlFlow::Continue(()))
+            },
+        )
+        .unwrap();
+    assert_eq!(n, 3);
+    for (i, s) in &taken {
+        assert_eq!(s, &every[*i], "window {i}: the skipping walk and the stream differ");
+    }
+    assert_eq!(taken.iter().map(|(i, _)| *i).collect::<Vec<_>>(), [0, 3, 6]);
+    let stopped =
+        index.walk(|i| if i < 4 { Visit::Take } else { Visit::Stop }, |_, _| Ok(ControlFlow::Continue(())));
+    assert_eq!(stopped.unwrap(), 4);
+    let mut calls = 0;
+    let broken = index.walk(
+        |_| Visit::Take,
+        |_, _| {
+            calls += 1;
+            Ok(if calls == 2 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) })
+        },
+    );
+    assert_eq!((broken.unwrap(), calls), (2, 2));
+}
+
 #[test]
 fn windows_match_the_walk_and_stream_equals_random_access() {
     let tmp = tempfile::tempdir().unwrap();

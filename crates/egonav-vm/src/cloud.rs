@@ -50,7 +50,9 @@ impl VmPointCloud {
                     })
                     .map(|row| (range[row * COLS + col] * cos_el[row], row))
                     .max_by(|a, b| a.0.total_cmp(&b.0));
-                if let Some((h, row)) = farthest.filter(|&(_, row)| row > 0 && range[(row - 1) * COLS + col] > 0.0) {
+                if let Some((h, row)) =
+                    farthest.filter(|&(_, row)| row > 0 && range[(row - 1) * COLS + col] > 0.0)
+                {
                     let floor_z = range[row * COLS + col] * row_elevation(row).sin();
                     let above = row_elevation(row.saturating_sub(1));
                     let bound = if above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };

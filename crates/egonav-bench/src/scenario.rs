@@ -182,10 +182,10 @@ pub struct RhcOverrides {
     /// Highest, m (`0.21`).
     pub footprint_top_m: Option<f32>,
     /// Whether the collision query's cloud moves what stands beyond the end of the floor (seen
-    /// through glass) to where the floor ends (`egonav_vm::GroundContact`; `false`: the paper's
-    /// cloud).
+    /// through glass) to where the floor ends (`egonav_vm::GroundContact`; `true`, the stack's
+    /// default, but `false` under `paper = true`; `false`: the paper's cloud).
     pub ground_contact: Option<bool>,
-    /// With `ground_contact`: how far beyond the floor's end a surface must be to move, m (`0.5`).
+    /// With ground contact on: how far beyond the floor's end a surface must be to move, m (`0.5`).
     pub ground_contact_margin_m: Option<f32>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
@@ -247,13 +247,12 @@ impl RhcOverrides {
             None => {}
         }
         match self.ground_contact {
-            Some(true) => {
-                let mut g = p.ground_contact.unwrap_or_default();
-                set!(ground_contact_margin_m => g.margin_m);
-                p.ground_contact = Some(g);
-            }
+            Some(true) => p.ground_contact = Some(p.ground_contact.unwrap_or_default()),
             Some(false) => p.ground_contact = None,
             None => {}
+        }
+        if let Some(g) = p.ground_contact.as_mut() {
+            set!(ground_contact_margin_m => g.margin_m);
         }
         p
     }
@@ -846,7 +845,18 @@ mod tests {
             let s = Scenario::from_value_in(tree.clone(), &path, &roots(&path))?;
             crate::episode::stack_config(&s).map(|c| c.rhc.ground_contact)
         };
-        assert_eq!(rhc(&tree).unwrap(), None, "the paper's cloud by default");
+        assert_eq!(rhc(&tree).unwrap(), Some(egonav_vm::GroundContact::DEFAULT), "on by default");
+        set_key(&mut tree, "stack.rhc.paper", parse_value("true"), &path).unwrap();
+        assert_eq!(rhc(&tree).unwrap(), None, "the paper's cloud under the paper's controller");
+        set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("0.8"), &path).unwrap();
+        assert_eq!(rhc(&tree).unwrap(), None, "a margin alone turns nothing on");
+        set_key(&mut tree, "stack.rhc.paper", parse_value("false"), &path).unwrap();
+        assert_eq!(
+            rhc(&tree).unwrap(),
+            Some(egonav_vm::GroundContact { margin_m: 0.8 }),
+            "the margin of the default"
+        );
+        set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("0.5"), &path).unwrap();
         set_key(&mut tree, "stack.rhc.ground_contact", parse_value("true"), &path).unwrap();
         assert_eq!(rhc(&tree).unwrap(), Some(egonav_vm::GroundContact::default()));
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("0.8"), &path).unwrap();

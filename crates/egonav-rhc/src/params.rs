@@ -28,7 +28,10 @@ pub struct RhcParams {
     pub collision_classes: ClassSet,
     /// Ground contact in the cloud the collision query runs on ([`GroundContact`]: what stands
     /// beyond the end of the floor, seen through a glass pane, is moved to where the pane meets
-    /// the floor; the model's panorama is not touched). `None`: the paper's cloud.
+    /// the floor; the model's panorama is not touched). On by default since the twelfth round of
+    /// `docs/attribution.md`: over `field-trials.toml` and its new seeds (78 episodes) the shipped
+    /// model went from 9 takeovers to 6 and constant velocity from 15 to 9. `None`: the paper's
+    /// cloud, as in [`RhcParams::paper`].
     pub ground_contact: Option<GroundContact>,
     /// Future steps checked for collisions, from the first (`60`: the first 3 s of the 5 s; the
     /// paper's whole horizon, `100`, in [`RhcParams::paper`]). A plan is followed for at most the
@@ -62,7 +65,7 @@ impl Default for RhcParams {
             momentum_weight: 0.5,
             collision: Self::FOOTPRINT_QUERY,
             collision_classes: ClassSet::OBSTACLES,
-            ground_contact: None,
+            ground_contact: Some(GroundContact::DEFAULT),
             collision_steps: 60,
             step_dt: 0.05,
             latency: LatencyParams::default(),
@@ -206,6 +209,7 @@ impl RhcParams {
         let d = Self::default();
         Self {
             collision: CollisionQuery::default(),
+            ground_contact: None,
             collision_steps: egonav_core::TRAJECTORY_STEPS,
             recovery: RecoveryParams { turn: false, escape: false, ..d.recovery },
             guard: GuardParams { enabled: false, ..d.guard },

@@ -113,9 +113,14 @@ pub struct GroundContact {
     pub margin_m: f32,
 }
 
+impl GroundContact {
+    /// The stack's (see the field).
+    pub const DEFAULT: Self = Self { margin_m: 0.5 };
+}
+
 impl Default for GroundContact {
     fn default() -> Self {
-        Self { margin_m: 0.5 }
+        Self::DEFAULT
     }
 }
 

@@ -54,7 +54,7 @@ impl VmPointCloud {
                     farthest.filter(|&(_, row)| row > 0 && range[(row - 1) * COLS + col] > 0.0)
                 {
                     let floor_z = range[row * COLS + col] * row_elevation(row).sin();
-                    let above = row_elevation(row.saturating_sub(1));
+                    let above = row_elevation(row - 1);
                     let bound = if above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
                     *end = (h, bound);
                 }
@@ -103,9 +103,8 @@ impl VmPointCloud {
 /// not seen (the row above the floor's farthest pixel holds nothing: a lone floor pixel at the
 /// bottom of the panorama, kept from another keyframe, with the floor beyond it outside every
 /// view), nor where the segmenter labels the pane as what lies behind it (the floor behind is
-/// then floor). Only the
-/// obstacle index sees the moved points: the panorama the model is conditioned on is the
-/// paper's.
+/// then floor). Only the obstacle index sees the moved points: the panorama the model is
+/// conditioned on is the paper's.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GroundContact {
     /// How far beyond the floor's end a standing surface must lie to be moved, m (`0.5`: depth

@@ -218,20 +218,28 @@ fn the_field_trial_subsets_are_the_field_trials_episodes_of_their_category() {
     assert_eq!(shipped("field-trials-junctions.toml", |_| true), junctions);
 }
 
-/// The new-seed suite is the field trials' mix (the same scenarios and durations, episode for
+/// The new-seed suites are the field trials' mix (the same scenarios and durations, episode for
 /// episode) on layouts that no training walk (seeds 0–8, `ci/train-default`) and no field-trial
-/// episode used, and every one of them generates.
+/// episode used, the second set (2000 and up) none of the first's (1000 and up), and every one of
+/// them generates.
 #[test]
-fn the_new_seed_suite_is_the_field_trials_on_unseen_layouts() {
+fn the_new_seed_suites_are_the_field_trials_on_unseen_layouts() {
     let old = shipped("field-trials.toml", |_| true);
-    let new = shipped("field-trials-new-seeds.toml", |_| true);
     let shape = |v: &[(String, u64, u64)]| v.iter().map(|e| (e.0.clone(), e.2)).collect::<Vec<_>>();
-    assert_eq!(shape(&old), shape(&new));
-    assert!(new.iter().all(|e| e.1 > 8), "{new:?}");
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/field-trials-new-seeds.toml");
-    for entry in &Suite::load(&path, &[]).unwrap().entries {
-        for &seed in &entry.seeds {
-            entry.scenario.scene(seed).unwrap_or_else(|e| panic!("{} seed {seed}: {e}", entry.scenario.name));
+    for (name, seeds) in
+        [("field-trials-new-seeds.toml", 1000..2000), ("field-trials-seeds-2000.toml", 2000..3000)]
+    {
+        let new = shipped(name, |_| true);
+        assert_eq!(shape(&old), shape(&new), "{name}");
+        assert!(new.iter().all(|e| seeds.contains(&e.1)), "{name}: {new:?}");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
+        for entry in &Suite::load(&path, &[]).unwrap().entries {
+            for &seed in &entry.seeds {
+                entry
+                    .scenario
+                    .scene(seed)
+                    .unwrap_or_else(|e| panic!("{} seed {seed}: {e}", entry.scenario.name));
+            }
         }
     }
 }

@@ -218,6 +218,19 @@ fn the_field_trial_subsets_are_the_field_trials_episodes_of_their_category() {
     assert_eq!(shipped("field-trials-junctions.toml", |_| true), junctions);
 }
 
+/// Every scenario of the shipped suite `name` generates its scene at each of its seeds.
+fn every_layout_generates(name: &str) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
+    for entry in &Suite::load(&path, &[]).unwrap().entries {
+        for &seed in &entry.seeds {
+            entry
+                .scenario
+                .scene(seed)
+                .unwrap_or_else(|e| panic!("{name}: {} seed {seed}: {e}", entry.scenario.name));
+        }
+    }
+}
+
 /// The new-seed suites are the field trials' mix (the same scenarios and durations, episode for
 /// episode) on layouts that no training walk (seeds 0–8, `ci/train-default`) and no field-trial
 /// episode used, the second set (2000 and up) none of the first's (1000 and up), and every one of
@@ -232,15 +245,7 @@ fn the_new_seed_suites_are_the_field_trials_on_unseen_layouts() {
         let new = shipped(name, |_| true);
         assert_eq!(shape(&old), shape(&new), "{name}");
         assert!(new.iter().all(|e| seeds.contains(&e.1)), "{name}: {new:?}");
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
-        for entry in &Suite::load(&path, &[]).unwrap().entries {
-            for &seed in &entry.seeds {
-                entry
-                    .scenario
-                    .scene(seed)
-                    .unwrap_or_else(|e| panic!("{} seed {seed}: {e}", entry.scenario.name));
-            }
-        }
+        every_layout_generates(name);
     }
 }
 
@@ -255,15 +260,7 @@ fn the_tuning_suites_use_their_own_layouts_and_load() {
         let all = shipped(name, |_| true);
         assert_eq!(all.len(), episodes, "{name}");
         assert!(all.iter().all(|e| (100..1000).contains(&e.1) && e.2 == 30_000), "{name}: {all:?}");
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name);
-        for entry in &Suite::load(&path, &[]).unwrap().entries {
-            for &seed in &entry.seeds {
-                entry
-                    .scenario
-                    .scene(seed)
-                    .unwrap_or_else(|e| panic!("{} seed {seed}: {e}", entry.scenario.name));
-            }
-        }
+        every_layout_generates(name);
     }
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/tune-momentum.toml");
     let suite = Suite::load(&path, &[]).unwrap();

@@ -210,9 +210,10 @@ impl<'a> SampleIndex<'a> {
     }
 
     /// Streams the windows `select` takes, in time order, decoding each keyframe once, and
-    /// returns how many were handed to `f` (with their indices). `select` sees each window's index first: a window it
-    /// skips costs only its keyframes (no panorama, no image), and [`Visit::Stop`] or `f`'s
-    /// [`ControlFlow::Break`] end the walk at once. An error from `f` stops it and is returned.
+    /// returns how many were handed to `f` (with their indices). `select` sees each window's
+    /// index first: a window it skips costs only its keyframes (no panorama, no image), and
+    /// [`Visit::Stop`] or `f`'s [`ControlFlow::Break`] end the walk at once. An error from `f`
+    /// stops it and is returned.
     pub fn walk(
         &self,
         mut select: impl FnMut(usize) -> Visit,

@@ -187,6 +187,9 @@ pub struct RhcOverrides {
     pub ground_contact: Option<bool>,
     /// With ground contact on: how far beyond the floor's end a surface must be to move, m (`0.5`).
     pub ground_contact_margin_m: Option<f32>,
+    /// With ground contact on: whether the panes it finds are remembered in the world frame
+    /// beyond the keyframes (`egonav_vm::PaneMemory`; `false`).
+    pub pane_memory: Option<bool>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
     pub recovery_turn: Option<bool>,
@@ -252,7 +255,7 @@ impl RhcOverrides {
             None => {}
         }
         if let Some(g) = p.ground_contact.as_mut() {
-            set!(ground_contact_margin_m => g.margin_m);
+            set!(ground_contact_margin_m => g.margin_m, pane_memory => g.pane_memory);
         }
         p
     }
@@ -853,14 +856,20 @@ mod tests {
         set_key(&mut tree, "stack.rhc.paper", parse_value("false"), &path).unwrap();
         assert_eq!(
             rhc(&tree).unwrap(),
-            Some(egonav_vm::GroundContact { margin_m: 0.8 }),
+            Some(egonav_vm::GroundContact { margin_m: 0.8, ..egonav_vm::GroundContact::DEFAULT }),
             "the margin of the default"
         );
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("0.5"), &path).unwrap();
         set_key(&mut tree, "stack.rhc.ground_contact", parse_value("true"), &path).unwrap();
         assert_eq!(rhc(&tree).unwrap(), Some(egonav_vm::GroundContact::default()));
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("0.8"), &path).unwrap();
-        assert_eq!(rhc(&tree).unwrap(), Some(egonav_vm::GroundContact { margin_m: 0.8 }));
+        assert_eq!(
+            rhc(&tree).unwrap(),
+            Some(egonav_vm::GroundContact { margin_m: 0.8, ..egonav_vm::GroundContact::DEFAULT })
+        );
+        set_key(&mut tree, "stack.rhc.pane_memory", parse_value("true"), &path).unwrap();
+        let remembering = egonav_vm::GroundContact { margin_m: 0.8, pane_memory: true };
+        assert_eq!(rhc(&tree).unwrap(), Some(remembering));
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("-1.0"), &path).unwrap();
         let err = rhc(&tree).unwrap_err().to_string();
         assert!(

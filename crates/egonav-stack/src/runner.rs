@@ -26,7 +26,7 @@ use std::time::Instant;
 use egonav_core::math::Isometry3;
 use egonav_core::{RgbdFrame, Trajectory};
 use egonav_rhc::{Assessment, RhcParams, StopReason, assess};
-use egonav_vm::{FrameBuffer, ObstacleIndex, VisualMemory, VmConfig, VmPointCloud};
+use egonav_vm::{FrameBuffer, ObstacleIndex, PaneMemory, VisualMemory, VmConfig, VmPointCloud};
 
 use crate::{PredictionInput, Predictor, PredictorError, StopCause};
 
@@ -56,6 +56,9 @@ pub(crate) struct Job {
     pub vm_config: VmConfig,
     /// The controller's parameters: the obstacle index's and the assessment's.
     pub rhc: RhcParams,
+    /// The stack's pane memory, with ground contact's `pane_memory` on: the job's obstacle index
+    /// holds its points, and the job hands it back updated.
+    pub panes: Option<PaneMemory>,
 }
 
 /// A batch the predictor returned, with the controller's assessment of it.
@@ -72,6 +75,8 @@ pub(crate) struct Done {
     pub id: u64,
     /// The visual memory built for the job, unless building it failed (or the worker is gone).
     pub vm: Option<VisualMemory>,
+    /// The job's pane memory, updated with its visual memory (as it came, when building failed).
+    pub panes: Option<PaneMemory>,
     /// The batch, or why there is none (the visual memory, the predictor, the worker).
     pub outcome: Result<Predicted, StopCause>,
     /// Real time the whole job took, s.
@@ -111,6 +116,7 @@ fn gone(id: u64, why: &str) -> Done {
     Done {
         id,
         vm: None,
+        panes: None,
         outcome: Err(StopCause::Predictor(failed)),
         compute_s: 0.0,
         stages: JobTimes::default(),
@@ -120,10 +126,16 @@ fn gone(id: u64, why: &str) -> Done {
 
 /// Runs `job` with `predictor` and times it: the visual memory, the obstacle index, the
 /// prediction and its assessment.
-pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
+pub(crate) fn run_job(predictor: &mut dyn Predictor, mut job: Job) -> Done {
     let clock = Instant::now();
+    let mut panes = job.panes.take();
     let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
-        let cloud = VmPointCloud::from_vm_with(&vm, job.rhc.ground_contact);
+        let cloud = match (panes.as_mut(), job.rhc.ground_contact) {
+            (Some(panes), Some(contact)) if contact.pane_memory => {
+                panes.cloud(&vm, contact, &job.world_from_ego, job.vm_config.max_range)
+            }
+            _ => VmPointCloud::from_vm_with(&vm, job.rhc.ground_contact),
+        };
         let index = Arc::new(ObstacleIndex::new(&cloud, job.rhc.collision_classes, job.rhc.collision)?);
         let guard = &job.rhc.guard;
         let guard_index = match (guard.enabled, guard.query == job.rhc.collision) {
@@ -158,7 +170,7 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, job: &Job) -> Done {
             (Some(vm), outcome)
         }
     };
-    Done { id: job.id, vm, outcome, compute_s: clock.elapsed().as_secs_f64(), stages, fatal: false }
+    Done { id: job.id, vm, panes, outcome, compute_s: clock.elapsed().as_secs_f64(), stages, fatal: false }
 }
 
 /// The predictor and where it runs.
@@ -262,7 +274,7 @@ impl Worker {
             lower_priority();
             while let Ok(job) = inbox.recv() {
                 let id = job.id;
-                let run = || catch_unwind(AssertUnwindSafe(|| run_job(predictor.as_mut(), &job)));
+                let run = || catch_unwind(AssertUnwindSafe(|| run_job(predictor.as_mut(), job)));
                 let done = match pool.install(run) {
                     Ok(done) => done,
                     Err(panic) => {
@@ -275,7 +287,9 @@ impl Worker {
                         let failed = PredictorError::WorkerLost(format!("the predictor panicked: {what}"));
                         let outcome = Err(StopCause::Predictor(failed));
                         let stages = JobTimes::default();
-                        outbox.send(Done { id, vm: None, outcome, compute_s: 0.0, stages, fatal: true }).ok();
+                        let done =
+                            Done { id, vm: None, panes: None, outcome, compute_s: 0.0, stages, fatal: true };
+                        outbox.send(done).ok();
                         return;
                     }
                 };

@@ -24,7 +24,9 @@ use egonav_core::{
     CameraMount, EgocentricFrame, PoseTrack, RgbdFrame, StampedPose, Trajectory, VelocityCommand,
 };
 use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason, guard};
-use egonav_vm::{Carving, DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, VisualMemory, VmConfig};
+use egonav_vm::{
+    Carving, DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, PaneMemory, VisualMemory, VmConfig,
+};
 
 use crate::runner::{Done, Job, JobTimes, Predicted, Runner, Worker, run_job};
 use crate::{Clock, Execution, PlanTiming, Predictor, PredictorError, Robot, RobotError, SensorEvent};
@@ -414,6 +416,8 @@ pub struct Stack {
     /// With the guard on: the newest delivered batch's guard index and its egocentric frame.
     guard_index: Option<(Isometry3, Arc<ObstacleIndex>)>,
     vm: VisualMemory,
+    /// The panes ground contact found, in the world frame (with its `pane_memory` on).
+    panes: PaneMemory,
     overridden: bool,
     /// While overridden: the newest pose's time when the takeover began. At hand-back the poses
     /// up to it are dropped, so the past starts at the takeover (the bench teleports the robot
@@ -490,6 +494,7 @@ impl Stack {
             plan_observed_at: None,
             guard_index: None,
             vm: VisualMemory::new(),
+            panes: PaneMemory::new(),
             overridden: false,
             overridden_after: None,
             stopped: None,
@@ -515,6 +520,12 @@ impl Stack {
     /// The last visual memory built.
     pub fn visual_memory(&self) -> &VisualMemory {
         &self.vm
+    }
+
+    /// The panes ground contact found, remembered in the world frame (empty unless its
+    /// `pane_memory` is on): as the last delivered prediction left them.
+    pub fn pane_memory(&self) -> &PaneMemory {
+        &self.panes
     }
 
     /// The newest pose.
@@ -549,6 +560,7 @@ impl Stack {
         self.poses.clear();
         self.waiting_frames.clear();
         self.buffer.clear();
+        self.panes.clear();
         self.reset_plan();
     }
 
@@ -659,6 +671,9 @@ impl Stack {
             if let Some(vm) = done.vm {
                 self.vm = vm;
             }
+            if let Some(panes) = done.panes {
+                self.panes = panes;
+            }
             let arrival = self.timing.arrival(pending.observed_at, done.compute_s);
             pending.arrived = Some((arrival, done.outcome));
         }
@@ -684,9 +699,10 @@ impl Stack {
             latest_frame: self.latest_frame.clone(),
             vm_config: self.config.vm,
             rhc: self.config.rhc,
+            panes: self.config.rhc.ground_contact.filter(|g| g.pane_memory).map(|_| self.panes.clone()),
         };
         let done = match &mut self.runner {
-            Runner::Inline(predictor) => Some(run_job(predictor.as_mut(), &job)),
+            Runner::Inline(predictor) => Some(run_job(predictor.as_mut(), job)),
             Runner::Worker(worker) => worker.start(job),
         };
         if let Some(done) = done {

@@ -733,3 +733,63 @@ fn a_predictor_that_panics_on_the_worker_stops_the_robot_for_good_saying_why() {
     }
     assert!(lp.log[after..].iter().all(|(_, tick)| tick.command == VelocityCommand::STOP));
 }
+
+/// Walks the rig by script (0.5 m/s along +x from x = 3.5 m to 5.2 m) toward a glass pane across
+/// a 12 × 4 m room at x = 6 m, with a one-keyframe buffer, so that the panorama holds only the
+/// newest views; returns, per delivered batch, where the rig was and whether every candidate
+/// was refused, and the stack.
+fn approach_a_pane(pane_memory: bool) -> (Vec<(f32, bool)>, Stack) {
+    use egonav_core::SemanticClass;
+    use egonav_core::math::Point3;
+    use egonav_rhc::StopReason;
+    let room = BoxRoom::new(12.0, 4.0, 3.0).with_pane(SolidBox {
+        min: Point3::new(6.0, 0.0, 0.0),
+        max: Point3::new(6.02, 4.0, 2.5),
+        class: SemanticClass::Wall,
+        color: [200, 230, 240],
+    });
+    let camera = PinholeIntrinsics::d455(212, 120);
+    let mount = CameraMount::forward_looking(Vector3::new(0.08, 0.0, 0.0), 15f32.to_radians());
+    let mut config = StackConfig { buffer_capacity: 1, ..StackConfig::default() };
+    config.keyframes = egonav_vm::KeyframePolicy::EveryFrame;
+    config.rhc.recovery.turn = false;
+    config.rhc.ground_contact = Some(egonav_vm::GroundContact { pane_memory, ..Default::default() });
+    let timing = Box::new(LatencyModel::Fixed { seconds: 0.0 });
+    let mut stack = Stack::new(config, mount, Box::new(ConstantVelocity::new(3)), timing).unwrap();
+    let mut batches = Vec::new();
+    for step in 0..=68 {
+        let t = f64::from(step) * 0.05;
+        let x = 3.5 + 0.5 * t as f32;
+        let pose = Isometry3::from_parts(Translation3::new(x, 2.0, 1.3), UnitQuaternion::identity());
+        let frame = room.render(t, &camera, &mount, &pose).unwrap();
+        let events =
+            vec![SensorEvent::Pose(StampedPose { t, world_from_rig: pose }), SensorEvent::Frame(frame)];
+        let tick = stack.tick(t, events);
+        if tick.delivered_batch.is_some() {
+            let refused =
+                matches!(tick.stop, Some(StopCause::Controller(StopReason::NoCollisionFreeCandidate { .. })));
+            batches.push((x, refused));
+        }
+    }
+    (batches, stack)
+}
+
+#[test]
+fn a_pane_seen_from_afar_still_blocks_once_the_views_of_its_floor_are_gone() {
+    // From 1.4 m before the pane the camera (pitched 15° down, 58° vertical field, 1.3 m up) sees
+    // no floor before it, and the panorama alone cannot tell where the pane stands.
+    let near =
+        |batches: &[(f32, bool)]| batches.iter().filter(|(x, _)| *x >= 4.9).map(|b| b.1).collect::<Vec<_>>();
+    let (alone, stack) = approach_a_pane(false);
+    assert!(stack.pane_memory().is_empty());
+    assert!(
+        alone.iter().any(|(x, refused)| *x < 4.6 && *refused),
+        "ground contact sees it from afar: {alone:?}"
+    );
+    assert!(near(&alone).iter().all(|refused| !refused), "without memory the pane is gone: {alone:?}");
+    let (remembered, stack) = approach_a_pane(true);
+    assert!(!stack.pane_memory().is_empty());
+    assert!(stack.pane_memory().points().all(|p| (5.5..=6.1).contains(&p[0])), "only the pane is remembered");
+    let near = near(&remembered);
+    assert!(near.len() >= 3 && near.iter().all(|refused| *refused), "with memory it stays: {remembered:?}");
+}

@@ -30,56 +30,13 @@ impl VmPointCloud {
     /// The cloud of every observed pixel of `vm`, with what stands beyond the end of the floor
     /// moved onto it where `contact` says so (see [`GroundContact`]; `None`: [`Self::from_vm`]).
     pub fn from_vm_with(vm: &VisualMemory, contact: Option<GroundContact>) -> Self {
-        let range = vm.channel(CHANNEL_RANGE);
-        let semantic = vm.channel(CHANNEL_SEMANTIC);
-        // Each row is one elevation.
-        let cos_el: Vec<f32> = (0..ROWS).map(|row| row_elevation(row).cos()).collect();
-        // Per column: the floor's farthest pixel (horizontal distance), and how far the floor
-        // could go on unseen before the next row up, whose ray met something else: a standing
-        // surface beyond that bound was seen through what stands at the floor's end. Where the
-        // next row up holds nothing, the memory has no view of where the floor stops (a lone
-        // floor pixel below the camera's field of view, kept from another keyframe), and the
-        // column has no floor end.
-        let mut floor_end = [(f32::INFINITY, f32::INFINITY); COLS];
-        if contact.is_some() {
-            for (col, end) in floor_end.iter_mut().enumerate() {
-                let farthest = (ROWS / 2..ROWS)
-                    .filter(|&row| {
-                        let i = row * COLS + col;
-                        range[i] > 0.0 && GroundContact::is_floor(semantic[i] as u8)
-                    })
-                    .map(|row| (range[row * COLS + col] * cos_el[row], row))
-                    .max_by(|a, b| a.0.total_cmp(&b.0));
-                if let Some((h, row)) =
-                    farthest.filter(|&(_, row)| row > 0 && range[(row - 1) * COLS + col] > 0.0)
-                {
-                    let floor_z = range[row * COLS + col] * row_elevation(row).sin();
-                    let above = row_elevation(row - 1);
-                    let bound = if above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
-                    *end = (h, bound);
-                }
-            }
-        }
-        let margin = contact.map_or(f32::INFINITY, |c| c.margin_m);
-        let mut cloud = Self::default();
-        for (row, &cos) in cos_el.iter().enumerate() {
-            for (col, &(end, bound)) in floor_end.iter().enumerate() {
-                let i = row * COLS + col;
-                if range[i] <= 0.0 {
-                    continue;
-                }
-                let class = semantic[i] as u8;
-                let r = if GroundContact::stands(class) && range[i] * cos > bound + margin {
-                    end / cos
-                } else {
-                    range[i]
-                };
-                let p = pixel_direction(row, col) * r;
-                cloud.points.push([p.x, p.y, p.z]);
-                cloud.classes.push(class);
-            }
-        }
-        cloud
+        Contacted::of(vm, contact).cloud
+    }
+
+    /// Adds a point.
+    pub(crate) fn push(&mut self, p: [f32; 3], class: u8) {
+        self.points.push(p);
+        self.classes.push(class);
     }
 
     /// Number of points.
@@ -90,6 +47,73 @@ impl VmPointCloud {
     /// Whether the cloud is empty.
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
+    }
+}
+
+/// A panorama's cloud with ground contact, and what the [`PaneMemory`](crate::PaneMemory) needs
+/// of it.
+pub(crate) struct Contacted {
+    pub cloud: VmPointCloud,
+    /// Per point of the cloud: moved to the floor's end at a pane (a wall-labelled point, in a
+    /// column whose floor ends at a wall-labelled pixel).
+    pub at_pane: Vec<bool>,
+    /// Per column: the horizontal distance of its farthest floor pixel, m (`0` without floor).
+    pub floor_seen: [f32; COLS],
+}
+
+impl Contacted {
+    pub fn of(vm: &VisualMemory, contact: Option<GroundContact>) -> Self {
+        let range = vm.channel(CHANNEL_RANGE);
+        let semantic = vm.channel(CHANNEL_SEMANTIC);
+        let wall = SemanticClass::Wall.index();
+        // Each row is one elevation.
+        let cos_el: Vec<f32> = (0..ROWS).map(|row| row_elevation(row).cos()).collect();
+        // Per column: the floor's farthest pixel (horizontal distance), how far the floor could
+        // go on unseen before the next row up, whose ray met something else (a standing surface
+        // beyond that bound was seen through what stands at the floor's end), and whether that
+        // is labelled wall. Where the next row up holds nothing, the memory has no view of where
+        // the floor stops (a lone floor pixel below the camera's field of view, kept from another
+        // keyframe), and the column has no floor end.
+        let mut floor_end = [(f32::INFINITY, f32::INFINITY, false); COLS];
+        let mut floor_seen = [0f32; COLS];
+        if contact.is_some() {
+            for (col, end) in floor_end.iter_mut().enumerate() {
+                let farthest = (ROWS / 2..ROWS)
+                    .filter(|&row| {
+                        let i = row * COLS + col;
+                        range[i] > 0.0 && GroundContact::is_floor(semantic[i] as u8)
+                    })
+                    .map(|row| (range[row * COLS + col] * cos_el[row], row))
+                    .max_by(|a, b| a.0.total_cmp(&b.0));
+                floor_seen[col] = farthest.map_or(0.0, |f| f.0);
+                if let Some((h, row)) =
+                    farthest.filter(|&(_, row)| row > 0 && range[(row - 1) * COLS + col] > 0.0)
+                {
+                    let floor_z = range[row * COLS + col] * row_elevation(row).sin();
+                    let above = row_elevation(row - 1);
+                    let bound = if above < 0.0 { floor_z / above.tan() } else { f32::INFINITY };
+                    *end = (h, bound, semantic[(row - 1) * COLS + col] as u8 == wall);
+                }
+            }
+        }
+        let margin = contact.map_or(f32::INFINITY, |c| c.margin_m);
+        let mut cloud = VmPointCloud::default();
+        let mut at_pane = Vec::new();
+        for (row, &cos) in cos_el.iter().enumerate() {
+            for (col, &(end, bound, pane)) in floor_end.iter().enumerate() {
+                let i = row * COLS + col;
+                if range[i] <= 0.0 {
+                    continue;
+                }
+                let class = semantic[i] as u8;
+                let moved = GroundContact::stands(class) && range[i] * cos > bound + margin;
+                let r = if moved { end / cos } else { range[i] };
+                let p = pixel_direction(row, col) * r;
+                cloud.push([p.x, p.y, p.z], class);
+                at_pane.push(moved && pane && class == wall);
+            }
+        }
+        Self { cloud, at_pane, floor_seen }
     }
 }
 
@@ -110,11 +134,14 @@ pub struct GroundContact {
     /// How far beyond the floor's end a standing surface must lie to be moved, m (`0.5`: depth
     /// noise at the far end of the floor, and a skirting board).
     pub margin_m: f32,
+    /// Whether the panes found are remembered in the world frame beyond the keyframes
+    /// ([`PaneMemory`](crate::PaneMemory); `false`: each panorama on its own).
+    pub pane_memory: bool,
 }
 
 impl GroundContact {
-    /// The stack's (see the field).
-    pub const DEFAULT: Self = Self { margin_m: 0.5 };
+    /// The stack's (see the fields).
+    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: false };
 }
 
 impl Default for GroundContact {
@@ -335,7 +362,7 @@ impl ObstacleIndex {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use egonav_core::SemanticClass;
 
@@ -450,7 +477,7 @@ mod tests {
     /// A panorama cast by hand: a floor 1.19 m below the rig, a wall `wall_x` ahead (the plane
     /// x = `wall_x`, labelled wall), and, if given, a glass pane at x = `glass_x` that depth sees
     /// through and the segmenter labels wall; every ray with x > 0 that meets one of them.
-    fn cast(wall_x: f32, glass_x: Option<f32>) -> VisualMemory {
+    pub(crate) fn cast(wall_x: f32, glass_x: Option<f32>) -> VisualMemory {
         use crate::panorama::{CHANNEL_RANGE, CHANNEL_SEMANTIC, CHANNELS};
         let n = ROWS * COLS;
         let mut data = vec![0f32; CHANNELS * n];
@@ -483,7 +510,8 @@ mod tests {
 
     /// Points of `vm` that ground contact with `margin_m` moves, among those `keep` picks.
     fn moved_cloud_count(vm: &VisualMemory, margin_m: f32, keep: impl Fn(&[f32; 3]) -> bool) -> usize {
-        let moved = VmPointCloud::from_vm_with(vm, Some(GroundContact { margin_m }));
+        let moved =
+            VmPointCloud::from_vm_with(vm, Some(GroundContact { margin_m, ..GroundContact::DEFAULT }));
         let plain = VmPointCloud::from_vm(vm);
         moved.points.iter().zip(&plain.points).filter(|(p, q)| keep(q) && p != q).count()
     }
@@ -540,7 +568,7 @@ mod tests {
         let lone = VisualMemory::from_tensor(data, egonav_core::math::Isometry3::identity()).unwrap();
         assert_eq!(moved_cloud_count(&lone, 0.5, |_| true), 0);
         assert!(!index(&lone, on).collides(&Point3::new(0.3, 0.0, 0.0)));
-        assert!(GroundContact { margin_m: f32::NAN }.validate().is_err());
-        assert!(GroundContact { margin_m: -0.1 }.validate().is_err());
+        assert!(GroundContact { margin_m: f32::NAN, ..GroundContact::DEFAULT }.validate().is_err());
+        assert!(GroundContact { margin_m: -0.1, ..GroundContact::DEFAULT }.validate().is_err());
     }
 }

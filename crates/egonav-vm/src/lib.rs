@@ -13,7 +13,9 @@
 //!   [`panorama::row_of`]); with [`Carving`], the newest frame enters too and drops the older
 //!   keyframes' points it sees past;
 //! - [`VmPointCloud`] and [`ObstacleIndex`] turn the panorama back into classified points and answer
-//!   the paper's collision query (20 nearest, more than 10 within 16 cm).
+//!   the paper's collision query (20 nearest, more than 10 within 16 cm); with [`GroundContact`],
+//!   what was seen through a glass pane stands where the floor ends, and [`PaneMemory`] keeps
+//!   those panes in the world frame beyond the keyframes.
 //!
 //! [`synthetic`] renders analytic box rooms, for tests, benchmarks and the demo.
 //!
@@ -25,12 +27,14 @@
 mod buffer;
 pub mod cleaning;
 mod cloud;
+mod panes;
 pub mod panorama;
 pub mod synthetic;
 
 pub use self::buffer::{FrameBuffer, KeyframePolicy, PreparedFrame};
 pub use self::cleaning::DepthCleaning;
 pub use self::cloud::{CollisionQuery, Footprint, GroundContact, ObstacleIndex, VmPointCloud};
+pub use self::panes::{PANE_MEMORY_CAPACITY, PaneMemory};
 pub use self::panorama::{Carving, VisualMemory, VmConfig, rasteriser_path};
 
 /// Errors of the visual memory.

@@ -21,7 +21,7 @@ pub struct SolidBox {
 }
 
 /// A closed box room `[min, max]` seen from inside: floor (ground), four walls, a ceiling
-/// (unlabeled), and solid boxes standing in it.
+/// (unlabeled), solid boxes standing in it, and glass panes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoxRoom {
     /// Minimum corner (floor at `min.z`).
@@ -30,6 +30,9 @@ pub struct BoxRoom {
     pub max: Point3,
     /// Obstacles.
     pub boxes: Vec<SolidBox>,
+    /// Glass panes: depth sees through them (to what lies behind), the segmenter labels them
+    /// with their class, and their colour tints what is seen through them.
+    pub panes: Vec<SolidBox>,
 }
 
 /// What a ray hit: z-depth along the optical axis, class and colour.
@@ -43,7 +46,12 @@ struct Hit {
 impl BoxRoom {
     /// An empty room `size_x` × `size_y` × `height` with one corner at the origin.
     pub fn new(size_x: f32, size_y: f32, height: f32) -> Self {
-        Self { min: Point3::origin(), max: Point3::new(size_x, size_y, height), boxes: Vec::new() }
+        Self {
+            min: Point3::origin(),
+            max: Point3::new(size_x, size_y, height),
+            boxes: Vec::new(),
+            panes: Vec::new(),
+        }
     }
 
     /// The room with a box added.
@@ -51,6 +59,26 @@ impl BoxRoom {
     pub fn with_box(mut self, b: SolidBox) -> Self {
         self.boxes.push(b);
         self
+    }
+
+    /// The room with a glass pane added (see [`Self::panes`]).
+    #[must_use]
+    pub fn with_pane(mut self, b: SolidBox) -> Self {
+        self.panes.push(b);
+        self
+    }
+
+    /// Where the ray `origin + t·dir` enters `b`, if it does at some `t > 0`.
+    fn enters(b: &SolidBox, origin: &Point3, dir: &Vector3) -> Option<f32> {
+        let (mut t_in, mut t_out) = (f32::NEG_INFINITY, f32::INFINITY);
+        for axis in 0..3 {
+            let inv = 1.0 / dir[axis];
+            let t1 = (b.min[axis] - origin[axis]) * inv;
+            let t2 = (b.max[axis] - origin[axis]) * inv;
+            t_in = t_in.max(t1.min(t2));
+            t_out = t_out.min(t1.max(t2));
+        }
+        (t_in <= t_out && t_in > 0.0).then_some(t_in)
     }
 
     /// The nearest surface along `origin + t·dir`, `t > 0`.
@@ -77,19 +105,24 @@ impl BoxRoom {
             }
         }
         for b in &self.boxes {
-            let (mut t_in, mut t_out) = (f32::NEG_INFINITY, f32::INFINITY);
-            for axis in 0..3 {
-                let inv = 1.0 / dir[axis];
-                let t1 = (b.min[axis] - origin[axis]) * inv;
-                let t2 = (b.max[axis] - origin[axis]) * inv;
-                t_in = t_in.max(t1.min(t2));
-                t_out = t_out.min(t1.max(t2));
-            }
-            if t_in <= t_out && t_in > 0.0 && best.is_none_or(|h| t_in < h.t) {
+            if let Some(t_in) = Self::enters(b, origin, dir)
+                && best.is_none_or(|h| t_in < h.t)
+            {
                 best = Some(Hit { t: t_in, class: b.class, color: b.color });
             }
         }
-        best
+        let mut hit = best?;
+        let pane = self
+            .panes
+            .iter()
+            .filter_map(|b| Self::enters(b, origin, dir).filter(|&t| t < hit.t).map(|t| (t, b)))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((_, b)) = pane {
+            hit.class = b.class;
+            hit.color =
+                std::array::from_fn(|i| ((u16::from(hit.color[i]) + u16::from(b.color[i])) / 2) as u8);
+        }
+        Some(hit)
     }
 
     /// Renders an aligned RGB-D + semantic frame of a camera with intrinsics `k`, mounted by
@@ -127,7 +160,8 @@ impl BoxRoom {
         Ok(RgbdFrame::new(stamp, *k, rgb, depth, semantic)?)
     }
 
-    /// The exact distance from `origin` to the first surface along the unit direction `dir`.
+    /// The exact distance from `origin` to the first surface along the unit direction `dir` (as
+    /// depth sees it: through the panes).
     pub fn range_along(&self, origin: &Point3, dir: &Vector3) -> Option<f32> {
         self.cast(origin, dir).map(|h| h.t * dir.norm())
     }

@@ -192,6 +192,11 @@ pub struct EpisodeResult {
     /// `report.json`: figures only).
     #[serde(skip)]
     pub ribbons: Vec<Ribbon>,
+    /// The stack's pane memory at the end, from above (`egonav_vm::PaneMemory`, one point per
+    /// 5 cm cell, in the stack's odometry frame, which drifts from the scene's), for the episode
+    /// map (kept out of `report.json`).
+    #[serde(skip)]
+    pub panes: Vec<[f32; 2]>,
 }
 
 impl EpisodeResult {
@@ -213,6 +218,7 @@ impl EpisodeResult {
             attributions: Vec::new(),
             plans: PlanStats::default(),
             ribbons: Vec::new(),
+            panes: Vec::new(),
         }
     }
 }
@@ -493,6 +499,14 @@ struct StackSide {
     stops: BTreeMap<String, u64>,
     guarded: BTreeMap<String, u64>,
     ribbons: Vec<Ribbon>,
+    panes: Vec<[f32; 2]>,
+}
+
+/// `memory`'s points from above, one per 5 cm cell.
+fn from_above(memory: &egonav_vm::PaneMemory) -> Vec<[f32; 2]> {
+    let cells: std::collections::BTreeSet<(i32, i32)> =
+        memory.points().map(|p| ((p[0] / 0.05).floor() as i32, (p[1] / 0.05).floor() as i32)).collect();
+    cells.into_iter().map(|(i, j)| [(i as f32 + 0.5) * 0.05, (j as f32 + 0.5) * 0.05]).collect()
 }
 
 /// The episode's result from the bench at its end.
@@ -525,6 +539,7 @@ fn episode_result(
         attributions,
         plans,
         ribbons: stack.ribbons,
+        panes: stack.panes,
         id,
     }
 }
@@ -599,6 +614,7 @@ impl ServedEpisode {
             stops: BTreeMap::new(),
             guarded: BTreeMap::new(),
             ribbons: Vec::new(),
+            panes: Vec::new(),
         };
         episode_result(self.bench, &self.faults, &self.scenario, self.id, stack)
     }
@@ -675,12 +691,13 @@ pub fn run_episode_observed(
     )
     .map_err(|e| episode_error(e.to_string()))?;
     let (jobs, stages) = stack.job_times();
+    let panes = from_above(stack.pane_memory());
     drop(stack);
     let mut bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();
     let duration_s = bench.sim.world.time();
     let mut observer = std::mem::replace(&mut bench.observer, Box::new(Unobserved));
-    let stack_side = StackSide { predictor: predictor_name, ticks, batches, stops, guarded, ribbons };
+    let stack_side = StackSide { predictor: predictor_name, ticks, batches, stops, guarded, ribbons, panes };
     let result = episode_result(bench, &faults, scenario, id, stack_side);
     observer
         .finish(&result)

@@ -188,7 +188,7 @@ pub struct RhcOverrides {
     /// With ground contact on: how far beyond the floor's end a surface must be to move, m (`0.5`).
     pub ground_contact_margin_m: Option<f32>,
     /// With ground contact on: whether the panes it finds are remembered in the world frame
-    /// beyond the keyframes (`egonav_vm::PaneMemory`; `false`).
+    /// beyond the keyframes (`egonav_vm::PaneMemory`; `true`, the stack's default).
     pub pane_memory: Option<bool>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
@@ -867,9 +867,10 @@ mod tests {
             rhc(&tree).unwrap(),
             Some(egonav_vm::GroundContact { margin_m: 0.8, ..egonav_vm::GroundContact::DEFAULT })
         );
+        set_key(&mut tree, "stack.rhc.pane_memory", parse_value("false"), &path).unwrap();
+        let forgetting = egonav_vm::GroundContact { margin_m: 0.8, pane_memory: false };
+        assert_eq!(rhc(&tree).unwrap(), Some(forgetting));
         set_key(&mut tree, "stack.rhc.pane_memory", parse_value("true"), &path).unwrap();
-        let remembering = egonav_vm::GroundContact { margin_m: 0.8, pane_memory: true };
-        assert_eq!(rhc(&tree).unwrap(), Some(remembering));
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("-1.0"), &path).unwrap();
         let err = rhc(&tree).unwrap_err().to_string();
         assert!(

@@ -8,14 +8,17 @@ use image::{Rgb, RgbImage};
 
 use crate::figures::{SERIES_COLORS, draw_text};
 
+/// Colour of the pane memory's points on the episode maps.
+pub const PANE_MEMORY_COLOR: [u8; 3] = [0, 110, 120];
+
 /// Pixels per metre of the episode maps.
 pub const MAP_PIXELS_PER_METRE: f32 = 30.0;
 
 /// The episode map: the scene from above (doors as at the start), the candidate futures the
 /// controller took every few seconds and every batch it could not use (grey when dropped as
 /// colliding, one colour per cluster otherwise, the executed one in black), the robot's path (blue, one dot a second), the
-/// interventions (red rings, numbered in order, each with the pipeline stage it was put down to) and
-/// a title line.
+/// interventions (red rings, numbered in order, each with the pipeline stage it was put down to),
+/// the stack's pane memory at the end (dark teal dots, one per 5 cm cell) and a title line.
 pub fn episode_map(scene: &Scene, result: &EpisodeResult) -> RgbImage {
     let style = MapStyle { pixels_per_metre: MAP_PIXELS_PER_METRE, ..MapStyle::default() };
     let mut img = render_map(scene, &style, &[], &[], &[]);
@@ -44,6 +47,10 @@ pub fn episode_map(scene: &Scene, result: &EpisodeResult) -> RgbImage {
         if let Some(pts) = ribbon.chosen.and_then(|c| ribbon.candidates.get(c)) {
             polyline(&mut img, pts, [0, 0, 0], 0.9, 2);
         }
+    }
+    for p in &result.panes {
+        let (u, v) = px(p[0], p[1]);
+        blend(&mut img, u.round() as i64, v.round() as i64, PANE_MEMORY_COLOR, 1.0);
     }
     let path: Vec<[f32; 2]> = result.path.iter().map(|p| [p[1] as f32, p[2] as f32]).collect();
     polyline(&mut img, &path, [20, 60, 220], 1.0, 3);
@@ -204,6 +211,7 @@ mod tests {
             batches: 1,
             path: vec![[0.0, f64::from(sx), f64::from(sy)], [2.0, f64::from(sx) + 2.0, f64::from(sy)]],
             ribbons: vec![ribbon],
+            panes: vec![[sx + 1.0, sy + 0.6]],
             ..egonav_bench::EpisodeResult::scored(id, "p", score)
         };
         let img = episode_map(&scene, &result);
@@ -215,6 +223,8 @@ mod tests {
         // The colliding candidate is a faint grey over the floor (235, 235, 230) at 25%; a red
         // ring 7–8 px round the intervention.
         assert_eq!(at(sx + 0.5, sy + 0.5), [214, 214, 210]);
+        // A remembered pane point.
+        assert_eq!(at(sx + 1.0, sy + 0.6), PANE_MEMORY_COLOR);
         let (u, v) = px(sx + 3.0, sy);
         assert_eq!(img.get_pixel(u + 8, v).0, [220, 0, 0]);
         // The title sits above the map, which is widened to hold it where it is narrower.

@@ -135,13 +135,14 @@ pub struct GroundContact {
     /// noise at the far end of the floor, and a skirting board).
     pub margin_m: f32,
     /// Whether the panes found are remembered in the world frame beyond the keyframes
-    /// ([`PaneMemory`](crate::PaneMemory); `false`: each panorama on its own).
+    /// ([`PaneMemory`](crate::PaneMemory); `true`, since the thirteenth round of
+    /// `docs/attribution.md`; `false`: each panorama on its own).
     pub pane_memory: bool,
 }
 
 impl GroundContact {
     /// The stack's (see the fields).
-    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: false };
+    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: true };
 }
 
 impl Default for GroundContact {

@@ -34,7 +34,7 @@ pub mod synthetic;
 pub use self::buffer::{FrameBuffer, KeyframePolicy, PreparedFrame};
 pub use self::cleaning::DepthCleaning;
 pub use self::cloud::{CollisionQuery, Footprint, GroundContact, ObstacleIndex, VmPointCloud};
-pub use self::panes::{PANE_MEMORY_CAPACITY, PaneMemory};
+pub use self::panes::{PANE_MEMORY_CAPACITY, PANE_MEMORY_REACH_M, PaneMemory};
 pub use self::panorama::{Carving, VisualMemory, VmConfig, rasteriser_path};
 
 /// Errors of the visual memory.

@@ -11,8 +11,8 @@
 //!
 //! The memory keeps the points ground contact moved to a pane (wall-labelled points, in a column
 //! whose floor ends at a wall-labelled pixel: a door, a person or a piece of furniture at the
-//! floor's end is not remembered, since it may move), one per 5 cm cell, in the world (odometry)
-//! frame. Each panorama then adds the remembered points to the collision query's cloud, and the
+//! floor's end is not remembered, since it may move) within [`PANE_MEMORY_REACH_M`] of the robot,
+//! one per 5 cm cell, in the world (odometry) frame. Each panorama then adds the remembered points to the collision query's cloud, and the
 //! memory forgets a point once a panorama sees floor beyond it in its column (by more than the
 //! ground contact margin: the pane was not there, or a door in it opened) or once it lies beyond
 //! the panorama's range. Only the collision query sees the memory: the panorama the model is
@@ -38,6 +38,13 @@ pub struct PaneMemory {
 const CELL_M: f32 = 0.05;
 /// Vertically, m.
 const CELL_HEIGHT_M: f32 = 0.1;
+/// How far from the robot (horizontally) a point moved to a pane may be to be remembered, m. The
+/// floor's end is known to a row of the panorama (1°), whose footprint on the floor grows with
+/// the square of the distance: 0.16 m at 3 m from a rig 1.17 m up, 0.56 m at 6 m. Points placed
+/// from farther would be remembered as streaks along the rays they were seen on, where no pane
+/// stands; and the memory is needed only close to a pane, where the floor before it is out of
+/// view (within about 1.3 m), and the panorama's own ground contact places it from farther.
+pub const PANE_MEMORY_REACH_M: f32 = 3.0;
 /// The most points remembered (the farthest from the robot go first): a 20 m pane 2.5 m high
 /// fills 10,000 cells.
 pub const PANE_MEMORY_CAPACITY: usize = 20_000;
@@ -76,7 +83,8 @@ impl PaneMemory {
     /// egocentric frame): `vm`'s cloud with ground contact `contact`, and the remembered points
     /// `vm` does not contradict, labelled wall. The memory then forgets what `vm` contradicts
     /// (floor seen beyond a point in its column, by more than `contact`'s margin) and what lies
-    /// farther than `range_m` (horizontally), and remembers the points `vm` moved to a pane.
+    /// farther than `range_m` (horizontally), and remembers the points `vm` moved to a pane within
+    /// [`PANE_MEMORY_REACH_M`].
     pub fn cloud(
         &mut self,
         vm: &VisualMemory,
@@ -96,7 +104,7 @@ impl PaneMemory {
             .points
             .iter()
             .zip(&at_pane)
-            .filter(|(_, pane)| **pane)
+            .filter(|(p, pane)| **pane && p[0].hypot(p[1]) <= PANE_MEMORY_REACH_M)
             .map(|(p, _)| {
                 let w = world_from_ego * Point3::new(p[0], p[1], p[2]);
                 [w.x, w.y, w.z]
@@ -194,7 +202,7 @@ mod tests {
     }
 
     #[test]
-    fn a_wall_where_the_floor_ends_and_a_far_pane_are_not_remembered() {
+    fn a_wall_where_the_floor_ends_a_pane_beyond_reach_and_one_left_behind_are_not_remembered() {
         let contact = GroundContact::default();
         let mut memory = PaneMemory::new();
         // A wall at 2 m: nothing moves, nothing is remembered, and the cloud is ground contact's.
@@ -202,6 +210,16 @@ mod tests {
         assert_eq!(
             memory.cloud(&wall, contact, &at(0.0), 10.0),
             VmPointCloud::from_vm_with(&wall, Some(contact))
+        );
+        assert!(memory.is_empty());
+        // A pane 4 m away is placed by ground contact but not remembered: from that far the
+        // floor's end is known to 0.3 m.
+        let far = cast(6.0, Some(4.0));
+        let placed = memory.cloud(&far, contact, &at(0.0), 10.0);
+        assert!(
+            ObstacleIndex::new(&placed, ClassSet::OBSTACLES, QUERY)
+                .unwrap()
+                .collides(&Point3::new(3.9, 0.0, 0.0))
         );
         assert!(memory.is_empty());
         // A pane remembered at x = 3 is forgotten once the robot is more than the range away.

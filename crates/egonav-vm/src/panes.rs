@@ -12,10 +12,10 @@
 //! The memory keeps the points ground contact moved to a pane (wall-labelled points, in a column
 //! whose floor ends at a wall-labelled pixel: a door, a person or a piece of furniture at the
 //! floor's end is not remembered, since it may move) within [`PANE_MEMORY_REACH_M`] of the robot,
-//! one per 5 cm cell, in the world (odometry) frame. Each panorama then adds the remembered points to the collision query's cloud, and the
-//! memory forgets a point once a panorama sees floor beyond it in its column (by more than the
-//! ground contact margin: the pane was not there, or a door in it opened) or once it lies beyond
-//! the panorama's range. Only the collision query sees the memory: the panorama the model is
+//! one per 5 cm cell, in the world (odometry) frame. Each panorama then adds the remembered
+//! points to the collision query's cloud, and the memory forgets a point once a panorama sees
+//! floor beyond it in its column (by more than the ground contact margin: the pane was not
+//! there, or a door in it opened) or once it lies beyond the panorama's range. Only the collision query sees the memory: the panorama the model is
 //! conditioned on is the paper's.
 
 use std::collections::{BTreeMap, BTreeSet};

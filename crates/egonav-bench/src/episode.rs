@@ -502,13 +502,6 @@ struct StackSide {
     panes: Vec<[f32; 2]>,
 }
 
-/// `memory`'s points from above, one per 5 cm cell.
-fn from_above(memory: &egonav_vm::PaneMemory) -> Vec<[f32; 2]> {
-    let cells: std::collections::BTreeSet<(i32, i32)> =
-        memory.points().map(|p| ((p[0] / 0.05).floor() as i32, (p[1] / 0.05).floor() as i32)).collect();
-    cells.into_iter().map(|(i, j)| [(i as f32 + 0.5) * 0.05, (j as f32 + 0.5) * 0.05]).collect()
-}
-
 /// The episode's result from the bench at its end.
 fn episode_result(
     bench: Bench<'_>,
@@ -691,7 +684,7 @@ pub fn run_episode_observed(
     )
     .map_err(|e| episode_error(e.to_string()))?;
     let (jobs, stages) = stack.job_times();
-    let panes = from_above(stack.pane_memory());
+    let panes = stack.pane_memory().from_above();
     drop(stack);
     let mut bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();

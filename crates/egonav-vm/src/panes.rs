@@ -79,6 +79,12 @@ impl PaneMemory {
         self.cells.values()
     }
 
+    /// The remembered points from above (world frame), one per horizontal cell, at its centre.
+    pub fn from_above(&self) -> Vec<[f32; 2]> {
+        let cells: BTreeSet<[i32; 2]> = self.cells.keys().map(|k| [k[0], k[1]]).collect();
+        cells.into_iter().map(|[i, j]| [(i as f32 + 0.5) * CELL_M, (j as f32 + 0.5) * CELL_M]).collect()
+    }
+
     /// The collision query's cloud for `vm`, the panorama built at `world_from_ego` (points in its
     /// egocentric frame): `vm`'s cloud with ground contact `contact`, and the remembered points
     /// `vm` does not contradict, labelled wall. The memory then forgets what `vm` contradicts

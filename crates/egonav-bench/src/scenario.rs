@@ -190,6 +190,10 @@ pub struct RhcOverrides {
     /// With ground contact on: whether the panes it finds are remembered in the world frame
     /// beyond the keyframes (`egonav_vm::PaneMemory`; `true`, the stack's default).
     pub pane_memory: Option<bool>,
+    /// With the pane memory on: whether it also keeps the walls and static obstacles seen within
+    /// its reach, forgotten once the newest frame sees past them (`egonav_vm::PaneMemory`;
+    /// `false`, the stack's default).
+    pub obstacle_memory: Option<bool>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
     pub recovery_turn: Option<bool>,
@@ -255,7 +259,11 @@ impl RhcOverrides {
             None => {}
         }
         if let Some(g) = p.ground_contact.as_mut() {
-            set!(ground_contact_margin_m => g.margin_m, pane_memory => g.pane_memory);
+            set!(
+                ground_contact_margin_m => g.margin_m,
+                pane_memory => g.pane_memory,
+                obstacle_memory => g.obstacle_memory
+            );
         }
         p
     }
@@ -868,9 +876,18 @@ mod tests {
             Some(egonav_vm::GroundContact { margin_m: 0.8, ..egonav_vm::GroundContact::DEFAULT })
         );
         set_key(&mut tree, "stack.rhc.pane_memory", parse_value("false"), &path).unwrap();
-        let forgetting = egonav_vm::GroundContact { margin_m: 0.8, pane_memory: false };
+        let forgetting = egonav_vm::GroundContact {
+            margin_m: 0.8,
+            pane_memory: false,
+            ..egonav_vm::GroundContact::DEFAULT
+        };
         assert_eq!(rhc(&tree).unwrap(), Some(forgetting));
         set_key(&mut tree, "stack.rhc.pane_memory", parse_value("true"), &path).unwrap();
+        set_key(&mut tree, "stack.rhc.obstacle_memory", parse_value("true"), &path).unwrap();
+        let remembering =
+            egonav_vm::GroundContact { margin_m: 0.8, pane_memory: true, obstacle_memory: true };
+        assert_eq!(rhc(&tree).unwrap(), Some(remembering));
+        set_key(&mut tree, "stack.rhc.obstacle_memory", parse_value("false"), &path).unwrap();
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("-1.0"), &path).unwrap();
         let err = rhc(&tree).unwrap_err().to_string();
         assert!(

@@ -132,7 +132,11 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, mut job: Job) -> Done {
     let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
         let cloud = match (panes.as_mut(), job.rhc.ground_contact) {
             (Some(panes), Some(contact)) if contact.pane_memory => {
-                panes.cloud(&vm, contact, &job.world_from_ego, job.vm_config.max_range)
+                let newest = match contact.obstacle_memory {
+                    true => VisualMemory::newest_ranges(&job.keyframes, &job.world_from_rig, &job.vm_config)?,
+                    false => None,
+                };
+                panes.cloud(&vm, newest.as_deref(), contact, &job.world_from_ego, job.vm_config.max_range)
             }
             _ => VmPointCloud::from_vm_with(&vm, job.rhc.ground_contact),
         };

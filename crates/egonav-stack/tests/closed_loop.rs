@@ -734,32 +734,29 @@ fn a_predictor_that_panics_on_the_worker_stops_the_robot_for_good_saying_why() {
     assert!(lp.log[after..].iter().all(|(_, tick)| tick.command == VelocityCommand::STOP));
 }
 
-/// Walks the rig by script (0.5 m/s along +x from x = 3.5 m to 5.2 m) toward a glass pane across
-/// a 12 × 4 m room at x = 6 m, with a one-keyframe buffer, so that the panorama holds only the
-/// newest views; returns, per delivered batch, where the rig was and whether every candidate
+/// Walks the rig by script at 0.5 m/s along +x, from x = 3.5 m to `stop_x` and stands there, for
+/// `steps` ticks of 50 ms, through `room` (12 × 4 m, the rig 1.3 m up), with a one-keyframe buffer, so that the panorama holds only
+/// the newest views; returns, per delivered batch, where the rig was and whether every candidate
 /// was refused, and the stack.
-fn approach_a_pane(pane_memory: bool) -> (Vec<(f32, bool)>, Stack) {
-    use egonav_core::SemanticClass;
-    use egonav_core::math::Point3;
+fn approach(
+    room: &BoxRoom,
+    stop_x: f32,
+    steps: u32,
+    contact: egonav_vm::GroundContact,
+) -> (Vec<(f32, bool)>, Stack) {
     use egonav_rhc::StopReason;
-    let room = BoxRoom::new(12.0, 4.0, 3.0).with_pane(SolidBox {
-        min: Point3::new(6.0, 0.0, 0.0),
-        max: Point3::new(6.02, 4.0, 2.5),
-        class: SemanticClass::Wall,
-        color: [200, 230, 240],
-    });
     let camera = PinholeIntrinsics::d455(212, 120);
     let mount = CameraMount::forward_looking(Vector3::new(0.08, 0.0, 0.0), 15f32.to_radians());
     let mut config = StackConfig { buffer_capacity: 1, ..StackConfig::default() };
     config.keyframes = egonav_vm::KeyframePolicy::EveryFrame;
     config.rhc.recovery.turn = false;
-    config.rhc.ground_contact = Some(egonav_vm::GroundContact { pane_memory, ..Default::default() });
+    config.rhc.ground_contact = Some(contact);
     let timing = Box::new(LatencyModel::Fixed { seconds: 0.0 });
     let mut stack = Stack::new(config, mount, Box::new(ConstantVelocity::new(3)), timing).unwrap();
     let mut batches = Vec::new();
-    for step in 0..=68 {
+    for step in 0..=steps {
         let t = f64::from(step) * 0.05;
-        let x = 3.5 + 0.5 * t as f32;
+        let x = (3.5 + 0.5 * t as f32).min(stop_x);
         let pose = Isometry3::from_parts(Translation3::new(x, 2.0, 1.3), UnitQuaternion::identity());
         let frame = room.render(t, &camera, &mount, &pose).unwrap();
         let events =
@@ -772,6 +769,19 @@ fn approach_a_pane(pane_memory: bool) -> (Vec<(f32, bool)>, Stack) {
         }
     }
     (batches, stack)
+}
+
+/// [`approach`] toward a glass pane across the room at x = 6 m, to x = 5.2 m.
+fn approach_a_pane(pane_memory: bool) -> (Vec<(f32, bool)>, Stack) {
+    use egonav_core::SemanticClass;
+    use egonav_core::math::Point3;
+    let room = BoxRoom::new(12.0, 4.0, 3.0).with_pane(SolidBox {
+        min: Point3::new(6.0, 0.0, 0.0),
+        max: Point3::new(6.02, 4.0, 2.5),
+        class: SemanticClass::Wall,
+        color: [200, 230, 240],
+    });
+    approach(&room, 5.2, 68, egonav_vm::GroundContact { pane_memory, ..Default::default() })
 }
 
 #[test]
@@ -792,4 +802,34 @@ fn a_pane_seen_from_afar_still_blocks_once_the_views_of_its_floor_are_gone() {
     assert!(stack.pane_memory().points().all(|p| (5.5..=6.1).contains(&p[0])), "only the pane is remembered");
     let near = near(&remembered);
     assert!(near.len() >= 3 && near.iter().all(|refused| *refused), "with memory it stays: {remembered:?}");
+}
+
+#[test]
+fn a_low_counter_below_the_view_from_close_by_still_blocks_with_the_obstacle_memory() {
+    use egonav_core::SemanticClass;
+    use egonav_core::math::Point3;
+    // A counter 0.92 m high and 0.2 m deep across the room at x = 6.2 m. The camera (15° down,
+    // 58° vertical field, 1.3 m up, 8 cm ahead of the rig) sees its top's far edge from 0.39 m
+    // and farther; the rig stops at 5.95 m and stands, 0.37 m from that edge, with the counter
+    // inside its collision radius (0.3 m) and out of view.
+    let room = BoxRoom::new(12.0, 4.0, 3.0).with_box(SolidBox {
+        min: Point3::new(6.2, 0.5, 0.0),
+        max: Point3::new(6.4, 3.5, 0.92),
+        class: SemanticClass::Obstacle,
+        color: [180, 160, 140],
+    });
+    let near =
+        |batches: &[(f32, bool)]| batches.iter().filter(|(x, _)| *x >= 5.95).map(|b| b.1).collect::<Vec<_>>();
+    let (alone, stack) = approach(&room, 5.95, 120, egonav_vm::GroundContact::default());
+    assert_eq!(stack.pane_memory().surface_points().count(), 0);
+    assert!(alone.iter().any(|(x, refused)| *x < 5.5 && *refused), "seen from afar: {alone:?}");
+    assert!(near(&alone).iter().all(|refused| !refused), "without the memory it is gone: {alone:?}");
+    let contact = egonav_vm::GroundContact { obstacle_memory: true, ..Default::default() };
+    let (remembered, stack) = approach(&room, 5.95, 120, contact);
+    assert!(stack.pane_memory().surface_points().any(|p| (6.15..=6.45).contains(&p[0])));
+    let near = near(&remembered);
+    assert!(
+        near.len() >= 3 && near.iter().all(|refused| *refused),
+        "with the memory it stays: {remembered:?}"
+    );
 }

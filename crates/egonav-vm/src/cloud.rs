@@ -50,13 +50,24 @@ impl VmPointCloud {
     }
 }
 
+/// What a point of a panorama's cloud is to the [`PaneMemory`](crate::PaneMemory).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Seen {
+    /// Moved to the floor's end at a pane: a wall-labelled point, in a column whose floor ends at
+    /// a wall-labelled pixel.
+    Pane,
+    /// A wall or a static obstacle where depth placed it (not moved).
+    Surface,
+    /// Anything else: the floor, people, doors, what was moved to a door or an obstacle.
+    Other,
+}
+
 /// A panorama's cloud with ground contact, and what the [`PaneMemory`](crate::PaneMemory) needs
 /// of it.
 pub(crate) struct Contacted {
     pub cloud: VmPointCloud,
-    /// Per point of the cloud: moved to the floor's end at a pane (a wall-labelled point, in a
-    /// column whose floor ends at a wall-labelled pixel).
-    pub at_pane: Vec<bool>,
+    /// Per point of the cloud: what the memory may keep of it.
+    pub seen: Vec<Seen>,
     /// Per column: the horizontal distance of its farthest floor pixel, m (`0` without floor).
     pub floor_seen: [f32; COLS],
 }
@@ -66,6 +77,7 @@ impl Contacted {
         let range = vm.channel(CHANNEL_RANGE);
         let semantic = vm.channel(CHANNEL_SEMANTIC);
         let wall = SemanticClass::Wall.index();
+        let obstacle = SemanticClass::Obstacle.index();
         // Each row is one elevation.
         let cos_el: Vec<f32> = (0..ROWS).map(|row| row_elevation(row).cos()).collect();
         // Per column: the floor's farthest pixel (horizontal distance), how far the floor could
@@ -98,7 +110,7 @@ impl Contacted {
         }
         let margin = contact.map_or(f32::INFINITY, |c| c.margin_m);
         let mut cloud = VmPointCloud::default();
-        let mut at_pane = Vec::new();
+        let mut seen = Vec::new();
         for (row, &cos) in cos_el.iter().enumerate() {
             for (col, &(end, bound, pane)) in floor_end.iter().enumerate() {
                 let i = row * COLS + col;
@@ -110,10 +122,16 @@ impl Contacted {
                 let r = if moved { end / cos } else { range[i] };
                 let p = pixel_direction(row, col) * r;
                 cloud.push([p.x, p.y, p.z], class);
-                at_pane.push(moved && pane && class == wall);
+                seen.push(if moved {
+                    if pane && class == wall { Seen::Pane } else { Seen::Other }
+                } else if class == wall || class == obstacle {
+                    Seen::Surface
+                } else {
+                    Seen::Other
+                });
             }
         }
-        Self { cloud, at_pane, floor_seen }
+        Self { cloud, seen, floor_seen }
     }
 }
 
@@ -138,11 +156,15 @@ pub struct GroundContact {
     /// ([`PaneMemory`](crate::PaneMemory); `true`, since the thirteenth round of
     /// `docs/attribution.md`; `false`: each panorama on its own).
     pub pane_memory: bool,
+    /// Whether the memory also keeps the walls and static obstacles seen where depth placed them,
+    /// forgotten once a panorama sees past where one was ([`PaneMemory`](crate::PaneMemory);
+    /// needs `pane_memory`).
+    pub obstacle_memory: bool,
 }
 
 impl GroundContact {
     /// The stack's (see the fields).
-    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: true };
+    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: true, obstacle_memory: false };
 }
 
 impl Default for GroundContact {

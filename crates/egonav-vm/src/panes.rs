@@ -23,8 +23,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use egonav_core::SemanticClass;
 use egonav_core::math::{Isometry3, Point3};
 
-use crate::cloud::Contacted;
-use crate::panorama::{VisualMemory, column_of};
+use crate::cloud::{Contacted, Seen};
+use crate::panorama::{COLS, VisualMemory, column_of, row_of};
 use crate::{GroundContact, VmPointCloud};
 
 /// Remembered pane points in the world frame (see the module's documentation).
@@ -32,6 +32,9 @@ use crate::{GroundContact, VmPointCloud};
 pub struct PaneMemory {
     /// One point per cell, keyed by the cell (ordered, so the cloud's order is deterministic).
     cells: BTreeMap<[i32; 3], [f32; 3]>,
+    /// With ground contact's `obstacle_memory`: the walls and static obstacles seen where depth
+    /// placed them, one point per cell with its class.
+    surfaces: BTreeMap<[i32; 3], ([f32; 3], u8)>,
 }
 
 /// A remembered point's cell, horizontally, m.
@@ -46,8 +49,12 @@ const CELL_HEIGHT_M: f32 = 0.1;
 /// view (within about 1.3 m), and the panorama's own ground contact places it from farther.
 pub const PANE_MEMORY_REACH_M: f32 = 3.0;
 /// The most points remembered (the farthest from the robot go first): a 20 m pane 2.5 m high
-/// fills 10,000 cells.
+/// fills 10,000 cells. Panes and surfaces each have this many.
 pub const PANE_MEMORY_CAPACITY: usize = 20_000;
+/// How much farther than a remembered surface point the newest frame must see, along the ray
+/// through it, to forget it, m (depth noise at 3 m is a few centimetres; a panorama pixel is 1°,
+/// 5 cm at 3 m, so an edge seen past within a pixel is not forgotten for that alone).
+const SEEN_PAST_MARGIN_M: f32 = 0.25;
 
 fn cell(p: &[f32; 3]) -> [i32; 3] {
     [(p[0] / CELL_M).floor() as i32, (p[1] / CELL_M).floor() as i32, (p[2] / CELL_HEIGHT_M).floor() as i32]
@@ -61,25 +68,32 @@ impl PaneMemory {
 
     /// Number of remembered points.
     pub fn len(&self) -> usize {
-        self.cells.len()
+        self.cells.len() + self.surfaces.len()
     }
 
     /// Whether nothing is remembered.
     pub fn is_empty(&self) -> bool {
-        self.cells.is_empty()
+        self.cells.is_empty() && self.surfaces.is_empty()
     }
 
     /// Forgets everything (the odometry jumped: the points are in a frame that is gone).
     pub fn clear(&mut self) {
         self.cells.clear();
+        self.surfaces.clear();
     }
 
-    /// The remembered points, world frame.
+    /// The remembered pane points, world frame.
     pub fn points(&self) -> impl Iterator<Item = &[f32; 3]> {
         self.cells.values()
     }
 
-    /// The remembered points from above (world frame), one per horizontal cell, at its centre.
+    /// The remembered surface points (with ground contact's `obstacle_memory`), world frame.
+    pub fn surface_points(&self) -> impl Iterator<Item = &[f32; 3]> {
+        self.surfaces.values().map(|(p, _)| p)
+    }
+
+    /// The remembered pane points from above (world frame), one per horizontal cell, at its
+    /// centre.
     pub fn from_above(&self) -> Vec<[f32; 2]> {
         let cells: BTreeSet<[i32; 2]> = self.cells.keys().map(|k| [k[0], k[1]]).collect();
         cells.into_iter().map(|[i, j]| [(i as f32 + 0.5) * CELL_M, (j as f32 + 0.5) * CELL_M]).collect()
@@ -91,14 +105,23 @@ impl PaneMemory {
     /// (floor seen beyond a point in its column, by more than `contact`'s margin) and what lies
     /// farther than `range_m` (horizontally), and remembers the points `vm` moved to a pane within
     /// [`PANE_MEMORY_REACH_M`].
+    ///
+    /// With `contact.obstacle_memory` it also remembers the walls and static obstacles `vm` holds
+    /// where depth placed them within the reach, and forgets one once `newest` (the newest frame's
+    /// view, [`VisualMemory::newest_ranges`]) sees past it along its ray by more than 0.25 m, or
+    /// once it lies beyond `range_m`: a view from close by that no longer holds a table's corner
+    /// (below the camera's field of view) keeps it in the query. Only the newest frame may forget:
+    /// the panorama's pixel is the nearest of every keyframe's points, seen from elsewhere, so
+    /// what lies beyond a point there was not necessarily seen past it.
     pub fn cloud(
         &mut self,
         vm: &VisualMemory,
+        newest: Option<&[f32]>,
         contact: GroundContact,
         world_from_ego: &Isometry3,
         range_m: f32,
     ) -> VmPointCloud {
-        let Contacted { mut cloud, at_pane, floor_seen } = Contacted::of(vm, Some(contact));
+        let Contacted { mut cloud, seen, floor_seen } = Contacted::of(vm, Some(contact));
         let ego_from_world = world_from_ego.inverse();
         let to_ego = |p: &[f32; 3]| ego_from_world * Point3::new(p[0], p[1], p[2]);
         self.cells.retain(|_, p| {
@@ -106,17 +129,41 @@ impl PaneMemory {
             let h = e.x.hypot(e.y);
             h <= range_m && floor_seen[column_of(&e)] <= h + contact.margin_m
         });
-        let seen: Vec<[f32; 3]> = cloud
+        let to_world = |p: &[f32; 3]| {
+            let w = world_from_ego * Point3::new(p[0], p[1], p[2]);
+            [w.x, w.y, w.z]
+        };
+        let within_reach = |p: &[f32; 3]| p[0].hypot(p[1]) <= PANE_MEMORY_REACH_M;
+        let panes: Vec<[f32; 3]> = cloud
             .points
             .iter()
-            .zip(&at_pane)
-            .filter(|(p, pane)| **pane && p[0].hypot(p[1]) <= PANE_MEMORY_REACH_M)
-            .map(|(p, _)| {
-                let w = world_from_ego * Point3::new(p[0], p[1], p[2]);
-                [w.x, w.y, w.z]
-            })
+            .zip(&seen)
+            .filter(|(p, kind)| **kind == Seen::Pane && within_reach(p))
+            .map(|(p, _)| to_world(p))
             .collect();
-        let fresh: BTreeSet<[i32; 3]> = seen.iter().map(cell).collect();
+        let surfaces: Vec<([f32; 3], u8)> = if contact.obstacle_memory {
+            self.surfaces.retain(|_, (p, _)| {
+                let e = to_ego(p);
+                let seen_past = newest.is_some_and(|ranges| {
+                    let r = ranges[row_of(&e) * COLS + column_of(&e)];
+                    r > e.coords.norm() + SEEN_PAST_MARGIN_M
+                });
+                e.x.hypot(e.y) <= range_m && !seen_past
+            });
+            cloud
+                .points
+                .iter()
+                .zip(&cloud.classes)
+                .zip(&seen)
+                .filter(|((p, _), kind)| **kind == Seen::Surface && within_reach(p))
+                .map(|((p, class), _)| (to_world(p), *class))
+                .collect()
+        } else {
+            self.surfaces.clear();
+            Vec::new()
+        };
+        let fresh: BTreeSet<[i32; 3]> =
+            panes.iter().chain(surfaces.iter().map(|(p, _)| p)).map(cell).collect();
         let wall = SemanticClass::Wall.index();
         for (key, p) in &self.cells {
             if !fresh.contains(key) {
@@ -124,19 +171,34 @@ impl PaneMemory {
                 cloud.push([e.x, e.y, e.z], wall);
             }
         }
-        for p in seen {
-            self.cells.insert(cell(&p), p);
-        }
-        if self.cells.len() > PANE_MEMORY_CAPACITY {
-            let origin = world_from_ego.translation.vector;
-            let mut by_distance: Vec<([i32; 3], f32)> =
-                self.cells.iter().map(|(key, p)| (*key, (p[0] - origin.x).hypot(p[1] - origin.y))).collect();
-            by_distance.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-            for (key, _) in &by_distance[PANE_MEMORY_CAPACITY..] {
-                self.cells.remove(key);
+        for (key, (p, class)) in &self.surfaces {
+            if !fresh.contains(key) && !self.cells.contains_key(key) {
+                let e = to_ego(p);
+                cloud.push([e.x, e.y, e.z], *class);
             }
         }
+        for p in panes {
+            self.cells.insert(cell(&p), p);
+        }
+        for (p, class) in surfaces {
+            self.surfaces.insert(cell(&p), (p, class));
+        }
+        let origin = world_from_ego.translation.vector;
+        keep_nearest(&mut self.cells, |p| (p[0] - origin.x).hypot(p[1] - origin.y));
+        keep_nearest(&mut self.surfaces, |(p, _)| (p[0] - origin.x).hypot(p[1] - origin.y));
         cloud
+    }
+}
+
+/// Drops the farthest of `cells` (by `distance`) beyond [`PANE_MEMORY_CAPACITY`].
+fn keep_nearest<T>(cells: &mut BTreeMap<[i32; 3], T>, distance: impl Fn(&T) -> f32) {
+    if cells.len() <= PANE_MEMORY_CAPACITY {
+        return;
+    }
+    let mut by_distance: Vec<([i32; 3], f32)> = cells.iter().map(|(key, p)| (*key, distance(p))).collect();
+    by_distance.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+    for (key, _) in &by_distance[PANE_MEMORY_CAPACITY..] {
+        cells.remove(key);
     }
 }
 
@@ -188,7 +250,7 @@ mod tests {
         // From the origin: glass at 3 m (x = 3 in the world) before a wall at 6 m.
         let far = cast(6.0, Some(3.0));
         let mut memory = PaneMemory::new();
-        let first = memory.cloud(&far, contact, &at(0.0), 10.0);
+        let first = memory.cloud(&far, None, contact, &at(0.0), 10.0);
         assert!(index(&first).collides(&Point3::new(2.8, 0.0, 0.0)), "ground contact sees the pane");
         assert!(!memory.is_empty());
         assert!(memory.points().all(|p| (p[0] - 3.0).abs() < 0.3), "only the pane is remembered");
@@ -197,12 +259,12 @@ mod tests {
         let near = floor_only_within(&cast(4.0, Some(1.0)), 0.9);
         let alone = VmPointCloud::from_vm_with(&near, Some(contact));
         assert!(!index(&alone).collides(&Point3::new(0.9, 0.0, 0.0)), "the pane is lost without memory");
-        let remembered = memory.clone().cloud(&near, contact, &at(2.0), 10.0);
+        let remembered = memory.clone().cloud(&near, None, contact, &at(2.0), 10.0);
         assert!(index(&remembered).collides(&Point3::new(0.9, 0.0, 0.0)), "the memory keeps it");
         assert!(!index(&remembered).collides(&Point3::new(0.4, 0.0, 0.0)));
         // The same place with the floor seen 2 m past the pane (its door opened): forgotten.
         let open = cast(4.0, None);
-        let seen_through = memory.cloud(&open, contact, &at(2.0), 10.0);
+        let seen_through = memory.cloud(&open, None, contact, &at(2.0), 10.0);
         assert!(!index(&seen_through).collides(&Point3::new(0.9, 0.0, 0.0)));
         assert!(memory.points().all(|p| p[1].abs() > 3.0), "the columns ahead are forgotten");
     }
@@ -214,14 +276,14 @@ mod tests {
         // A wall at 2 m: nothing moves, nothing is remembered, and the cloud is ground contact's.
         let wall = cast(2.0, None);
         assert_eq!(
-            memory.cloud(&wall, contact, &at(0.0), 10.0),
+            memory.cloud(&wall, None, contact, &at(0.0), 10.0),
             VmPointCloud::from_vm_with(&wall, Some(contact))
         );
         assert!(memory.is_empty());
         // A pane 4 m away is placed by ground contact but not remembered: from that far the
         // floor's end is known to 0.3 m.
         let far = cast(6.0, Some(4.0));
-        let placed = memory.cloud(&far, contact, &at(0.0), 10.0);
+        let placed = memory.cloud(&far, None, contact, &at(0.0), 10.0);
         assert!(
             ObstacleIndex::new(&placed, ClassSet::OBSTACLES, QUERY)
                 .unwrap()
@@ -229,9 +291,94 @@ mod tests {
         );
         assert!(memory.is_empty());
         // A pane remembered at x = 3 is forgotten once the robot is more than the range away.
-        memory.cloud(&cast(6.0, Some(3.0)), contact, &at(0.0), 10.0);
+        memory.cloud(&cast(6.0, Some(3.0)), None, contact, &at(0.0), 10.0);
         assert!(!memory.is_empty());
-        memory.cloud(&wall, contact, &at(-20.0), 10.0);
+        memory.cloud(&wall, None, contact, &at(-20.0), 10.0);
+        assert!(memory.is_empty());
+    }
+
+    /// A panorama cast by hand from a rig 1.19 m above the floor, `x` along a room: a wall at
+    /// x = 6 and, if given, a block labelled obstacle (an island 0.92 m high: its top 0.27 m below
+    /// the rig) from x = `block` to `block` + 0.9, 1.5 m wide across; only rays with elevation
+    /// above `lowest_deg` (the camera's field of view from close by: the buffer lost the views
+    /// from farther back) and with x > 0 are seen.
+    fn room(x: f32, block: Option<f32>, lowest_deg: f32) -> VisualMemory {
+        use crate::panorama::{CHANNEL_SEMANTIC, CHANNELS, pixel_direction, row_elevation};
+        let n = ROWS * COLS;
+        let mut data = vec![0f32; CHANNELS * n];
+        for row in 0..ROWS {
+            if row_elevation(row).to_degrees() < lowest_deg {
+                continue;
+            }
+            for col in 0..COLS {
+                let d = pixel_direction(row, col);
+                if d.x <= 0.05 {
+                    continue;
+                }
+                let mut hit = ((6.0 - x) / d.x, SemanticClass::Wall);
+                if d.z < 0.0 && -1.19 / d.z < hit.0 {
+                    hit = (-1.19 / d.z, SemanticClass::Ground);
+                }
+                if let Some(b) = block {
+                    // Slabs: x in [b, b + 0.9], |y| <= 0.75, z in [-1.19, -0.27] (rig frame).
+                    let (mut near, mut far) = (0f32, f32::INFINITY);
+                    for (o, dir, lo, hi) in
+                        [(x, d.x, b, b + 0.9), (0.0, d.y, -0.75, 0.75), (0.0, d.z, -1.19, -0.27)]
+                    {
+                        let (t0, t1) = ((lo - o) / dir, (hi - o) / dir);
+                        near = near.max(t0.min(t1));
+                        far = far.min(t0.max(t1));
+                    }
+                    if near <= far && near > 0.0 && near < hit.0 {
+                        hit = (near, SemanticClass::Obstacle);
+                    }
+                }
+                data[CHANNEL_RANGE * n + row * COLS + col] = hit.0;
+                data[CHANNEL_SEMANTIC * n + row * COLS + col] = f32::from(hit.1.index());
+            }
+        }
+        VisualMemory::from_tensor(data, at(x)).unwrap()
+    }
+
+    fn ranges(vm: &VisualMemory) -> &[f32] {
+        &vm.as_tensor()[CHANNEL_RANGE * ROWS * COLS..][..ROWS * COLS]
+    }
+
+    #[test]
+    fn an_obstacle_below_the_view_from_close_by_stays_in_the_query_until_the_newest_frame_sees_past_it() {
+        let contact = GroundContact { obstacle_memory: true, ..GroundContact::default() };
+        let corner = Point3::new(0.35, 0.0, 0.0);
+        // From 2 m before the island, everything in view: the island is in the query.
+        let far = room(0.0, Some(2.0), -90.0);
+        let mut memory = PaneMemory::new();
+        let first = memory.cloud(&far, Some(ranges(&far)), contact, &at(0.0), 10.0);
+        assert!(index(&first).collides(&Point3::new(1.85, 0.0, 0.0)));
+        assert!(memory.points().next().is_none(), "no pane");
+        assert!(memory.surface_points().any(|p| (p[0] - 2.0).abs() < 0.05), "the island's face");
+        // 0.4 m before it, the buffer holds only what lies above 20 degrees down: not the
+        // island's top (34 degrees down at its edge), so the view alone has nothing there.
+        let near = room(1.6, Some(2.0), -20.0);
+        let alone = VmPointCloud::from_vm_with(&near, Some(contact));
+        assert!(!index(&alone).collides(&corner), "the island is out of view");
+        let remembered = memory.clone().cloud(&near, Some(ranges(&near)), contact, &at(1.6), 10.0);
+        assert!(index(&remembered).collides(&corner), "the memory keeps it");
+        // Without obstacle memory the surfaces are neither kept nor used.
+        let panes_only =
+            memory.clone().cloud(&near, Some(ranges(&near)), GroundContact::default(), &at(1.6), 10.0);
+        assert!(!index(&panes_only).collides(&corner));
+        // The island taken away: the newest frame, seeing the floor past where its face was,
+        // forgets it.
+        let moved = room(0.4, None, -90.0);
+        let gone = memory.cloud(&moved, Some(ranges(&moved)), contact, &at(0.4), 10.0);
+        for x in [1.45, 1.6, 1.75] {
+            assert!(!index(&gone).collides(&Point3::new(x, 0.0, 0.0)), "at {x} m");
+        }
+        // What is left of it lies within 0.15 m of the floor, where the floor behind a point is
+        // as near as the point itself (below the body's footprint band, 1.05 m under the rig).
+        let left: Vec<_> = memory.surface_points().filter(|p| p[2] > -1.04).collect();
+        assert!(left.is_empty(), "{} left: {:?}", left.len(), &left[..left.len().min(8)]);
+        // Seen from 20 m away, nothing is left.
+        memory.cloud(&moved, None, contact, &at(-20.0), 10.0);
         assert!(memory.is_empty());
     }
 }

@@ -280,6 +280,34 @@ impl VisualMemory {
         Ok(())
     }
 
+    /// What the newest frame `buffer` was offered (a keyframe or not) sees, on its own, from the
+    /// egocentric frame of a rig at `world_from_rig`: per pixel (row-major, as the panorama), the
+    /// range of the nearest point it put there, m, `0` where it put none; `None` for an empty
+    /// buffer. The [`PaneMemory`](crate::PaneMemory) forgets what this view sees past.
+    pub fn newest_ranges(
+        buffer: &FrameBuffer,
+        world_from_rig: &Isometry3,
+        config: &VmConfig,
+    ) -> Result<Option<Vec<f32>>> {
+        config.validate()?;
+        if !world_from_rig.to_homogeneous().iter().all(|v| v.is_finite()) {
+            return Err(VmError::NonFinite { what: "rig pose" });
+        }
+        let newest = buffer.newest_non_keyframe()?;
+        let Some(frame) = newest.as_ref().or(buffer.frames().last()) else {
+            return Ok(None);
+        };
+        let ego_from_world = EgocentricFrame::of_rig(world_from_rig).ego_from_world();
+        let mut keys = vec![EMPTY; PIXELS + 1];
+        rasterise(frame, &(ego_from_world * frame.world_from_rig), 0, config.max_range, None, &mut keys);
+        keys.truncate(PIXELS);
+        Ok(Some(
+            keys.into_iter()
+                .map(|key| if key == EMPTY { 0.0 } else { f32::from_bits((key >> 32) as u32).sqrt() })
+                .collect(),
+        ))
+    }
+
     fn fill(&mut self, keys: &[u64], frames: &[&PreparedFrame], offsets: &[u32], config: &VmConfig) {
         let (rgb, rest) = self.data.split_at_mut(CHANNEL_RANGE * PIXELS);
         let (range, semantic) = rest.split_at_mut(PIXELS);

@@ -192,9 +192,9 @@ pub struct EpisodeResult {
     /// `report.json`: figures only).
     #[serde(skip)]
     pub ribbons: Vec<Ribbon>,
-    /// The stack's pane memory at the end, from above (`egonav_vm::PaneMemory`, one point per
-    /// 5 cm cell, in the stack's odometry frame, which drifts from the scene's), for the episode
-    /// map (kept out of `report.json`).
+    /// The panes of the stack's obstacle memory at the end, from above
+    /// (`egonav_vm::ObstacleMemory`, one point per 5 cm cell, in the stack's odometry frame, which
+    /// drifts from the scene's), for the episode map (kept out of `report.json`).
     #[serde(skip)]
     pub panes: Vec<[f32; 2]>,
 }
@@ -684,7 +684,7 @@ pub fn run_episode_observed(
     )
     .map_err(|e| episode_error(e.to_string()))?;
     let (jobs, stages) = stack.job_times();
-    let panes = stack.pane_memory().from_above();
+    let panes = stack.obstacle_memory().from_above();
     drop(stack);
     let mut bench =
         Rc::try_unwrap(bench).map_err(|_| episode_error("the bench is still borrowed".into()))?.into_inner();

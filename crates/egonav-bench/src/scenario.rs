@@ -188,10 +188,10 @@ pub struct RhcOverrides {
     /// With ground contact on: how far beyond the floor's end a surface must be to move, m (`0.5`).
     pub ground_contact_margin_m: Option<f32>,
     /// With ground contact on: whether the panes it finds are remembered in the world frame
-    /// beyond the keyframes (`egonav_vm::PaneMemory`; `true`, the stack's default).
+    /// beyond the keyframes (`egonav_vm::ObstacleMemory`; `true`, the stack's default).
     pub pane_memory: Option<bool>,
     /// With the pane memory on: whether it also keeps the walls and static obstacles seen within
-    /// its reach, forgotten once the newest frame sees past them (`egonav_vm::PaneMemory`;
+    /// its reach, forgotten once the newest frame sees past them (`egonav_vm::ObstacleMemory`;
     /// `false`, the stack's default).
     pub obstacle_memory: Option<bool>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free

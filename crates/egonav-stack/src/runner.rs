@@ -26,7 +26,7 @@ use std::time::Instant;
 use egonav_core::math::Isometry3;
 use egonav_core::{RgbdFrame, Trajectory};
 use egonav_rhc::{Assessment, RhcParams, StopReason, assess};
-use egonav_vm::{FrameBuffer, ObstacleIndex, PaneMemory, VisualMemory, VmConfig, VmPointCloud};
+use egonav_vm::{FrameBuffer, ObstacleIndex, ObstacleMemory, VisualMemory, VmConfig, VmPointCloud};
 
 use crate::{PredictionInput, Predictor, PredictorError, StopCause};
 
@@ -56,9 +56,9 @@ pub(crate) struct Job {
     pub vm_config: VmConfig,
     /// The controller's parameters: the obstacle index's and the assessment's.
     pub rhc: RhcParams,
-    /// The stack's pane memory, with ground contact's `pane_memory` on: the job's obstacle index
-    /// holds its points, and the job hands it back updated.
-    pub panes: Option<PaneMemory>,
+    /// The stack's obstacle memory, with ground contact's `pane_memory` on: the job's obstacle
+    /// index holds its points, and the job hands it back updated.
+    pub memory: Option<ObstacleMemory>,
 }
 
 /// A batch the predictor returned, with the controller's assessment of it.
@@ -75,8 +75,9 @@ pub(crate) struct Done {
     pub id: u64,
     /// The visual memory built for the job, unless building it failed (or the worker is gone).
     pub vm: Option<VisualMemory>,
-    /// The job's pane memory, updated with its visual memory (as it came, when building failed).
-    pub panes: Option<PaneMemory>,
+    /// The job's obstacle memory, updated with its visual memory (as it came, when building
+    /// failed).
+    pub memory: Option<ObstacleMemory>,
     /// The batch, or why there is none (the visual memory, the predictor, the worker).
     pub outcome: Result<Predicted, StopCause>,
     /// Real time the whole job took, s.
@@ -116,7 +117,7 @@ fn gone(id: u64, why: &str) -> Done {
     Done {
         id,
         vm: None,
-        panes: None,
+        memory: None,
         outcome: Err(StopCause::Predictor(failed)),
         compute_s: 0.0,
         stages: JobTimes::default(),
@@ -128,15 +129,15 @@ fn gone(id: u64, why: &str) -> Done {
 /// prediction and its assessment.
 pub(crate) fn run_job(predictor: &mut dyn Predictor, mut job: Job) -> Done {
     let clock = Instant::now();
-    let mut panes = job.panes.take();
+    let mut memory = job.memory.take();
     let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
-        let cloud = match (panes.as_mut(), job.rhc.ground_contact) {
-            (Some(panes), Some(contact)) if contact.pane_memory => {
+        let cloud = match (memory.as_mut(), job.rhc.ground_contact) {
+            (Some(memory), Some(contact)) if contact.pane_memory => {
                 let newest = match contact.obstacle_memory {
                     true => VisualMemory::newest_ranges(&job.keyframes, &job.world_from_rig, &job.vm_config)?,
                     false => None,
                 };
-                panes.cloud(&vm, newest.as_deref(), contact, &job.world_from_ego, job.vm_config.max_range)
+                memory.cloud(&vm, newest.as_deref(), contact, &job.world_from_ego, job.vm_config.max_range)
             }
             _ => VmPointCloud::from_vm_with(&vm, job.rhc.ground_contact),
         };
@@ -174,7 +175,7 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, mut job: Job) -> Done {
             (Some(vm), outcome)
         }
     };
-    Done { id: job.id, vm, panes, outcome, compute_s: clock.elapsed().as_secs_f64(), stages, fatal: false }
+    Done { id: job.id, vm, memory, outcome, compute_s: clock.elapsed().as_secs_f64(), stages, fatal: false }
 }
 
 /// The predictor and where it runs.
@@ -292,7 +293,7 @@ impl Worker {
                         let outcome = Err(StopCause::Predictor(failed));
                         let stages = JobTimes::default();
                         let done =
-                            Done { id, vm: None, panes: None, outcome, compute_s: 0.0, stages, fatal: true };
+                            Done { id, vm: None, memory: None, outcome, compute_s: 0.0, stages, fatal: true };
                         outbox.send(done).ok();
                         return;
                     }

@@ -25,7 +25,8 @@ use egonav_core::{
 };
 use egonav_rhc::{PredictionBatch, RecedingHorizonController, RhcParams, Selection, StopReason, guard};
 use egonav_vm::{
-    Carving, DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, PaneMemory, VisualMemory, VmConfig,
+    Carving, DepthCleaning, FrameBuffer, KeyframePolicy, ObstacleIndex, ObstacleMemory, VisualMemory,
+    VmConfig,
 };
 
 use crate::runner::{Done, Job, JobTimes, Predicted, Runner, Worker, run_job};
@@ -416,8 +417,9 @@ pub struct Stack {
     /// With the guard on: the newest delivered batch's guard index and its egocentric frame.
     guard_index: Option<(Isometry3, Arc<ObstacleIndex>)>,
     vm: VisualMemory,
-    /// The panes ground contact found, in the world frame (with its `pane_memory` on).
-    panes: PaneMemory,
+    /// The panes ground contact found and, with its `obstacle_memory`, the walls and obstacles
+    /// seen close by, in the world frame (with its `pane_memory` on).
+    memory: ObstacleMemory,
     overridden: bool,
     /// While overridden: the newest pose's time when the takeover began. At hand-back the poses
     /// up to it are dropped, so the past starts at the takeover (the bench teleports the robot
@@ -494,7 +496,7 @@ impl Stack {
             plan_observed_at: None,
             guard_index: None,
             vm: VisualMemory::new(),
-            panes: PaneMemory::new(),
+            memory: ObstacleMemory::new(),
             overridden: false,
             overridden_after: None,
             stopped: None,
@@ -522,10 +524,11 @@ impl Stack {
         &self.vm
     }
 
-    /// The panes ground contact found, remembered in the world frame (empty unless its
-    /// `pane_memory` is on): as the last delivered prediction left them.
-    pub fn pane_memory(&self) -> &PaneMemory {
-        &self.panes
+    /// The panes ground contact found and, with its `obstacle_memory`, the walls and obstacles
+    /// seen close by, remembered in the world frame (empty unless its `pane_memory` is on): as the
+    /// last delivered prediction left them.
+    pub fn obstacle_memory(&self) -> &ObstacleMemory {
+        &self.memory
     }
 
     /// The newest pose.
@@ -560,7 +563,7 @@ impl Stack {
         self.poses.clear();
         self.waiting_frames.clear();
         self.buffer.clear();
-        self.panes.clear();
+        self.memory.clear();
         self.reset_plan();
     }
 
@@ -671,8 +674,8 @@ impl Stack {
             if let Some(vm) = done.vm {
                 self.vm = vm;
             }
-            if let Some(panes) = done.panes {
-                self.panes = panes;
+            if let Some(memory) = done.memory {
+                self.memory = memory;
             }
             let arrival = self.timing.arrival(pending.observed_at, done.compute_s);
             pending.arrived = Some((arrival, done.outcome));
@@ -699,7 +702,7 @@ impl Stack {
             latest_frame: self.latest_frame.clone(),
             vm_config: self.config.vm,
             rhc: self.config.rhc,
-            panes: self.config.rhc.ground_contact.filter(|g| g.pane_memory).map(|_| self.panes.clone()),
+            memory: self.config.rhc.ground_contact.filter(|g| g.pane_memory).map(|_| self.memory.clone()),
         };
         let done = match &mut self.runner {
             Runner::Inline(predictor) => Some(run_job(predictor.as_mut(), job)),

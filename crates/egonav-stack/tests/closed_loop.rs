@@ -791,15 +791,18 @@ fn a_pane_seen_from_afar_still_blocks_once_the_views_of_its_floor_are_gone() {
     let near =
         |batches: &[(f32, bool)]| batches.iter().filter(|(x, _)| *x >= 4.9).map(|b| b.1).collect::<Vec<_>>();
     let (alone, stack) = approach_a_pane(false);
-    assert!(stack.pane_memory().is_empty());
+    assert!(stack.obstacle_memory().is_empty());
     assert!(
         alone.iter().any(|(x, refused)| *x < 4.6 && *refused),
         "ground contact sees it from afar: {alone:?}"
     );
     assert!(near(&alone).iter().all(|refused| !refused), "without memory the pane is gone: {alone:?}");
     let (remembered, stack) = approach_a_pane(true);
-    assert!(!stack.pane_memory().is_empty());
-    assert!(stack.pane_memory().points().all(|p| (5.5..=6.1).contains(&p[0])), "only the pane is remembered");
+    assert!(!stack.obstacle_memory().is_empty());
+    assert!(
+        stack.obstacle_memory().pane_points().all(|p| (5.5..=6.1).contains(&p[0])),
+        "only the pane is remembered"
+    );
     let near = near(&remembered);
     assert!(near.len() >= 3 && near.iter().all(|refused| *refused), "with memory it stays: {remembered:?}");
 }
@@ -821,12 +824,12 @@ fn a_low_counter_below_the_view_from_close_by_still_blocks_with_the_obstacle_mem
     let near =
         |batches: &[(f32, bool)]| batches.iter().filter(|(x, _)| *x >= 5.95).map(|b| b.1).collect::<Vec<_>>();
     let (alone, stack) = approach(&room, 5.95, 120, egonav_vm::GroundContact::default());
-    assert_eq!(stack.pane_memory().surface_points().count(), 0);
+    assert_eq!(stack.obstacle_memory().surface_points().count(), 0);
     assert!(alone.iter().any(|(x, refused)| *x < 5.5 && *refused), "seen from afar: {alone:?}");
     assert!(near(&alone).iter().all(|refused| !refused), "without the memory it is gone: {alone:?}");
     let contact = egonav_vm::GroundContact { obstacle_memory: true, ..Default::default() };
     let (remembered, stack) = approach(&room, 5.95, 120, contact);
-    assert!(stack.pane_memory().surface_points().any(|p| (6.15..=6.45).contains(&p[0])));
+    assert!(stack.obstacle_memory().surface_points().any(|p| (6.15..=6.45).contains(&p[0])));
     let near = near(&remembered);
     assert!(
         near.len() >= 3 && near.iter().all(|refused| *refused),

@@ -50,7 +50,7 @@ impl VmPointCloud {
     }
 }
 
-/// What a point of a panorama's cloud is to the [`PaneMemory`](crate::PaneMemory).
+/// What a point of a panorama's cloud is to the [`ObstacleMemory`](crate::ObstacleMemory).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Seen {
     /// Moved to the floor's end at a pane: a wall-labelled point, in a column whose floor ends at
@@ -62,7 +62,7 @@ pub(crate) enum Seen {
     Other,
 }
 
-/// A panorama's cloud with ground contact, and what the [`PaneMemory`](crate::PaneMemory) needs
+/// A panorama's cloud with ground contact, and what the [`ObstacleMemory`](crate::ObstacleMemory) needs
 /// of it.
 pub(crate) struct Contacted {
     pub cloud: VmPointCloud,
@@ -153,11 +153,11 @@ pub struct GroundContact {
     /// noise at the far end of the floor, and a skirting board).
     pub margin_m: f32,
     /// Whether the panes found are remembered in the world frame beyond the keyframes
-    /// ([`PaneMemory`](crate::PaneMemory); `true`, since the thirteenth round of
+    /// ([`ObstacleMemory`](crate::ObstacleMemory); `true`, since the thirteenth round of
     /// `docs/attribution.md`; `false`: each panorama on its own).
     pub pane_memory: bool,
-    /// Whether the memory also keeps the walls and static obstacles seen where depth placed them,
-    /// forgotten once a panorama sees past where one was ([`PaneMemory`](crate::PaneMemory);
+    /// Whether the memory also keeps the walls and static obstacles seen where depth placed them
+    /// close by, forgotten once the newest frame sees past one ([`ObstacleMemory`](crate::ObstacleMemory);
     /// needs `pane_memory`).
     pub obstacle_memory: bool,
 }

@@ -14,8 +14,9 @@
 //!   keyframes' points it sees past;
 //! - [`VmPointCloud`] and [`ObstacleIndex`] turn the panorama back into classified points and answer
 //!   the paper's collision query (20 nearest, more than 10 within 16 cm); with [`GroundContact`],
-//!   what was seen through a glass pane stands where the floor ends, and [`PaneMemory`] keeps
-//!   those panes in the world frame beyond the keyframes.
+//!   what was seen through a glass pane stands where the floor ends, and [`ObstacleMemory`] keeps
+//!   those panes (and, as an option, the walls and obstacles seen close by) in the world frame
+//!   beyond the keyframes.
 //!
 //! [`synthetic`] renders analytic box rooms, for tests, benchmarks and the demo.
 //!
@@ -27,14 +28,14 @@
 mod buffer;
 pub mod cleaning;
 mod cloud;
-mod panes;
+mod memory;
 pub mod panorama;
 pub mod synthetic;
 
 pub use self::buffer::{FrameBuffer, KeyframePolicy, PreparedFrame};
 pub use self::cleaning::DepthCleaning;
 pub use self::cloud::{CollisionQuery, Footprint, GroundContact, ObstacleIndex, VmPointCloud};
-pub use self::panes::{PANE_MEMORY_CAPACITY, PANE_MEMORY_REACH_M, PaneMemory};
+pub use self::memory::{OBSTACLE_MEMORY_CAPACITY, OBSTACLE_MEMORY_REACH_M, ObstacleMemory};
 pub use self::panorama::{Carving, VisualMemory, VmConfig, rasteriser_path};
 
 /// Errors of the visual memory.

@@ -283,7 +283,7 @@ impl VisualMemory {
     /// What the newest frame `buffer` was offered (a keyframe or not) sees, on its own, from the
     /// egocentric frame of a rig at `world_from_rig`: per pixel (row-major, as the panorama), the
     /// range of the nearest point it put there, m, `0` where it put none; `None` for an empty
-    /// buffer. The [`PaneMemory`](crate::PaneMemory) forgets what this view sees past.
+    /// buffer. The [`ObstacleMemory`](crate::ObstacleMemory) forgets what this view sees past.
     pub fn newest_ranges(
         buffer: &FrameBuffer,
         world_from_rig: &Isometry3,

@@ -1,22 +1,28 @@
-//! Glass panes that ground contact found, remembered in the world frame beyond the keyframes.
+//! What the collision query needs of the scene close by that the keyframes may no longer hold,
+//! remembered in the world frame.
 //!
-//! Ground contact ([`GroundContact`]) places a pane where the floor seen in a panorama column
-//! ends. That needs the floor up to the pane in the visual memory, and the chest camera, pitched
-//! down 12°, sees the floor only from about 1.3 m out: close to a pane, the floor before it is in
-//! the memory only while a keyframe from farther back holds it. The buffer keeps its 32 keyframes
-//! by place, and a robot that walks to and fro along a pane replaces them with views from where
-//! it stands; then the pane is gone from the collision query, and the robot walks into it
-//! (`docs/attribution.md`, thirteenth round: every glass takeover of the shipped model over the
-//! three field-trial suites).
+//! The chest camera, pitched down 12° with a 58° vertical field, sees the floor only from about
+//! 1.3 m out and, within about half a metre, not even the top of a kitchen counter; sideways its field
+//! is 86°. The buffer keeps its 32 keyframes by place, and a robot that walks to and fro beside a
+//! glass pane or along a counter replaces them with views from where it stands; then what it
+//! walked past is gone from the collision query, and the robot walks into it when it turns
+//! (`docs/attribution.md`: every glass takeover of the shipped model over the three field-trial
+//! suites in the thirteenth round; the furniture it met out of view in the fourteenth).
 //!
-//! The memory keeps the points ground contact moved to a pane (wall-labelled points, in a column
-//! whose floor ends at a wall-labelled pixel: a door, a person or a piece of furniture at the
-//! floor's end is not remembered, since it may move) within [`PANE_MEMORY_REACH_M`] of the robot,
-//! one per 5 cm cell, in the world (odometry) frame. Each panorama then adds the remembered
-//! points to the collision query's cloud, and the memory forgets a point once a panorama sees
-//! floor beyond it in its column (by more than the ground contact margin: the pane was not
-//! there, or a door in it opened) or once it lies beyond the panorama's range. Only the collision query sees the memory: the panorama the model is
-//! conditioned on is the paper's.
+//! Two kinds of points are kept, one per 5 cm cell, within [`OBSTACLE_MEMORY_REACH_M`] of the
+//! robot, and added to every later panorama's collision cloud:
+//! - **panes**: the points ground contact ([`GroundContact`]) moved to a pane (wall-labelled
+//!   points, in a column whose floor ends at a wall-labelled pixel: a door, a person or a piece
+//!   of furniture at the floor's end is not remembered, since it may move). One is forgotten once
+//!   a panorama sees floor beyond it in its column (by more than the ground contact margin: the
+//!   pane was not there, or a door in it opened);
+//! - **surfaces** (with ground contact's `obstacle_memory`): walls and static obstacles where
+//!   depth placed them (not people nor doors, which move). One is forgotten once the newest frame
+//!   sees past it along its ray ([`VisualMemory::newest_ranges`]): what moved away and comes back
+//!   into view is dropped.
+//!
+//! Both are forgotten once they lie beyond the panorama's range. Only the collision query sees the
+//! memory: the panorama the model is conditioned on is the paper's.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -27,11 +33,12 @@ use crate::cloud::{Contacted, Seen};
 use crate::panorama::{COLS, VisualMemory, column_of, row_of};
 use crate::{GroundContact, VmPointCloud};
 
-/// Remembered pane points in the world frame (see the module's documentation).
+/// Remembered pane and surface points in the world frame (see the module's documentation).
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct PaneMemory {
-    /// One point per cell, keyed by the cell (ordered, so the cloud's order is deterministic).
-    cells: BTreeMap<[i32; 3], [f32; 3]>,
+pub struct ObstacleMemory {
+    /// Pane points, one per cell, keyed by the cell (ordered, so the cloud's order is
+    /// deterministic).
+    panes: BTreeMap<[i32; 3], [f32; 3]>,
     /// With ground contact's `obstacle_memory`: the walls and static obstacles seen where depth
     /// placed them, one point per cell with its class.
     surfaces: BTreeMap<[i32; 3], ([f32; 3], u8)>,
@@ -41,16 +48,17 @@ pub struct PaneMemory {
 const CELL_M: f32 = 0.05;
 /// Vertically, m.
 const CELL_HEIGHT_M: f32 = 0.1;
-/// How far from the robot (horizontally) a point moved to a pane may be to be remembered, m. The
+/// How far from the robot (horizontally) a point may be to be remembered, m. For panes: the
 /// floor's end is known to a row of the panorama (1°), whose footprint on the floor grows with
 /// the square of the distance: 0.16 m at 3 m from a rig 1.17 m up, 0.56 m at 6 m. Points placed
 /// from farther would be remembered as streaks along the rays they were seen on, where no pane
 /// stands; and the memory is needed only close to a pane, where the floor before it is out of
-/// view (within about 1.3 m), and the panorama's own ground contact places it from farther.
-pub const PANE_MEMORY_REACH_M: f32 = 3.0;
+/// view (within about 1.3 m), and the panorama's own ground contact places it from farther. For
+/// surfaces, the same reach: what the robot may walk into before the keyframes see it again.
+pub const OBSTACLE_MEMORY_REACH_M: f32 = 3.0;
 /// The most points remembered (the farthest from the robot go first): a 20 m pane 2.5 m high
 /// fills 10,000 cells. Panes and surfaces each have this many.
-pub const PANE_MEMORY_CAPACITY: usize = 20_000;
+pub const OBSTACLE_MEMORY_CAPACITY: usize = 20_000;
 /// How much farther than a remembered surface point the newest frame must see, along the ray
 /// through it, to forget it, m (depth noise at 3 m is a few centimetres; a panorama pixel is 1°,
 /// 5 cm at 3 m, so an edge seen past within a pixel is not forgotten for that alone).
@@ -60,7 +68,7 @@ fn cell(p: &[f32; 3]) -> [i32; 3] {
     [(p[0] / CELL_M).floor() as i32, (p[1] / CELL_M).floor() as i32, (p[2] / CELL_HEIGHT_M).floor() as i32]
 }
 
-impl PaneMemory {
+impl ObstacleMemory {
     /// An empty memory.
     pub fn new() -> Self {
         Self::default()
@@ -68,23 +76,23 @@ impl PaneMemory {
 
     /// Number of remembered points.
     pub fn len(&self) -> usize {
-        self.cells.len() + self.surfaces.len()
+        self.panes.len() + self.surfaces.len()
     }
 
     /// Whether nothing is remembered.
     pub fn is_empty(&self) -> bool {
-        self.cells.is_empty() && self.surfaces.is_empty()
+        self.panes.is_empty() && self.surfaces.is_empty()
     }
 
     /// Forgets everything (the odometry jumped: the points are in a frame that is gone).
     pub fn clear(&mut self) {
-        self.cells.clear();
+        self.panes.clear();
         self.surfaces.clear();
     }
 
     /// The remembered pane points, world frame.
-    pub fn points(&self) -> impl Iterator<Item = &[f32; 3]> {
-        self.cells.values()
+    pub fn pane_points(&self) -> impl Iterator<Item = &[f32; 3]> {
+        self.panes.values()
     }
 
     /// The remembered surface points (with ground contact's `obstacle_memory`), world frame.
@@ -95,7 +103,7 @@ impl PaneMemory {
     /// The remembered pane points from above (world frame), one per horizontal cell, at its
     /// centre.
     pub fn from_above(&self) -> Vec<[f32; 2]> {
-        let cells: BTreeSet<[i32; 2]> = self.cells.keys().map(|k| [k[0], k[1]]).collect();
+        let cells: BTreeSet<[i32; 2]> = self.panes.keys().map(|k| [k[0], k[1]]).collect();
         cells.into_iter().map(|[i, j]| [(i as f32 + 0.5) * CELL_M, (j as f32 + 0.5) * CELL_M]).collect()
     }
 
@@ -104,7 +112,7 @@ impl PaneMemory {
     /// `vm` does not contradict, labelled wall. The memory then forgets what `vm` contradicts
     /// (floor seen beyond a point in its column, by more than `contact`'s margin) and what lies
     /// farther than `range_m` (horizontally), and remembers the points `vm` moved to a pane within
-    /// [`PANE_MEMORY_REACH_M`].
+    /// [`OBSTACLE_MEMORY_REACH_M`].
     ///
     /// With `contact.obstacle_memory` it also remembers the walls and static obstacles `vm` holds
     /// where depth placed them within the reach, and forgets one once `newest` (the newest frame's
@@ -124,7 +132,7 @@ impl PaneMemory {
         let Contacted { mut cloud, seen, floor_seen } = Contacted::of(vm, Some(contact));
         let ego_from_world = world_from_ego.inverse();
         let to_ego = |p: &[f32; 3]| ego_from_world * Point3::new(p[0], p[1], p[2]);
-        self.cells.retain(|_, p| {
+        self.panes.retain(|_, p| {
             let e = to_ego(p);
             let h = e.x.hypot(e.y);
             h <= range_m && floor_seen[column_of(&e)] <= h + contact.margin_m
@@ -133,7 +141,7 @@ impl PaneMemory {
             let w = world_from_ego * Point3::new(p[0], p[1], p[2]);
             [w.x, w.y, w.z]
         };
-        let within_reach = |p: &[f32; 3]| p[0].hypot(p[1]) <= PANE_MEMORY_REACH_M;
+        let within_reach = |p: &[f32; 3]| p[0].hypot(p[1]) <= OBSTACLE_MEMORY_REACH_M;
         let panes: Vec<[f32; 3]> = cloud
             .points
             .iter()
@@ -165,39 +173,39 @@ impl PaneMemory {
         let fresh: BTreeSet<[i32; 3]> =
             panes.iter().chain(surfaces.iter().map(|(p, _)| p)).map(cell).collect();
         let wall = SemanticClass::Wall.index();
-        for (key, p) in &self.cells {
+        for (key, p) in &self.panes {
             if !fresh.contains(key) {
                 let e = to_ego(p);
                 cloud.push([e.x, e.y, e.z], wall);
             }
         }
         for (key, (p, class)) in &self.surfaces {
-            if !fresh.contains(key) && !self.cells.contains_key(key) {
+            if !fresh.contains(key) && !self.panes.contains_key(key) {
                 let e = to_ego(p);
                 cloud.push([e.x, e.y, e.z], *class);
             }
         }
         for p in panes {
-            self.cells.insert(cell(&p), p);
+            self.panes.insert(cell(&p), p);
         }
         for (p, class) in surfaces {
             self.surfaces.insert(cell(&p), (p, class));
         }
         let origin = world_from_ego.translation.vector;
-        keep_nearest(&mut self.cells, |p| (p[0] - origin.x).hypot(p[1] - origin.y));
+        keep_nearest(&mut self.panes, |p| (p[0] - origin.x).hypot(p[1] - origin.y));
         keep_nearest(&mut self.surfaces, |(p, _)| (p[0] - origin.x).hypot(p[1] - origin.y));
         cloud
     }
 }
 
-/// Drops the farthest of `cells` (by `distance`) beyond [`PANE_MEMORY_CAPACITY`].
+/// Drops the farthest of `cells` (by `distance`) beyond [`OBSTACLE_MEMORY_CAPACITY`].
 fn keep_nearest<T>(cells: &mut BTreeMap<[i32; 3], T>, distance: impl Fn(&T) -> f32) {
-    if cells.len() <= PANE_MEMORY_CAPACITY {
+    if cells.len() <= OBSTACLE_MEMORY_CAPACITY {
         return;
     }
     let mut by_distance: Vec<([i32; 3], f32)> = cells.iter().map(|(key, p)| (*key, distance(p))).collect();
     by_distance.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-    for (key, _) in &by_distance[PANE_MEMORY_CAPACITY..] {
+    for (key, _) in &by_distance[OBSTACLE_MEMORY_CAPACITY..] {
         cells.remove(key);
     }
 }
@@ -249,11 +257,11 @@ mod tests {
         let contact = GroundContact::default();
         // From the origin: glass at 3 m (x = 3 in the world) before a wall at 6 m.
         let far = cast(6.0, Some(3.0));
-        let mut memory = PaneMemory::new();
+        let mut memory = ObstacleMemory::new();
         let first = memory.cloud(&far, None, contact, &at(0.0), 10.0);
         assert!(index(&first).collides(&Point3::new(2.8, 0.0, 0.0)), "ground contact sees the pane");
         assert!(!memory.is_empty());
-        assert!(memory.points().all(|p| (p[0] - 3.0).abs() < 0.3), "only the pane is remembered");
+        assert!(memory.pane_points().all(|p| (p[0] - 3.0).abs() < 0.3), "only the pane is remembered");
         // 2 m on, 1 m before the pane: the buffer holds the floor within 0.9 m alone, and the
         // panorama alone has no pane (its floor ends nowhere near it).
         let near = floor_only_within(&cast(4.0, Some(1.0)), 0.9);
@@ -266,13 +274,13 @@ mod tests {
         let open = cast(4.0, None);
         let seen_through = memory.cloud(&open, None, contact, &at(2.0), 10.0);
         assert!(!index(&seen_through).collides(&Point3::new(0.9, 0.0, 0.0)));
-        assert!(memory.points().all(|p| p[1].abs() > 3.0), "the columns ahead are forgotten");
+        assert!(memory.pane_points().all(|p| p[1].abs() > 3.0), "the columns ahead are forgotten");
     }
 
     #[test]
     fn a_wall_where_the_floor_ends_a_pane_beyond_reach_and_one_left_behind_are_not_remembered() {
         let contact = GroundContact::default();
-        let mut memory = PaneMemory::new();
+        let mut memory = ObstacleMemory::new();
         // A wall at 2 m: nothing moves, nothing is remembered, and the cloud is ground contact's.
         let wall = cast(2.0, None);
         assert_eq!(
@@ -350,10 +358,10 @@ mod tests {
         let corner = Point3::new(0.35, 0.0, 0.0);
         // From 2 m before the island, everything in view: the island is in the query.
         let far = room(0.0, Some(2.0), -90.0);
-        let mut memory = PaneMemory::new();
+        let mut memory = ObstacleMemory::new();
         let first = memory.cloud(&far, Some(ranges(&far)), contact, &at(0.0), 10.0);
         assert!(index(&first).collides(&Point3::new(1.85, 0.0, 0.0)));
-        assert!(memory.points().next().is_none(), "no pane");
+        assert!(memory.pane_points().next().is_none(), "no pane");
         assert!(memory.surface_points().any(|p| (p[0] - 2.0).abs() < 0.05), "the island's face");
         // 0.4 m before it, the buffer holds only what lies above 20 degrees down: not the
         // island's top (34 degrees down at its edge), so the view alone has nothing there.

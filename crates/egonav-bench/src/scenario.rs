@@ -192,7 +192,7 @@ pub struct RhcOverrides {
     pub pane_memory: Option<bool>,
     /// With the pane memory on: whether it also keeps the walls and static obstacles seen within
     /// its reach, forgotten once the newest frame sees past them (`egonav_vm::ObstacleMemory`;
-    /// `false`, the stack's default).
+    /// `true`, the stack's default).
     pub obstacle_memory: Option<bool>,
     /// Whether the robot turns in place toward the most open bearing when no candidate is free
     /// (`false`: it stands, as the paper's stack does).
@@ -883,11 +883,11 @@ mod tests {
         };
         assert_eq!(rhc(&tree).unwrap(), Some(forgetting));
         set_key(&mut tree, "stack.rhc.pane_memory", parse_value("true"), &path).unwrap();
-        set_key(&mut tree, "stack.rhc.obstacle_memory", parse_value("true"), &path).unwrap();
-        let remembering =
-            egonav_vm::GroundContact { margin_m: 0.8, pane_memory: true, obstacle_memory: true };
-        assert_eq!(rhc(&tree).unwrap(), Some(remembering));
         set_key(&mut tree, "stack.rhc.obstacle_memory", parse_value("false"), &path).unwrap();
+        let panes_only =
+            egonav_vm::GroundContact { margin_m: 0.8, pane_memory: true, obstacle_memory: false };
+        assert_eq!(rhc(&tree).unwrap(), Some(panes_only));
+        set_key(&mut tree, "stack.rhc.obstacle_memory", parse_value("true"), &path).unwrap();
         set_key(&mut tree, "stack.rhc.ground_contact_margin_m", parse_value("-1.0"), &path).unwrap();
         let err = rhc(&tree).unwrap_err().to_string();
         assert!(

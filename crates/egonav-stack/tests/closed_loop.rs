@@ -823,12 +823,12 @@ fn a_low_counter_below_the_view_from_close_by_still_blocks_with_the_obstacle_mem
     });
     let near =
         |batches: &[(f32, bool)]| batches.iter().filter(|(x, _)| *x >= 5.95).map(|b| b.1).collect::<Vec<_>>();
-    let (alone, stack) = approach(&room, 5.95, 120, egonav_vm::GroundContact::default());
+    let panes_only = egonav_vm::GroundContact { obstacle_memory: false, ..Default::default() };
+    let (alone, stack) = approach(&room, 5.95, 120, panes_only);
     assert_eq!(stack.obstacle_memory().surface_points().count(), 0);
     assert!(alone.iter().any(|(x, refused)| *x < 5.5 && *refused), "seen from afar: {alone:?}");
     assert!(near(&alone).iter().all(|refused| !refused), "without the memory it is gone: {alone:?}");
-    let contact = egonav_vm::GroundContact { obstacle_memory: true, ..Default::default() };
-    let (remembered, stack) = approach(&room, 5.95, 120, contact);
+    let (remembered, stack) = approach(&room, 5.95, 120, egonav_vm::GroundContact::default());
     assert!(stack.obstacle_memory().surface_points().any(|p| (6.15..=6.45).contains(&p[0])));
     let near = near(&remembered);
     assert!(

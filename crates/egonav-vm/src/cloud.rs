@@ -158,13 +158,13 @@ pub struct GroundContact {
     pub pane_memory: bool,
     /// Whether the memory also keeps the walls and static obstacles seen where depth placed them
     /// close by, forgotten once the newest frame sees past one ([`ObstacleMemory`](crate::ObstacleMemory);
-    /// needs `pane_memory`).
+    /// needs `pane_memory`; `true`, since the fourteenth round of `docs/attribution.md`).
     pub obstacle_memory: bool,
 }
 
 impl GroundContact {
     /// The stack's (see the fields).
-    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: true, obstacle_memory: false };
+    pub const DEFAULT: Self = Self { margin_m: 0.5, pane_memory: true, obstacle_memory: true };
 }
 
 impl Default for GroundContact {

@@ -219,6 +219,7 @@ mod tests {
     use egonav_core::ClassSet;
     use egonav_core::math::{Translation3, UnitQuaternion};
 
+    const PANES_ONLY: GroundContact = GroundContact { obstacle_memory: false, ..GroundContact::DEFAULT };
     const QUERY: CollisionQuery =
         CollisionQuery { neighbours: 20, radius: 0.3, max_within: 10, footprint: Some(Footprint::DEFAULT) };
 
@@ -254,7 +255,7 @@ mod tests {
 
     #[test]
     fn a_pane_seen_from_afar_stays_in_the_query_once_its_floor_is_out_of_view() {
-        let contact = GroundContact::default();
+        let contact = PANES_ONLY;
         // From the origin: glass at 3 m (x = 3 in the world) before a wall at 6 m.
         let far = cast(6.0, Some(3.0));
         let mut memory = ObstacleMemory::new();
@@ -279,7 +280,7 @@ mod tests {
 
     #[test]
     fn a_wall_where_the_floor_ends_a_pane_beyond_reach_and_one_left_behind_are_not_remembered() {
-        let contact = GroundContact::default();
+        let contact = PANES_ONLY;
         let mut memory = ObstacleMemory::new();
         // A wall at 2 m: nothing moves, nothing is remembered, and the cloud is ground contact's.
         let wall = cast(2.0, None);
@@ -354,7 +355,7 @@ mod tests {
 
     #[test]
     fn an_obstacle_below_the_view_from_close_by_stays_in_the_query_until_the_newest_frame_sees_past_it() {
-        let contact = GroundContact { obstacle_memory: true, ..GroundContact::default() };
+        let contact = GroundContact::DEFAULT;
         let corner = Point3::new(0.35, 0.0, 0.0);
         // From 2 m before the island, everything in view: the island is in the query.
         let far = room(0.0, Some(2.0), -90.0);
@@ -371,8 +372,7 @@ mod tests {
         let remembered = memory.clone().cloud(&near, Some(ranges(&near)), contact, &at(1.6), 10.0);
         assert!(index(&remembered).collides(&corner), "the memory keeps it");
         // Without obstacle memory the surfaces are neither kept nor used.
-        let panes_only =
-            memory.clone().cloud(&near, Some(ranges(&near)), GroundContact::default(), &at(1.6), 10.0);
+        let panes_only = memory.clone().cloud(&near, Some(ranges(&near)), PANES_ONLY, &at(1.6), 10.0);
         assert!(!index(&panes_only).collides(&corner));
         // The island taken away: the newest frame, seeing the floor past where its face was,
         // forgets it.

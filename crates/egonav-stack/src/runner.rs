@@ -133,9 +133,10 @@ pub(crate) fn run_job(predictor: &mut dyn Predictor, mut job: Job) -> Done {
     let built = VisualMemory::build(&job.keyframes, &job.world_from_rig, &job.vm_config).and_then(|vm| {
         let cloud = match (memory.as_mut(), job.rhc.ground_contact) {
             (Some(memory), Some(contact)) if contact.pane_memory => {
-                let newest = match contact.obstacle_memory {
-                    true => VisualMemory::newest_ranges(&job.keyframes, &job.world_from_rig, &job.vm_config)?,
-                    false => None,
+                let newest = if contact.obstacle_memory {
+                    VisualMemory::newest_ranges(&job.keyframes, &job.world_from_rig, &job.vm_config)?
+                } else {
+                    None
                 };
                 memory.cloud(&vm, newest.as_deref(), contact, &job.world_from_ego, job.vm_config.max_range)
             }

@@ -62,8 +62,8 @@ pub(crate) enum Seen {
     Other,
 }
 
-/// A panorama's cloud with ground contact, and what the [`ObstacleMemory`](crate::ObstacleMemory) needs
-/// of it.
+/// A panorama's cloud with ground contact, and what the
+/// [`ObstacleMemory`](crate::ObstacleMemory) needs of it.
 pub(crate) struct Contacted {
     pub cloud: VmPointCloud,
     /// Per point of the cloud: what the memory may keep of it.
@@ -157,8 +157,9 @@ pub struct GroundContact {
     /// `docs/attribution.md`; `false`: each panorama on its own).
     pub pane_memory: bool,
     /// Whether the memory also keeps the walls and static obstacles seen where depth placed them
-    /// close by, forgotten once the newest frame sees past one ([`ObstacleMemory`](crate::ObstacleMemory);
-    /// needs `pane_memory`; `true`, since the fourteenth round of `docs/attribution.md`).
+    /// close by, forgotten once the newest frame sees past one
+    /// ([`ObstacleMemory`](crate::ObstacleMemory); needs `pane_memory`; `true`, since the
+    /// fourteenth round of `docs/attribution.md`).
     pub obstacle_memory: bool,
 }
 

@@ -2,12 +2,13 @@
 //! remembered in the world frame.
 //!
 //! The chest camera, pitched down 12° with a 58° vertical field, sees the floor only from about
-//! 1.3 m out and, within about half a metre, not even the top of a kitchen counter; sideways its field
-//! is 86°. The buffer keeps its 32 keyframes by place, and a robot that walks to and fro beside a
-//! glass pane or along a counter replaces them with views from where it stands; then what it
-//! walked past is gone from the collision query, and the robot walks into it when it turns
-//! (`docs/attribution.md`: every glass takeover of the shipped model over the three field-trial
-//! suites in the thirteenth round; the furniture it met out of view in the fourteenth).
+//! 1.3 m out and, within about half a metre, not even the top of a kitchen counter; sideways its
+//! field is 86°. The buffer keeps its 32 keyframes by place, and a robot that walks to and fro
+//! beside a glass pane or along a counter replaces them with views from where it stands; then
+//! what it walked past is gone from the collision query, and the robot walks into it when it
+//! turns (`docs/attribution.md`: every glass takeover of the shipped model over the three
+//! field-trial suites in the thirteenth round; the furniture it met out of view in the
+//! fourteenth).
 //!
 //! Two kinds of points are kept, one per 5 cm cell, within [`OBSTACLE_MEMORY_REACH_M`] of the
 //! robot, and added to every later panorama's collision cloud:
@@ -109,10 +110,10 @@ impl ObstacleMemory {
 
     /// The collision query's cloud for `vm`, the panorama built at `world_from_ego` (points in its
     /// egocentric frame): `vm`'s cloud with ground contact `contact`, and the remembered points
-    /// `vm` does not contradict, labelled wall. The memory then forgets what `vm` contradicts
-    /// (floor seen beyond a point in its column, by more than `contact`'s margin) and what lies
-    /// farther than `range_m` (horizontally), and remembers the points `vm` moved to a pane within
-    /// [`OBSTACLE_MEMORY_REACH_M`].
+    /// `vm` does not contradict (panes labelled wall, surfaces with their class). The memory then
+    /// forgets the panes `vm` contradicts (floor seen beyond a point in its column, by more than
+    /// `contact`'s margin) and what lies farther than `range_m` (horizontally), and remembers the
+    /// points `vm` moved to a pane within [`OBSTACLE_MEMORY_REACH_M`].
     ///
     /// With `contact.obstacle_memory` it also remembers the walls and static obstacles `vm` holds
     /// where depth placed them within the reach, and forgets one once `newest` (the newest frame's
